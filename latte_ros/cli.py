@@ -1,0 +1,79 @@
+"""``latte-ros``: the command line of latte_ros (play, prelabel, demo, evaluate)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return argv[:i], argv[i:]
+    return argv, []
+
+
+def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.nodes import player
+
+    params = [f"source:={options.source}", f"mode:={options.mode}", f"rate:={float(options.rate)}",
+              f"loop:={'true' if options.loop else 'false'}", f"max_frames:={options.max_frames}"]
+    argv = ["latte-ros-play", "--ros-args"] + [x for p in params for x in ("-p", p)] + ros_args[1:]
+    return player.main(argv)
+
+
+def _demo(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.demo import run_demo
+
+    return run_demo(frames=options.frames, seed=options.seed)
+
+
+def _evaluate(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.evaluation_cli import run_evaluate
+
+    return run_evaluate(options)
+
+
+def _not_yet(name: str):
+    def run(options: argparse.Namespace, ros_args: list[str]) -> int:
+        print(f"latte-ros {name}: not yet implemented in this version", file=sys.stderr)
+        return 1
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="latte-ros", description="LiDAR pre-labelling for ROS 2 (LATTE).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    play = sub.add_parser("play", help="publish a bag, KITTI folder or the synthetic scene on the latte topics")
+    play.add_argument("source", nargs="?", default="synthetic")
+    play.add_argument("--mode", choices=("rate", "lockstep"), default="rate")
+    play.add_argument("--rate", type=float, default=1.0, help="real-time factor in rate mode")
+    play.add_argument("--loop", action="store_true")
+    play.add_argument("--max-frames", type=int, default=-1)
+    play.set_defaults(run=_play)
+    demo = sub.add_parser("demo", help="the first minute: synthetic scene through the node graph, evaluated")
+    demo.add_argument("--frames", type=int, default=10)
+    demo.add_argument("--seed", type=int, default=7)
+    demo.set_defaults(run=_demo)
+    evaluate = sub.add_parser("evaluate", help="simulated-annotator evaluation against ground truth")
+    evaluate.add_argument("data", help="KITTI folder, bag with ground truth, or 'synthetic'")
+    evaluate.add_argument("--mode", choices=("oneclick",), default="oneclick")
+    evaluate.add_argument("--json", help="write the metrics here")
+    evaluate.add_argument("--frames", type=int, default=-1, help="at most this many frames")
+    evaluate.add_argument("--config", help="YAML of algorithm parameters")
+    evaluate.set_defaults(run=_evaluate)
+    prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder (not yet)")
+    prelabel.add_argument("source")
+    prelabel.set_defaults(run=_not_yet("prelabel"))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    own, ros_args = _split_ros_args(argv)
+    options = build_parser().parse_args(own)
+    return int(options.run(options, ros_args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""Pluggable data sources; each yields ``Frame`` records (see ``base``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
+
+
+def open_dataset(source: str | Path, **options):
+    """A dataset from a path: a bag (file or ROS 2 folder), a KITTI object split, raw drive or
+    tracking folder (``sequence`` option), or ``synthetic`` for the embedded scene."""
+    if str(source) == "synthetic":
+        from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+        return Synthetic(SyntheticConfig(**options))
+    path = Path(source)
+    if not path.exists():
+        raise DatasetError(f"data source not found: {path}")
+    if path.is_file() and path.suffix in (".bag", ".mcap", ".db3") or (path / "metadata.yaml").is_file():
+        from latte_ros.datasets.bag import Bag
+        return Bag(path, **options)
+    from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
+    base = path / "training" if (path / "training").is_dir() else path
+    if (base / "label_02").is_dir() or ((base / "velodyne").is_dir() and any((base / "velodyne").glob("*/"))):
+        sequence = options.pop("sequence", None) or KittiTracking.sequences(path)[0]
+        return KittiTracking(path, sequence, **options)
+    if (base / "velodyne").is_dir():
+        return KittiObject(path, **options)
+    if (path / "velodyne_points").is_dir():
+        return KittiRaw(path, **options)
+    raise DatasetError(f"{path}: not a bag, KITTI object/raw/tracking folder")

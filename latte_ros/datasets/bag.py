@@ -1,0 +1,182 @@
+"""Bags (ROS 1 ``.bag``, ROS 2 sqlite3 or mcap) as a dataset, through rosbags' AnyReader.
+
+The cloud topic drives the frames; an image is paired to each cloud by nearest log time
+within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
+extrinsic from ``/tf_static`` (or the ``T_cam_from_lidar`` argument).
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_left
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from latte_ros.calibration import Calibration
+from latte_ros.datasets.base import DatasetError, Frame
+from latte_ros.datasets.transforms import TransformTree
+from latte_ros.msgs_util.convert import decode_camera_info
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.image import decode_image, to_rgb
+from latte_ros.msgs_util.markers import marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud
+
+CLOUD, IMAGE, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"
+MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
+
+
+def _open_reader(path: Path):
+    from rosbags.highlevel import AnyReader
+
+    if not path.exists():
+        raise DatasetError(f"bag not found: {path}")
+    reader = AnyReader([path])
+    try:
+        reader.open()
+    except Exception as error:  # rosbags raises several reader errors; all mean "unreadable bag"
+        raise DatasetError(f"{path}: cannot open bag ({type(error).__name__}: {error})") from None
+    return reader
+
+
+def _pick(connections: list, topic: str | None, msgtype: str, path: Path, required: bool) -> Any:
+    if topic:
+        matches = [c for c in connections if c.topic == topic]
+        if not matches:
+            raise DatasetError(f"{path}: no topic {topic!r} (topics: {sorted({c.topic for c in connections})})")
+        if matches[0].msgtype != msgtype:
+            raise DatasetError(f"{path}: topic {topic!r} is {matches[0].msgtype}, expected {msgtype}")
+        return matches[0]
+    candidates = sorted((c for c in connections if c.msgtype == msgtype), key=lambda c: -c.msgcount)
+    if not candidates and required:
+        raise DatasetError(f"{path}: no {msgtype} topic (topics: {sorted({c.topic for c in connections})})")
+    return candidates[0] if candidates else None
+
+
+class Bag:
+    def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
+                 camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
+                 T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True) -> None:
+        self.path = Path(path)
+        self.tolerance_ns = int(tolerance_s * 1e9)
+        self.skip_nans = skip_nans
+        reader = _open_reader(self.path)
+        try:
+            connections = list(reader.connections)
+            self.cloud_conn = _pick(connections, points_topic, CLOUD, self.path, required=True)
+            self.image_conn = _pick(connections, image_topic, IMAGE, self.path, required=False)
+            self.info_conn = _pick(connections, camera_info_topic, INFO, self.path, required=False)
+            gt_default = next((c.topic for c in connections if c.msgtype == MARKERS and "gt" in c.topic), None)
+            self.gt_conn = _pick(connections, gt_topic or gt_default, MARKERS, self.path, False) \
+                if (gt_topic or gt_default) else None
+            self._index(reader, connections, T_cam_from_lidar)
+        except DatasetError:
+            raise
+        except Exception as error:
+            raise DatasetError(f"{self.path}: cannot index bag ({type(error).__name__}: {error})") from None
+        finally:
+            reader.close()
+        self.name = f"bag:{self.path}"
+        self.has_gt = self.gt_conn is not None
+
+    def _index(self, reader, connections: list, T_cam_from_lidar: np.ndarray | None) -> None:
+        wanted = [c for c in (self.cloud_conn, self.image_conn) if c is not None]
+        self.cloud_times, self.image_times = [], []
+        for connection, timestamp, _ in reader.messages(connections=wanted):
+            (self.cloud_times if connection.topic == self.cloud_conn.topic else self.image_times).append(timestamp)
+        self.camera_model = None
+        self.camera_frame = ""
+        if self.info_conn is not None:
+            for connection, _, raw in reader.messages(connections=[self.info_conn]):
+                info = reader.deserialize(raw, connection.msgtype)
+                self.camera_model, self.camera_frame = decode_camera_info(info), info.header.frame_id
+                break
+        tree = TransformTree()
+        tf_static = [c for c in connections if c.msgtype == TF and c.topic == "/tf_static"]
+        for connection, _, raw in (reader.messages(connections=tf_static) if tf_static else ()):
+            tree.add_messages(reader.deserialize(raw, connection.msgtype).transforms)
+        self.tree = tree
+        self.T_cam_from_lidar_param = T_cam_from_lidar
+
+    def _calibration(self, lidar_frame: str) -> Calibration | None:
+        if self.camera_model is None:
+            return None
+        T = self.T_cam_from_lidar_param
+        if T is None:
+            T = self.tree.lookup(self.camera_frame, lidar_frame)
+        if T is None:
+            return None
+        return Calibration(P=self.camera_model.P, R0_rect=np.eye(3), Tr_velo_to_cam=np.asarray(T)[:3, :],
+                           image_size=(self.camera_model.width, self.camera_model.height))
+
+    def _paired_image_index(self, cloud_time: int) -> int | None:
+        if not self.image_times:
+            return None
+        i = bisect_left(self.image_times, cloud_time)
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.image_times)),
+                   key=lambda j: abs(self.image_times[j] - cloud_time))
+        return best if abs(self.image_times[best] - cloud_time) <= self.tolerance_ns else None
+
+    def __len__(self) -> int:
+        return len(self.cloud_times)
+
+    def __iter__(self) -> Iterator[Frame]:
+        reader = _open_reader(self.path)
+        try:
+            yield from self._frames(reader)
+        finally:
+            reader.close()
+
+    def _frames(self, reader) -> Iterator[Frame]:
+        pairing = [self._paired_image_index(t) for t in self.cloud_times]
+        needed = {j for j in pairing if j is not None}
+        images: dict[int, np.ndarray] = {}
+        gt_by_stamp: dict[int, list] = {}
+        pending: list[tuple[int, Any]] = []
+        cloud_index = image_index = 0
+        topics = {c.topic for c in (self.cloud_conn, self.image_conn, self.gt_conn) if c is not None}
+        image_topic = self.image_conn.topic if self.image_conn else None
+        gt_topic = self.gt_conn.topic if self.gt_conn else None
+        try:
+            for connection, _, raw in reader.messages(connections=[c for c in reader.connections if c.topic in topics]):
+                if connection.topic == image_topic:
+                    if image_index in needed:
+                        msg = reader.deserialize(raw, connection.msgtype)
+                        images[image_index] = np.ascontiguousarray(to_rgb(decode_image(msg), msg.encoding))
+                    image_index += 1
+                elif connection.topic == gt_topic:
+                    msg = reader.deserialize(raw, connection.msgtype)
+                    boxes = marker_array_to_boxes(msg)
+                    stamp = boxes[0].stamp_ns if boxes else None
+                    if stamp is not None:
+                        gt_by_stamp[stamp] = boxes
+                else:
+                    pending.append((cloud_index, reader.deserialize(raw, connection.msgtype)))
+                    cloud_index += 1
+                while pending and (pairing[pending[0][0]] is None or pairing[pending[0][0]] in images):
+                    yield self._frame(*pending.pop(0), images, pairing, gt_by_stamp)
+        except DatasetError:
+            raise
+        except Exception as error:
+            raise DatasetError(f"{self.path}: cannot read message after frame {cloud_index} "
+                               f"({type(error).__name__}: {error}); the bag may be truncated") from None
+        for item in pending:  # images that never arrived (truncated or missing)
+            pairing[item[0]] = None
+            yield self._frame(*item, images, pairing, gt_by_stamp)
+
+    def _frame(self, index: int, msg: Any, images: dict, pairing: list, gt_by_stamp: dict) -> Frame:
+        try:
+            points = decode_cloud(msg, skip_nans=self.skip_nans)
+        except MalformedMessageError as error:
+            raise DatasetError(f"{self.path}: topic {self.cloud_conn.topic} message {index}: {error}") from None
+        stamp = stamp_to_ns(msg.header.stamp)
+        image = images.get(pairing[index]) if pairing[index] is not None else None
+        for stale in [j for j in images if pairing[index] is not None and j < pairing[index]]:
+            del images[stale]
+        lidar_frame = msg.header.frame_id
+        gt = gt_by_stamp.pop(stamp, [])
+        return Frame(index=index, stamp_ns=stamp, points=np.array(points), image=image,
+                     calib=self._calibration(lidar_frame) if image is not None else None,
+                     gt=[replace(r, frame=index, source="gt") for r in gt],
+                     lidar_frame=lidar_frame, camera_frame=self.camera_frame)

@@ -1,0 +1,103 @@
+"""Write frames of any dataset as a bag: ROS 2 (mcap or sqlite3) or ROS 1.
+
+Topics: ``/points`` PointCloud2, ``/camera/image`` Image (rgb8), ``/camera/camera_info``,
+``/tf_static`` (LiDAR -> camera), ``/gt/boxes`` MarkerArray. Messages of one frame share
+its stamp; ground truth is written first so readers meet it before the cloud.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from latte_ros.datasets.base import DatasetError, Frame
+from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg
+from latte_ros.msgs_util.factory import RosbagsFactory, header
+from latte_ros.msgs_util.markers import boxes_to_marker_array
+
+FORMATS = ("mcap", "sqlite3", "ros1")
+
+
+@dataclass(frozen=True)
+class BagTopics:
+    points: str = "/points"
+    image: str = "/camera/image"
+    camera_info: str = "/camera/camera_info"
+    gt: str = "/gt/boxes"
+
+
+def _tf_static(factory: RosbagsFactory, frame: Frame, stamp_ns: int):
+    T = np.linalg.inv(frame.calib.T_cam_from_lidar)  # T_lidar_from_cam: camera pose in the LiDAR frame
+    w = np.sqrt(max(1e-12, 1.0 + np.trace(T[:3, :3]))) / 2.0
+    R = T[:3, :3]
+    if w > 1e-3:
+        q = ((R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w), w)
+    else:
+        from scipy.spatial.transform import Rotation
+        q = tuple(Rotation.from_matrix(R).as_quat())
+    transform = factory.new(
+        "geometry_msgs/msg/Transform",
+        translation=factory.new("geometry_msgs/msg/Vector3", x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+        rotation=factory.new("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=q[3]))
+    stamped = factory.new("geometry_msgs/msg/TransformStamped", header=header(factory, stamp_ns, frame.lidar_frame),
+                          child_frame_id=frame.camera_frame, transform=transform)
+    return factory.new("tf2_msgs/msg/TFMessage", transforms=[stamped])
+
+
+def write_bag(frames: Iterable[Frame], path: str | Path, storage: str = "mcap",
+              topics: BagTopics = BagTopics()) -> Path:
+    """Write ``frames`` to a new bag at ``path`` (a folder for ROS 2, a file for ROS 1)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    if storage not in FORMATS:
+        raise ValueError(f"storage must be one of {FORMATS}, got {storage!r}")
+    path = Path(path)
+    if path.exists():
+        raise DatasetError(f"{path} exists already; bags are never overwritten")
+    ros1 = storage == "ros1"
+    typestore = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
+    if "tf2_msgs/msg/TFMessage" not in typestore.types:
+        from rosbags.typesys import get_types_from_msg
+        typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                              "tf2_msgs/msg/TFMessage"))
+    factory = RosbagsFactory(typestore)
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        writer = Writer(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(path, version=9, storage_plugin=plugin)
+    serialize = typestore.serialize_ros1 if ros1 else typestore.serialize_cdr
+    connections: dict[str, object] = {}
+
+    def write(topic: str, msgtype: str, msg, stamp_ns: int) -> None:
+        if topic not in connections:
+            kwargs = {"latching": 1} if ros1 and topic == "/tf_static" else {}
+            connections[topic] = writer.add_connection(topic, msgtype, typestore=typestore, **kwargs)
+        writer.write(connections[topic], stamp_ns, serialize(msg, msgtype))
+
+    writer.open()
+    try:
+        for frame in frames:
+            stamp = frame.stamp_ns
+            if frame.calib is not None and "/tf_static" not in connections:
+                write("/tf_static", "tf2_msgs/msg/TFMessage", _tf_static(factory, frame, stamp), stamp)
+            if frame.gt:
+                write(topics.gt, "visualization_msgs/msg/MarkerArray",
+                      boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame, factory), stamp)
+            if frame.image is not None and frame.calib is not None:
+                height, width = frame.image.shape[:2]
+                model = CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5))
+                write(topics.camera_info, "sensor_msgs/msg/CameraInfo",
+                      camera_info_msg(model, stamp, frame.camera_frame, factory), stamp)
+                write(topics.image, "sensor_msgs/msg/Image",
+                      image_msg(frame.image, "rgb8", stamp, frame.camera_frame, factory), stamp)
+            write(topics.points, "sensor_msgs/msg/PointCloud2",
+                  cloud_msg(frame.points, stamp, frame.lidar_frame, factory), stamp)
+    finally:
+        writer.close()
+    return path

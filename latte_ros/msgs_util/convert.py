@@ -1,0 +1,70 @@
+"""Encoders of PointCloud2, Image and CameraInfo messages; decoders of CameraInfo."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from latte_ros.msgs_util.factory import RCLPY, MessageFactory, header
+from latte_ros.msgs_util.image import encode_image_fields
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, encode_cloud_bytes
+
+
+def cloud_msg(points: np.ndarray, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY,
+              organized_shape: tuple[int, int] | None = None, is_dense: bool | None = None) -> Any:
+    """PointCloud2 of a structured array; ``organized_shape`` = (height, width) for organized clouds."""
+    specs, point_step, big, buffer = encode_cloud_bytes(points)
+    count = buffer.shape[0]
+    height, width = organized_shape if organized_shape else (1, count)
+    if height * width != count:
+        raise ValueError(f"organized shape {organized_shape} does not hold {count} points")
+    fields = [factory.new("sensor_msgs/msg/PointField", name=s.name, offset=s.offset, datatype=s.datatype,
+                          count=s.count) for s in specs]
+    if is_dense is None:
+        names = [n for n in ("x", "y", "z") if n in buffer.dtype.names]
+        is_dense = bool(all(np.isfinite(buffer[n]).all() for n in names))
+    return factory.new("sensor_msgs/msg/PointCloud2", header=header(factory, stamp_ns, frame_id),
+                       height=height, width=width, fields=fields, is_bigendian=big, point_step=point_step,
+                       row_step=point_step * width, data=factory.byte_buffer(buffer), is_dense=is_dense)
+
+
+def image_msg(image: np.ndarray, encoding: str, stamp_ns: int, frame_id: str,
+              factory: MessageFactory = RCLPY) -> Any:
+    height, width, step, data = encode_image_fields(image, encoding)
+    return factory.new("sensor_msgs/msg/Image", header=header(factory, stamp_ns, frame_id), height=height,
+                       width=width, encoding=encoding, is_bigendian=0, step=step, data=factory.byte_buffer(data))
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Pinhole intrinsics as CameraInfo holds them (rectified: P's left 3x3 is K)."""
+
+    width: int
+    height: int
+    K: np.ndarray
+    P: np.ndarray
+    D: np.ndarray
+    distortion_model: str = "plumb_bob"
+
+
+def camera_info_msg(model: CameraModel, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
+    return factory.new("sensor_msgs/msg/CameraInfo", header=header(factory, stamp_ns, frame_id),
+                       height=int(model.height), width=int(model.width), distortion_model=model.distortion_model,
+                       d=[float(v) for v in np.ravel(model.D)] if factory is RCLPY else np.asarray(model.D, float).ravel(),
+                       k=np.asarray(model.K, float).ravel(), r=np.eye(3).ravel(), p=np.asarray(model.P, float).ravel())
+
+
+def decode_camera_info(msg: Any) -> CameraModel:
+    K = np.asarray(_field(msg, "k"), dtype=float).reshape(3, 3)
+    P = np.asarray(_field(msg, "p"), dtype=float).reshape(3, 4)
+    if not np.any(K) or not np.any(P):
+        raise MalformedMessageError("CameraInfo has an all-zero K or P (camera not calibrated)")
+    return CameraModel(int(msg.width), int(msg.height), K, P, np.asarray(_field(msg, "d"), dtype=float),
+                       str(msg.distortion_model))
+
+
+def _field(msg: Any, name: str) -> Any:
+    """A field by its ROS 2 name, or by the ROS 1 capitalised name (K, D, P, R)."""
+    return getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper())

@@ -1,0 +1,175 @@
+"""player: publishes a dataset's frames on the latte topics, at sensor rate or in lockstep.
+
+Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``rate`` or
+``lockstep``), ``rate`` (real-time factor), ``loop``, ``start``, ``max_frames``,
+``lockstep_timeout_s`` (warn after this long without an ack, then keep waiting),
+``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
+``image_topic_in``, ``camera_info_topic_in``, and ``synthetic_frames`` / ``synthetic_seed``.
+Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
+k's stamp, so no frame is lost however slow the consumers are.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import Header, UInt32
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.datasets import DatasetError, Frame, open_dataset
+from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.markers import boxes_to_marker_array
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread
+
+
+class PlayerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("player", **kwargs)
+        p = self.declare_parameters("", [
+            ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
+            ("max_frames", -1), ("lockstep_timeout_s", 10.0), ("wait_timeout_s", 60.0),
+            ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
+            ("camera_info_topic_in", ""), ("synthetic_frames", 30), ("synthetic_seed", 7), ("qos_depth", 5),
+        ])
+        self.params = {param.name: param.value for param in p}
+        if self.params["mode"] not in ("rate", "lockstep"):
+            raise ValueError(f"mode must be 'rate' or 'lockstep', got {self.params['mode']!r}")
+        qos = data_qos(self.params["qos_depth"])
+        self.pub_points = self.create_publisher(PointCloud2, TOPICS["points"], qos)
+        self.pub_image = self.create_publisher(Image, TOPICS["image"], qos)
+        self.pub_info = self.create_publisher(CameraInfo, TOPICS["camera_info"], qos)
+        self.pub_gt = self.create_publisher(MarkerArray, TOPICS["gt_boxes"], qos)
+        self.pub_done = self.create_publisher(UInt32, TOPICS["player_done"], latched_qos())
+        self.acked: set[int] = set()
+        self.ack_event = threading.Event()
+        self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
+        self.published = 0
+
+    def _on_ack(self, msg: Header) -> None:
+        self.acked.add(stamp_to_ns(msg.stamp))
+        self.ack_event.set()
+
+    def open_source(self):
+        source = self.params["source"]
+        options: dict = {}
+        if source == "synthetic":
+            options = {"frames": self.params["synthetic_frames"], "seed": self.params["synthetic_seed"]}
+        else:
+            for key, option in (("points_topic_in", "points_topic"), ("image_topic_in", "image_topic"),
+                                ("camera_info_topic_in", "camera_info_topic")):
+                if self.params[key]:
+                    options[option] = self.params[key]
+        return open_dataset(source, **options)
+
+    def publish_frame(self, frame: Frame) -> None:
+        stamp = frame.stamp_ns
+        if frame.gt:
+            self.pub_gt.publish(boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame))
+        if frame.image is not None:
+            if frame.calib is not None:
+                height, width = frame.image.shape[:2]
+                model = CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5))
+                self.pub_info.publish(camera_info_msg(model, stamp, frame.camera_frame))
+            self.pub_image.publish(image_msg(frame.image, "rgb8", stamp, frame.camera_frame))
+        self.pub_points.publish(cloud_msg(frame.points, stamp, frame.lidar_frame))
+        self.published += 1
+
+    def wait_for_peers(self) -> bool:
+        deadline = time.monotonic() + self.params["wait_timeout_s"]
+        peers = self.params["lockstep_peers"]
+        while time.monotonic() < deadline and rclpy.ok(context=self.context):
+            if (self.count_publishers(TOPICS["ack"]) >= peers
+                    and self.pub_points.get_subscription_count() >= 1):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def wait_for_ack(self, stamp_ns: int) -> bool:
+        waited = 0.0
+        deadline = time.monotonic() + self.params["wait_timeout_s"]
+        while stamp_ns not in self.acked:
+            if not rclpy.ok(context=self.context) or time.monotonic() > deadline:
+                return False
+            self.ack_event.wait(0.1)
+            self.ack_event.clear()
+            waited += 0.1
+            if waited >= self.params["lockstep_timeout_s"]:
+                self.get_logger().warn(f"no ack for stamp {stamp_ns} after {waited:.0f} s; still waiting")
+                waited = 0.0
+        self.acked.discard(stamp_ns)
+        return True
+
+    def play(self) -> int:
+        """Publish every frame; returns the process exit code."""
+        try:
+            dataset = self.open_source()
+        except (DatasetError, FileNotFoundError, ValueError) as error:
+            self.get_logger().error(f"cannot open source: {error}")
+            return 2
+        lockstep = self.params["mode"] == "lockstep"
+        self.get_logger().info(f"playing {dataset.name} ({len(dataset)} frames, mode {self.params['mode']})")
+        if lockstep and not self.wait_for_peers():
+            self.get_logger().error("lockstep: no subscriber on the points topic and acker on "
+                                    f"{TOPICS['ack']} within {self.params['wait_timeout_s']} s")
+            return 3
+        while True:
+            code = self._play_once(dataset, lockstep)
+            if code or not self.params["loop"] or lockstep:
+                break
+        self.pub_done.publish(UInt32(data=self.published))
+        self.get_logger().info(f"done: {self.published} frames published")
+        time.sleep(0.3)  # let the last reliable messages and the done flag drain
+        return code
+
+    def _play_once(self, dataset, lockstep: bool) -> int:
+        start, limit = self.params["start"], self.params["max_frames"]
+        wall_start = stamp_start = None
+        sent = 0
+        try:
+            for frame in dataset:
+                if frame.index < start:
+                    continue
+                if 0 <= limit <= sent or not rclpy.ok(context=self.context):
+                    break
+                if not lockstep:
+                    if wall_start is None:
+                        wall_start, stamp_start = time.monotonic(), frame.stamp_ns
+                    due = wall_start + (frame.stamp_ns - stamp_start) * 1e-9 / max(self.params["rate"], 1e-6)
+                    time.sleep(max(0.0, due - time.monotonic()))
+                self.publish_frame(frame)
+                sent += 1
+                if lockstep and not self.wait_for_ack(frame.stamp_ns):
+                    self.get_logger().error(f"lockstep: frame {frame.index} was never acknowledged")
+                    return 4
+        except DatasetError as error:
+            self.get_logger().error(str(error))
+            return 2
+        return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=sys.argv if args is None else args)
+    node = PlayerNode()
+    executor, thread = spin_in_thread(node)
+    try:
+        code = node.play()
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

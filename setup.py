@@ -1,0 +1,19 @@
+from setuptools import find_packages, setup
+
+setup(
+    name="latte_ros",
+    version="0.1.0",
+    description="LiDAR point-cloud pre-labelling for ROS 2: sensor fusion, one-click boxes, tracking (LATTE)",
+    license="Apache-2.0",
+    packages=find_packages(include=["latte_ros", "latte_ros.*"]),
+    package_data={"latte_ros": ["config/*.yaml", "config/*.xml"]},
+    data_files=[("share/latte_ros", ["package.xml"])],
+    python_requires=">=3.11",
+    install_requires=["numpy", "scipy", "rosbags", "filterpy", "onnxruntime", "opencv-python-headless", "PyYAML"],
+    entry_points={
+        "console_scripts": [
+            "latte-ros = latte_ros.cli:main",
+            "latte-ros-player = latte_ros.nodes.player:main",
+        ],
+    },
+)
