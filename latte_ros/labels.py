@@ -104,12 +104,14 @@ def _parse_kitti_fields(values: list[str], frame: int, track_id: int, calib: Cal
     truncated, occluded, alpha = numbers[0], int(numbers[1]), numbers[2]
     bbox = tuple(numbers[3:7])
     box = None
+    extra = {"dont_care_3d": numbers[7:14]} if cls == DONT_CARE else {}
     if cls != DONT_CARE:
         if calib is None:
             raise LabelFormatError(f"{where}: a calibration is needed to place boxes in the LiDAR frame")
         box = box_from_kitti_camera(np.array(numbers[7:10]), np.array(numbers[10:13]), numbers[13], calib)
     return LabelRecord(frame=frame, cls=cls, box=box, track_id=track_id, score=score, source=source,
-                       truncated=truncated, occluded=occluded, alpha=alpha, bbox_2d=bbox)  # type: ignore[arg-type]
+                       truncated=truncated, occluded=occluded, alpha=alpha, bbox_2d=bbox,  # type: ignore[arg-type]
+                       extra=extra)
 
 
 def _kitti_fields(record: LabelRecord, calib: Calibration, decimals: int,
@@ -118,8 +120,10 @@ def _kitti_fields(record: LabelRecord, calib: Calibration, decimals: int,
     truncated = str(int(record.truncated)) if integer_truncation else f"{record.truncated:.2f}"
     if record.box is None:
         bbox = record.bbox_2d or (-1.0, -1.0, -1.0, -1.0)
+        # KITTI object and tracking files fill a DontCare's 3D fields differently: keep what was read.
+        placeholder = record.extra.get("dont_care_3d", (-1, -1, -1, -1000, -1000, -1000, -10))
         return [DONT_CARE, truncated, str(record.occluded), fmt.format(-10)] + \
-            [fmt.format(v) for v in bbox] + [fmt.format(v) for v in (-1, -1, -1, -1000, -1000, -1000, -10)]
+            [fmt.format(v) for v in bbox] + [fmt.format(v) for v in placeholder]
     dims, location, rotation_y = box_to_kitti_camera(record.box, calib)
     alpha = record.alpha
     if alpha is None:

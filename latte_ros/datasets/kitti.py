@@ -46,13 +46,13 @@ class KittiObject:
 
     def __getitem__(self, index: int) -> Frame:
         frame_id = self.ids[index]
+        points = read_velodyne_bin(self.root / "velodyne" / f"{frame_id}.bin")
         image = read_rgb(self.root / "image_2" / f"{frame_id}.png")
         calib = _with_image_size(_load_calib(self.root / "calib" / f"{frame_id}.txt"), image)
         label_path = self.root / "label_2" / f"{frame_id}.txt"
         gt = read_kitti_object_labels(label_path, calib, frame=index) if label_path.is_file() else []
         return Frame(index=index, stamp_ns=index * KITTI_PERIOD_NS,
-                     points=read_velodyne_bin(self.root / "velodyne" / f"{frame_id}.bin"),
-                     image=image, calib=calib, gt=gt, extra={"kitti_id": frame_id})
+                     points=points, image=image, calib=calib, gt=gt, extra={"kitti_id": frame_id})
 
     def __iter__(self) -> Iterator[Frame]:
         return (self[i] for i in range(len(self)))

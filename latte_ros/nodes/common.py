@@ -51,6 +51,17 @@ def spin_in_thread(node: Node) -> tuple[SingleThreadedExecutor, threading.Thread
     return executor, thread
 
 
+def stop_spinning(executor: SingleThreadedExecutor, thread: threading.Thread, node: Node) -> None:
+    """Tear down in the order rclpy needs: wake and end the spin, then nodes, then the context."""
+    context = node.context
+    if context.ok():
+        rclpy.shutdown(context=context)  # wakes the executor's wait set
+    thread.join(timeout=5.0)
+    executor.remove_node(node)
+    node.destroy_node()
+    executor.shutdown()
+
+
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """Standard process entry: init with ``--ros-args``, spin until Ctrl-C, clean shutdown."""
     rclpy.init(args=sys.argv if args is None else args)

@@ -3,6 +3,7 @@
 Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``rate`` or
 ``lockstep``), ``rate`` (real-time factor), ``loop``, ``start``, ``max_frames``,
 ``lockstep_timeout_s`` (warn after this long without an ack, then keep waiting),
+``wait_for_subscribers`` (rate mode: start once someone subscribes to the points),
 ``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
 ``image_topic_in``, ``camera_info_topic_in``, and ``synthetic_frames`` / ``synthetic_seed``.
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
@@ -26,7 +27,7 @@ from latte_ros.datasets import DatasetError, Frame, open_dataset
 from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread, stop_spinning
 
 
 class PlayerNode(Node):
@@ -36,7 +37,7 @@ class PlayerNode(Node):
             ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
             ("max_frames", -1), ("lockstep_timeout_s", 10.0), ("wait_timeout_s", 60.0),
             ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
-            ("camera_info_topic_in", ""), ("synthetic_frames", 30), ("synthetic_seed", 7), ("qos_depth", 5),
+            ("camera_info_topic_in", ""), ("wait_for_subscribers", False), ("synthetic_frames", 30), ("synthetic_seed", 7), ("qos_depth", 5),
         ])
         self.params = {param.name: param.value for param in p}
         if self.params["mode"] not in ("rate", "lockstep"):
@@ -81,11 +82,10 @@ class PlayerNode(Node):
         self.pub_points.publish(cloud_msg(frame.points, stamp, frame.lidar_frame))
         self.published += 1
 
-    def wait_for_peers(self) -> bool:
+    def wait_for_peers(self, ackers: int) -> bool:
         deadline = time.monotonic() + self.params["wait_timeout_s"]
-        peers = self.params["lockstep_peers"]
         while time.monotonic() < deadline and rclpy.ok(context=self.context):
-            if (self.count_publishers(TOPICS["ack"]) >= peers
+            if (self.count_publishers(TOPICS["ack"]) >= ackers
                     and self.pub_points.get_subscription_count() >= 1):
                 return True
             time.sleep(0.05)
@@ -115,18 +115,30 @@ class PlayerNode(Node):
             return 2
         lockstep = self.params["mode"] == "lockstep"
         self.get_logger().info(f"playing {dataset.name} ({len(dataset)} frames, mode {self.params['mode']})")
-        if lockstep and not self.wait_for_peers():
-            self.get_logger().error("lockstep: no subscriber on the points topic and acker on "
-                                    f"{TOPICS['ack']} within {self.params['wait_timeout_s']} s")
-            return 3
+        if lockstep or self.params["wait_for_subscribers"]:
+            if not self.wait_for_peers(self.params["lockstep_peers"] if lockstep else 0):
+                self.get_logger().error(f"no subscriber on {TOPICS['points']}" +
+                                        (f" and acker on {TOPICS['ack']}" if lockstep else "") +
+                                        f" within {self.params['wait_timeout_s']} s")
+                return 3
+            time.sleep(0.2)  # matched is not yet connected on every topic: let discovery settle
         while True:
             code = self._play_once(dataset, lockstep)
             if code or not self.params["loop"] or lockstep:
                 break
         self.pub_done.publish(UInt32(data=self.published))
         self.get_logger().info(f"done: {self.published} frames published")
-        time.sleep(0.3)  # let the last reliable messages and the done flag drain
+        self.drain()
         return code
+
+    def drain(self, timeout_s: float = 5.0) -> None:
+        """Wait until subscribers acknowledged every reliable message, so exiting loses none."""
+        from rclpy.duration import Duration
+
+        for publisher in (self.pub_gt, self.pub_info, self.pub_image, self.pub_points, self.pub_done):
+            if publisher.get_subscription_count() and not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
+                self.get_logger().warn(f"{publisher.topic_name}: not every message was acknowledged")
+        time.sleep(0.1)
 
     def _play_once(self, dataset, lockstep: bool) -> int:
         start, limit = self.params["start"], self.params["max_frames"]
@@ -163,11 +175,7 @@ def main(args: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         code = 130
     finally:
-        executor.remove_node(node)
-        node.destroy_node()
-        executor.shutdown()
-        if rclpy.ok():
-            rclpy.shutdown()
+        stop_spinning(executor, thread, node)
     return code
 
 

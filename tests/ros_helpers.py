@@ -1,0 +1,56 @@
+"""Helpers for tests that run real nodes over real DDS."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+VENV_BIN = Path(sys.executable).parent
+
+
+def node_process(command: str, ros_args: list[str], domain_id: int, log_path: Path) -> subprocess.Popen:
+    """Start a console entry point of the venv as its own process on ``domain_id``."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
+    log = open(log_path, "w")
+    return subprocess.Popen([str(VENV_BIN / command), *ros_args], env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+class Spinner:
+    """Spins nodes of an isolated context in a thread; ``close`` tears down in the safe order."""
+
+    def __init__(self, context, *nodes) -> None:
+        self.nodes = list(nodes)
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # shutdown races end the spin
+            pass
+
+    def close(self) -> None:
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        self.thread.join(timeout=5)
+
+
+def wait_until(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval_s)
+    return predicate()

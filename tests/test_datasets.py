@@ -1,0 +1,165 @@
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from latte_ros.datasets import DatasetError, open_dataset
+from latte_ros.datasets.bag import Bag
+from latte_ros.datasets.bag_writer import write_bag
+from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
+from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+
+
+def test_kitti_object_real_frames():
+    dataset = KittiObject(shared_path("kitti_object"))
+    assert len(dataset) == 3
+    frame = dataset[0]
+    assert len(frame.points) > 100_000 and frame.image.shape == (370, 1224, 3)
+    assert {r.cls for r in frame.gt} >= {"Pedestrian"}
+    fov = dataset[2]
+    assert 10_000 < len(fov.points) < 30_000
+    cars = [r for r in dataset[1].gt if r.cls == "Car"]
+    points = xyz_array(dataset[1].points)
+    # real GT boxes hold real points: the calibration chain is right
+    assert sum(r.box.contains(points).sum() >= 10 for r in cars) >= len(cars) // 2
+
+
+def test_kitti_raw_real_drive():
+    dataset = KittiRaw(shared_path("kitti_raw_2011_09_26"))
+    assert len(dataset) == 20
+    frame = dataset[5]
+    assert len(frame.points) > 100_000 and frame.image.shape[:2] == (375, 1242)
+    assert frame.stamp_ns == 5 * 100_000_000 and frame.calib.image_size == (1242, 375)
+    uv, depth = frame.calib.project_lidar(xyz_array(frame.points).astype(float))
+    visible = frame.calib.in_image(uv, depth, 1242, 375)
+    assert 0.1 < visible.mean() < 0.4  # a 360-degree scan, the camera sees its front ~90 degrees
+
+
+def test_kitti_raw_with_raw_calibration_files(tmp_path):
+    drive = shared_path("kitti_raw_2011_09_26")
+    copy = tmp_path / "2011_09_26" / "drive"
+    shutil.copytree(drive / "velodyne_points", copy / "velodyne_points")
+    with pytest.raises(DatasetError, match="no calibration"):
+        KittiRaw(copy)
+    reference = KittiRaw(drive).calib
+    (tmp_path / "2011_09_26" / "calib_cam_to_cam.txt").write_text(
+        "calib_time: 09-Jan-2012 13:57:47\n"
+        "R_rect_00: " + " ".join(map(str, reference.R0_rect.ravel())) + "\n"
+        "P_rect_02: " + " ".join(map(str, reference.P.ravel())) + "\nS_rect_02: 1242 375\n")
+    (tmp_path / "2011_09_26" / "calib_velo_to_cam.txt").write_text(
+        "R: " + " ".join(map(str, reference.Tr_velo_to_cam[:, :3].ravel())) + "\n"
+        "T: " + " ".join(map(str, reference.Tr_velo_to_cam[:, 3])) + "\n")
+    calib = KittiRaw(copy).calib
+    assert np.allclose(calib.T_cam_from_lidar, reference.T_cam_from_lidar) and calib.image_size == (1242, 375)
+
+
+def test_kitti_tracking_labels_alone():
+    root = shared_path("kitti_tracking")
+    assert KittiTracking.sequences(root)[:2] == ["0000", "0001"]
+    dataset = KittiTracking(root, 1)
+    assert len(dataset) > 100 and dataset.has_gt
+    frame = dataset[10]
+    assert len(frame.points) == 0 and frame.gt and all(r.track_id >= 0 for r in frame.gt if r.box is not None)
+
+
+def test_missing_calibration_is_named(tmp_path):
+    root = tmp_path / "training"
+    (root / "velodyne").mkdir(parents=True)
+    np.zeros((5, 4), np.float32).tofile(root / "velodyne" / "000000.bin")
+    dataset = KittiObject(tmp_path)
+    with pytest.raises(DatasetError, match=r"calib.*000000\.txt"):
+        dataset[0]
+    (root / "velodyne" / "000000.bin").write_bytes(b"\0" * 10)
+    with pytest.raises(DatasetError, match="not a whole number"):
+        KittiObject(tmp_path)[0]
+
+
+def test_synthetic_is_deterministic_and_exact(small_synthetic):
+    again = Synthetic(SyntheticConfig(frames=4, azimuth_steps=900, seed=3))
+    a, b = small_synthetic[2], again[2]
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.image, b.image)
+    other = Synthetic(SyntheticConfig(frames=4, azimuth_steps=900, seed=4))[2]
+    assert len(other.points) != len(a.points) or not np.array_equal(other.points, a.points)
+    points = xyz_array(a.points).astype(float)
+    for record in a.gt:
+        mine = a.extra["point_instance"] == record.track_id
+        if mine.sum() >= 5:
+            # every point of an actor lies in its GT box (range noise allowed)
+            assert record.box.contains(points[mine], margin_m=0.1).mean() > 0.98
+
+
+def test_synthetic_scene_is_realistic():
+    dataset = Synthetic(SyntheticConfig(frames=10, seed=7))
+    frame = dataset[0]
+    assert 80_000 < len(frame.points) < 120_000
+    ring = frame.extra["ring"]
+    assert len(np.unique(ring)) == 64
+    classes = np.bincount(frame.extra["point_class"], minlength=15)
+    for name in ("ground", "building", "pole", "vegetation", "Car", "Pedestrian", "Cyclist"):
+        assert classes[CLASS_IDS[name]] > 0, name
+    ground = xyz_array(frame.points)[frame.extra["point_class"] == CLASS_IDS["ground"]]
+    # not flat: a slope ahead and raised sidewalks
+    assert ground[ground[:, 0] > 40][:, 2].mean() > ground[np.abs(ground[:, 0]) < 15][:, 2].mean() + 0.5
+    moved = [np.linalg.norm(np.subtract(dataset[9].gt[i].box.center, r.box.center)) for i, r in enumerate(frame.gt)]
+    assert max(moved) > 3.0 and min(moved) < 0.01  # moving and parked actors
+    sizes = {r.cls: r.box.size for r in frame.gt}
+    assert 3.3 < sizes["Car"][0] < 4.6 and 1.5 < sizes["Pedestrian"][2] < 2.0
+    # camera masks agree with the image and the LiDAR
+    assert frame.extra["image_class"].shape == frame.image.shape[:2]
+    assert (frame.extra["image_class"] == CLASS_IDS["Car"]).sum() > 500
+
+
+def test_synthetic_written_as_kitti_reads_back(tmp_path, small_synthetic):
+    small_synthetic.write_kitti(tmp_path / "trk", layout="tracking")
+    tracking = open_dataset(tmp_path / "trk")
+    assert isinstance(tracking, KittiTracking) and len(tracking) == 4
+    small_synthetic.write_kitti(tmp_path / "obj", layout="object")
+    objects = open_dataset(tmp_path / "obj")
+    assert isinstance(objects, KittiObject)
+    for frame in (tracking[1], objects[1]):
+        source = small_synthetic[1]
+        assert np.array_equal(xyz_array(frame.points), xyz_array(source.points))
+        gt = sorted(source.gt, key=lambda r: r.track_id)
+        read = sorted(frame.gt, key=lambda r: r.track_id) if frame is tracking[1] else frame.gt
+        assert len(read) == len(gt)
+        for a, b in zip(read, gt):
+            assert np.allclose(a.box.center, b.box.center, atol=0.02) and a.cls == b.cls
+
+
+@pytest.mark.parametrize("storage,name", [("mcap", "seq_mcap"), ("sqlite3", "seq_db3"), ("ros1", "seq.bag")])
+def test_bags_round_trip(tmp_path, small_synthetic, storage, name):
+    path = write_bag(small_synthetic, tmp_path / name, storage)
+    bag = open_dataset(path)
+    assert isinstance(bag, Bag) and len(bag) == 4 and bag.has_gt
+    for read, source in zip(bag, small_synthetic):
+        assert np.array_equal(read.points, source.points)
+        assert np.array_equal(read.image, source.image)
+        assert np.allclose(read.calib.T_cam_from_lidar, source.calib.T_cam_from_lidar, atol=1e-9)
+        assert np.allclose(read.calib.P, source.calib.P)
+        assert [r.box for r in read.gt] == [r.box for r in source.gt]
+    with pytest.raises(DatasetError, match="exists already"):
+        write_bag(small_synthetic, path, storage)
+
+
+def test_truncated_bag_gets_a_clear_error(tmp_path, small_synthetic):
+    path = write_bag(small_synthetic, tmp_path / "full.bag", "ros1")
+    truncated = tmp_path / "cut.bag"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(DatasetError, match="cut.bag"):
+        list(Bag(truncated))
+    with pytest.raises(DatasetError, match="not found"):
+        Bag(tmp_path / "absent.bag")
+    with pytest.raises(DatasetError, match="no topic '/nope'"):
+        Bag(path, points_topic="/nope")
+
+
+def test_real_ros1_bag_clouds_decode():
+    bag = Bag(shared_path("bags", "sick_lms1xx_rms1xxx_ros1.bag"), points_topic="/cloud")
+    frames = list(bag)
+    assert len(frames) == 89
+    for frame in frames:
+        assert frame.points.dtype.names == ("x", "y", "z", "intensity")
+        assert 0 < len(frame.points) <= 541 and np.all(np.isfinite(xyz_array(frame.points)))
+    assert frames[0].lidar_frame and frames[-1].stamp_ns > frames[0].stamp_ns
