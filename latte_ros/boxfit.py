@@ -1,0 +1,160 @@
+"""Box estimation from a cluster: search-based L-shape fitting (Zhang et al. 2017) or PCA,
+then a full 3D box (bottom from the local ground, top from the cluster).
+
+The heading sweep covers [0, pi/2) at ``heading_resolution_deg``; for each heading the
+points are projected on the two edge directions and scored by the chosen criterion
+(``area``, ``closeness`` or ``variance``). Length runs along the longer side. Seen from one
+side a car shows only part of its extent, so ``complete_extent`` grows a too-small box
+away from the sensor to the class's typical size (the hidden side is never seen).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from latte_ros.geometry import Box3D, wrap_angle
+
+# Typical (length, width, height) in metres (KITTI means) for completion and classing.
+TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
+    "Car": (3.9, 1.6, 1.53), "Van": (5.1, 1.9, 2.2), "Truck": (10.0, 2.6, 3.3),
+    "Pedestrian": (0.8, 0.6, 1.75), "Cyclist": (1.76, 0.6, 1.74),
+}
+
+
+@dataclass(frozen=True)
+class BoxFitConfig:
+    method: str = "lshape"            # "lshape" or "pca"
+    criterion: str = "closeness"      # "area", "closeness" or "variance"
+    heading_resolution_deg: float = 1.0
+    closeness_min_distance_m: float = 0.01
+    min_size_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
+    complete_extent: bool = True
+
+
+def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
+    """Scores (higher is better) per heading; c1, c2 are (headings, points) projections."""
+    min1, max1 = c1.min(axis=1, keepdims=True), c1.max(axis=1, keepdims=True)
+    min2, max2 = c2.min(axis=1, keepdims=True), c2.max(axis=1, keepdims=True)
+    if criterion == "area":
+        return -((max1 - min1) * (max2 - min2)).ravel()
+    d1 = np.minimum(max1 - c1, c1 - min1)
+    d2 = np.minimum(max2 - c2, c2 - min2)
+    if criterion == "closeness":
+        return (1.0 / np.maximum(np.minimum(d1, d2), d0)).sum(axis=1)
+    if criterion == "variance":
+        on_first = d1 < d2
+        count1, count2 = on_first.sum(axis=1), (~on_first).sum(axis=1)
+        e1 = np.where(on_first, d1, 0.0)
+        e2 = np.where(~on_first, d2, 0.0)
+        var1 = (e1 ** 2).sum(1) / np.maximum(count1, 1) - (e1.sum(1) / np.maximum(count1, 1)) ** 2
+        var2 = (e2 ** 2).sum(1) / np.maximum(count2, 1) - (e2.sum(1) / np.maximum(count2, 1)) ** 2
+        return -(var1 + var2)
+    raise ValueError(f"unknown L-shape criterion {criterion!r} (area, closeness, variance)")
+
+
+def lshape_heading(points_xy: np.ndarray, config: BoxFitConfig = BoxFitConfig()) -> float:
+    """Best rectangle heading in [0, pi/2)."""
+    thetas = np.deg2rad(np.arange(0.0, 90.0, config.heading_resolution_deg))
+    e1 = np.stack([np.cos(thetas), np.sin(thetas)], axis=1)
+    e2 = np.stack([-np.sin(thetas), np.cos(thetas)], axis=1)
+    centred = points_xy - points_xy.mean(axis=0)
+    scores = _criterion_scores(e1 @ centred.T, e2 @ centred.T, config.criterion, config.closeness_min_distance_m)
+    return float(thetas[int(np.argmax(scores))])
+
+
+def pca_heading(points_xy: np.ndarray) -> float:
+    centred = points_xy - points_xy.mean(axis=0)
+    _, vectors = np.linalg.eigh(centred.T @ centred)
+    major = vectors[:, -1]
+    return float(np.arctan2(major[1], major[0]) % (np.pi / 2))
+
+
+def _rectangle(points_xy: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(axes 2x2 as rows, mins, maxs) of the rectangle with edges along theta, theta+pi/2."""
+    axes = np.array([[np.cos(theta), np.sin(theta)], [-np.sin(theta), np.cos(theta)]])
+    projected = points_xy @ axes.T
+    return axes, projected.min(axis=0), projected.max(axis=0)
+
+
+def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Grow each extent to its target away from the sensor (the unseen far side of a rigid
+    body), or evenly on both sides (people: their points sit inside the box, not on its faces)."""
+    mins, maxs = mins.copy(), maxs.copy()
+    sensor = axes @ np.asarray(sensor_xy)
+    extent = maxs - mins
+    order = np.argsort(-extent)  # longer axis gets the length target
+    if not symmetric and extent[order[0]] <= 1.25 * target_lw[1] and extent[order[1]] < 0.6:
+        order = order[::-1]  # one face seen, no longer than a width: the rear or front, depth unseen
+    for axis, target in zip(order, target_lw):
+        missing = target - extent[axis]
+        if missing <= 0:
+            continue
+        centre = 0.5 * (mins[axis] + maxs[axis])
+        if symmetric:
+            mins[axis] -= 0.5 * missing
+            maxs[axis] += 0.5 * missing
+        elif sensor[axis] < centre:
+            maxs[axis] += missing
+        else:
+            mins[axis] -= missing
+    return mins, maxs
+
+
+def guess_class(size_lwh: tuple[float, float, float]) -> str:
+    """Class from the visible extent alone (used when nobody said what was clicked)."""
+    length, width, height = size_lwh
+    if length < 1.3 and width < 1.3 and height > 1.0:
+        return "Pedestrian"
+    if length < 2.3 and width < 1.2 and height > 1.2:
+        return "Cyclist"
+    if length > 6.5 or height > 2.8:
+        return "Truck"
+    if height > 1.95:
+        return "Van"
+    return "Car"
+
+
+def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFitConfig = BoxFitConfig(),
+            prior_yaw: float | None = None, cls: str | None = None,
+            sensor_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[Box3D, str]:
+    """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m)."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    points = points[np.all(np.isfinite(points), axis=1)]
+    if len(points) == 0:
+        raise ValueError("cannot fit a box to an empty cluster")
+    xy = points[:, :2]
+    spread = np.ptp(xy, axis=0) if len(points) > 1 else np.zeros(2)
+    if len(points) < 3 or np.max(spread) < 1e-6:
+        theta = 0.0 if prior_yaw is None else float(prior_yaw)
+    elif config.method == "pca":
+        theta = pca_heading(xy)
+    elif config.method == "lshape":
+        theta = lshape_heading(xy, config)
+    else:
+        raise ValueError(f"unknown box fit method {config.method!r} (lshape, pca)")
+    axes, mins, maxs = _rectangle(xy, theta)
+    z_top = float(points[:, 2].max())
+    z_bottom = float(points[:, 2].min()) if ground_z is None or not np.isfinite(ground_z) else min(
+        float(ground_z), float(points[:, 2].min()))
+    visible = (*(maxs - mins), z_top - z_bottom)
+    label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],))
+    if config.complete_extent and label in TYPICAL_SIZE:
+        mins, maxs = _complete(axes, mins, maxs, TYPICAL_SIZE[label][:2], sensor_xy,
+                               symmetric=label in ("Pedestrian", "Cyclist"))
+    extent = np.maximum(maxs - mins, config.min_size_m[:2])
+    centre_xy = axes.T @ (0.5 * (mins + maxs))
+    # length along the longer side
+    if extent[1] > extent[0]:
+        length, width, yaw = extent[1], extent[0], theta + np.pi / 2
+    else:
+        length, width, yaw = extent[0], extent[1], theta
+    if prior_yaw is not None:
+        # choose among yaw + k*pi/2 equivalents keeping length along the longer side: yaw or yaw+pi
+        if abs(wrap_angle(yaw + np.pi - prior_yaw)) < abs(wrap_angle(yaw - prior_yaw)):
+            yaw += np.pi
+    height = max(z_top - z_bottom, config.min_size_m[2])
+    box = Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + height / 2), (float(length), float(width),
+                float(height)), float(wrap_angle(yaw)))
+    return box, label

@@ -1,0 +1,124 @@
+"""Clustering of non-ground points: click-seeded region growing (the paper's Algorithm 1)
+and whole-scan Euclidean clustering for proposals.
+
+Region growing is breadth-first over a KD-tree of the click's neighbourhood only (points
+within ``search_radius_m`` in bird's-eye view, optionally voxel-downsampled), so it is fast
+on 100k-point scans: a point joins if it lies within ``eps_m`` of a member, and it grows the
+region further only if it has at least ``min_neighbors`` neighbours (DBSCAN's core points).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    eps_m: float = 0.6
+    min_neighbors: int = 3
+    z_scale: float = 0.5              # vertical gaps count this much: beams sample objects in
+                                      # sparse horizontal lines, roofs at grazing angles
+    search_radius_m: float = 8.0      # prune to this BEV radius around the click
+    snap_tolerance_m: float = 1.0     # a click this close (3D) to a non-ground point snaps to it
+    voxel_m: float = 0.1              # downsample the neighbourhood (0: off); members map back
+    max_points: int = 200_000
+
+
+class ClickError(ValueError):
+    """A click that does not land on an object (empty space, ground, NaN)."""
+
+
+def voxel_representatives(points_xyz: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(indices of one point per voxel, voxel id of every point)."""
+    keys = np.floor(points_xyz[:, :3] / voxel_m).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first, inverse.reshape(-1)
+
+
+def grow_region(points_xyz: np.ndarray, seed_index: int, eps_m: float, min_neighbors: int) -> np.ndarray:
+    """Indices of the region grown from ``seed_index`` (breadth-first, DBSCAN-like)."""
+    tree = cKDTree(points_xyz)
+    member = np.zeros(len(points_xyz), dtype=bool)
+    member[seed_index] = True
+    frontier = np.array([seed_index])
+    expanded_seed = False
+    while len(frontier):
+        neighbours = tree.query_ball_point(points_xyz[frontier], eps_m)
+        grow = []
+        for point, found in zip(frontier, neighbours):
+            # the seed always expands (a click on a sparse object must still give a cluster)
+            if len(found) - 1 >= min_neighbors or (point == seed_index and not expanded_seed):
+                grow.append(found)
+            expanded_seed = True
+        if not grow:
+            break
+        candidates = np.unique(np.concatenate([np.asarray(g, dtype=np.int64) for g in grow]))
+        frontier = candidates[~member[candidates]]
+        member[frontier] = True
+    return np.flatnonzero(member)
+
+
+def _core_seed(local: np.ndarray, cost: np.ndarray, nearest: int, config: ClusterConfig) -> int:
+    """The nearest point to the click that is a core point (a stray point on a wheel or a
+    roof edge would grow a tiny region); the nearest point if none is within tolerance."""
+    candidates = np.flatnonzero(cost <= cost[nearest] + config.snap_tolerance_m)
+    candidates = candidates[np.argsort(cost[candidates])][:64]
+    counts = np.array([len(n) - 1 for n in cKDTree(local).query_ball_point(local[candidates], config.eps_m)])
+    core = candidates[counts >= config.min_neighbors]
+    return int(core[0]) if len(core) else nearest
+
+
+def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
+                       config: ClusterConfig = ClusterConfig()) -> np.ndarray:
+    """Indices into ``nonground_xyz`` of the object under the click. Raises ClickError."""
+    click = np.asarray(click_xyz, dtype=float).reshape(3)
+    if not np.all(np.isfinite(click)):
+        raise ClickError(f"click {click.tolist()} is not a finite point")
+    points = np.asarray(nonground_xyz, dtype=float)[:, :3]
+    if len(points) == 0:
+        raise ClickError("the cloud has no non-ground points")
+    near = np.flatnonzero(np.hypot(points[:, 0] - click[0], points[:, 1] - click[1]) <= config.search_radius_m)
+    if len(near) == 0:
+        raise ClickError(f"no non-ground point within {config.search_radius_m} m of the click")
+    local = points[near] * np.array([1.0, 1.0, config.z_scale])
+    click = click * np.array([1.0, 1.0, config.z_scale])
+    # snapping: the nearest point in BEV, but only if it is close in 3D too (a click on the
+    # ground at the object's foot snaps up; a click in empty space does not)
+    bev = np.hypot(local[:, 0] - click[0], local[:, 1] - click[1])
+    cost = bev + 0.5 * np.abs(local[:, 2] - click[2])
+    nearest = int(np.argmin(cost))
+    if bev[nearest] > config.snap_tolerance_m:
+        raise ClickError(f"nearest non-ground point is {bev[nearest]:.2f} m from the click "
+                         f"(tolerance {config.snap_tolerance_m} m): empty space or ground")
+    seed = _core_seed(local, cost, nearest, config)
+    if config.voxel_m > 0:
+        representatives, voxel_of = voxel_representatives(local, config.voxel_m)
+        seed_voxel = voxel_of[seed]
+        seed_rep = int(np.flatnonzero(voxel_of[representatives] == seed_voxel)[0])
+        region = grow_region(local[representatives], seed_rep, config.eps_m, config.min_neighbors)
+        in_region = np.isin(voxel_of, voxel_of[representatives[region]])
+        return near[in_region]
+    return near[grow_region(local, seed, config.eps_m, config.min_neighbors)]
+
+
+def euclidean_clusters(points_xyz: np.ndarray, eps_m: float = 0.6, min_points: int = 10,
+                       voxel_m: float = 0.15, z_scale: float = 0.5) -> list[np.ndarray]:
+    """Connected components of the eps-neighbourhood graph; clusters of >= min_points points."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3] * np.array([1.0, 1.0, z_scale])
+    if len(points) == 0:
+        return []
+    representatives, voxel_of = voxel_representatives(points, voxel_m) if voxel_m > 0 else (
+        np.arange(len(points)), np.arange(len(points)))
+    reps = points[representatives]
+    pairs = cKDTree(reps).query_pairs(eps_m, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(reps), len(reps)))
+    _, label_of_rep = connected_components(graph, directed=False)
+    labels = label_of_rep[voxel_of]  # voxel v's representative is row v of reps
+    order = np.argsort(labels, kind="stable")
+    bounds = np.flatnonzero(np.diff(labels[order])) + 1
+    return [group for group in np.split(order, bounds) if len(group) >= min_points]

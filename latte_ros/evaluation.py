@@ -1,0 +1,124 @@
+"""Evaluation against ground truth: the simulated annotator of ``latte-ros evaluate``.
+
+One-click mode: for every GT object of an evaluated class with at least ``min_points``
+LiDAR points, the click lands on the non-ground point inside the GT box nearest (BEV) to
+the box centre; the fitted box is compared with GT (BEV and 3D IoU), and the operations a
+person still needs are counted with the paper's rules (see ``operations_to_fix``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from latte_ros.cluster import ClickError
+from latte_ros.geometry import Box3D, bev_iou, iou_3d, yaw_difference_mod_pi
+from latte_ros.oneclick import OneClickConfig, annotate_click, prepare
+
+EVALUATED_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
+BASELINE_OPERATIONS = 4  # a manual box: locate, two scales, rotate
+
+
+def operations_to_fix(proposal: Box3D, truth: Box3D) -> int:
+    """Translate if the centre is > 0.2 m off, one scale per dimension > 10 % off, rotate if
+    yaw is > 10 degrees off (modulo 180)."""
+    ops = int(np.hypot(*(np.subtract(proposal.center[:2], truth.center[:2]))) > 0.2)
+    ops += sum(abs(p - t) > 0.1 * t for p, t in zip(proposal.size, truth.size))
+    ops += int(np.rad2deg(yaw_difference_mod_pi(proposal.yaw, truth.yaw)) > 10.0)
+    return ops
+
+
+@dataclass
+class InstanceResult:
+    frame: int
+    cls: str
+    bev_iou: float
+    iou_3d: float
+    ops: int
+    seconds: float
+    detected: bool
+
+
+@dataclass
+class ClassSummary:
+    results: list[InstanceResult] = field(default_factory=list)
+
+    def as_dict(self, detects: bool = False) -> dict:
+        r = self.results
+        if not r:
+            return {"instances": 0}
+        bev = np.array([x.bev_iou for x in r])
+        iou3 = np.array([x.iou_3d for x in r])
+        return {"instances": len(r), "mean_bev_iou": float(bev.mean()), "mean_iou_3d": float(iou3.mean()),
+                "iou_ge_0_7": float((bev >= 0.7).mean()), "iou_ge_0_5": float((bev >= 0.5).mean()),
+                "precision": None, "recall": None,
+                "ops_per_instance": float(np.mean([x.ops for x in r])),
+                "seconds_per_instance": float(np.mean([x.seconds for x in r]))}
+
+
+def click_point_for(truth: Box3D, nonground_xyz: np.ndarray) -> np.ndarray | None:
+    """The simulated click: the non-ground point inside the box nearest (BEV) to its centre."""
+    inside = nonground_xyz[truth.contains(nonground_xyz)]
+    if len(inside) == 0:
+        return None
+    bev = np.hypot(inside[:, 0] - truth.center[0], inside[:, 1] - truth.center[1])
+    return inside[int(np.argmin(bev))]
+
+
+def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_frames: int = -1,
+                      min_points: int = 10, use_gt_class: bool = False) -> dict:
+    per_class: dict[str, ClassSummary] = {}
+    frames = 0
+    for frame in dataset:
+        if 0 <= max_frames <= frames:
+            break
+        frames += 1
+        if len(frame.points) == 0:
+            continue
+        xyz = np.stack([frame.points[n] for n in ("x", "y", "z")], axis=1).astype(np.float64)
+        prepared = prepare(xyz, config)
+        nonground = prepared.nonground_xyz
+        for record in frame.gt:
+            if record.box is None or record.cls not in EVALUATED_CLASSES:
+                continue
+            if record.box.contains(prepared.points_xyz).sum() < min_points:
+                continue
+            click = click_point_for(record.box, nonground)
+            start = time.perf_counter()
+            result = None
+            if click is not None:
+                try:
+                    result = annotate_click(nonground, click, prepared.ground, config,
+                                            cls=record.cls if use_gt_class else None)
+                except ClickError:
+                    result = None
+            seconds = time.perf_counter() - start
+            summary = per_class.setdefault(record.cls, ClassSummary())
+            if result is None:
+                summary.results.append(InstanceResult(frame.index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
+                                                      seconds, False))
+                continue
+            summary.results.append(InstanceResult(
+                frame.index, record.cls, bev_iou(result.box, record.box), iou_3d(result.box, record.box),
+                1 + operations_to_fix(result.box, record.box), seconds, True))  # the click is one op
+    overall = ClassSummary([r for s in per_class.values() for r in s.results])
+    return {"mode": "oneclick", "dataset": getattr(dataset, "name", str(dataset)), "frames": frames,
+            "classes": {cls: per_class[cls].as_dict() for cls in sorted(per_class)},
+            "overall": overall.as_dict()}
+
+
+def format_table(report: dict) -> str:
+    keys = ("instances", "mean_bev_iou", "mean_iou_3d", "iou_ge_0_7", "iou_ge_0_5", "ops_per_instance",
+            "seconds_per_instance")
+    header = f"{'class':<12}" + "".join(f"{k:>22}" for k in keys)
+    lines = [f"{report['mode']} on {report['dataset']} ({report['frames']} frames)", header]
+    rows = list(report["classes"].items()) + [("overall", report["overall"])]
+    for name, values in rows:
+        cells = []
+        for key in keys:
+            value = values.get(key)
+            cells.append(f"{value:>22}" if isinstance(value, int) or value is None else f"{value:>22.3f}")
+        lines.append(f"{name:<12}" + "".join(cells))
+    return "\n".join(lines)

@@ -1,0 +1,62 @@
+"""One-click annotation: a click on an object -> its cluster -> its 3D box.
+
+A frame is prepared once (ground removal), then every click is cheap: region growing over
+the click's neighbourhood and a box fit on the local ground plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from latte_ros.boxfit import BoxFitConfig, fit_box
+from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
+from latte_ros.geometry import Box3D
+from latte_ros.ground import GroundConfig, GroundResult, segment_ground
+
+
+@dataclass(frozen=True)
+class OneClickConfig:
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
+    boxfit: BoxFitConfig = field(default_factory=BoxFitConfig)
+
+
+@dataclass
+class PreparedFrame:
+    """A cloud split into ground and non-ground, ready for clicks."""
+
+    points_xyz: np.ndarray
+    ground: GroundResult
+
+    @property
+    def nonground_xyz(self) -> np.ndarray:
+        return self.points_xyz[~self.ground.ground]
+
+
+@dataclass
+class ClickResult:
+    box: Box3D
+    cls: str
+    cluster_xyz: np.ndarray
+
+
+def prepare(points_xyz: np.ndarray, config: OneClickConfig = OneClickConfig()) -> PreparedFrame:
+    points = np.asarray(points_xyz, dtype=np.float64)[:, :3]
+    points = points[np.all(np.isfinite(points), axis=1)]
+    return PreparedFrame(points, segment_ground(points, config.ground))
+
+
+def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray, ground: GroundResult | None,
+                   config: OneClickConfig = OneClickConfig(), cls: str | None = None,
+                   prior_yaw: float | None = None) -> ClickResult:
+    """Box of the object under ``click_xyz``; raises ClickError for empty space or ground."""
+    indices = cluster_from_click(nonground_xyz, click_xyz, config.cluster)
+    cluster = np.asarray(nonground_xyz)[indices, :3]
+    if len(cluster) < 2:
+        raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
+    centre = cluster.mean(axis=0)
+    ground_z = ground.ground_z(float(centre[0]), float(centre[1])) if ground is not None else None
+    box, label = fit_box(cluster, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
+    return ClickResult(box, label, cluster)
