@@ -14,6 +14,8 @@ setup(
         "console_scripts": [
             "latte-ros = latte_ros.cli:main",
             "latte-ros-player = latte_ros.nodes.player:main",
+            "latte-ros-ground-segmentation = latte_ros.nodes.ground_segmentation:main",
+            "latte-ros-click-to-box = latte_ros.nodes.click_to_box:main",
         ],
     },
 )

@@ -60,7 +60,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--mode", choices=("oneclick",), default="oneclick")
     evaluate.add_argument("--json", help="write the metrics here")
     evaluate.add_argument("--frames", type=int, default=-1, help="at most this many frames")
-    evaluate.add_argument("--config", help="YAML of algorithm parameters")
     evaluate.set_defaults(run=_evaluate)
     prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder (not yet)")
     prelabel.add_argument("source")

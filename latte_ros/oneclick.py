@@ -48,15 +48,29 @@ def prepare(points_xyz: np.ndarray, config: OneClickConfig = OneClickConfig()) -
     return PreparedFrame(points, segment_ground(points, config.ground))
 
 
-def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray, ground: GroundResult | None,
-                   config: OneClickConfig = OneClickConfig(), cls: str | None = None,
-                   prior_yaw: float | None = None) -> ClickResult:
-    """Box of the object under ``click_xyz``; raises ClickError for empty space or ground."""
+def local_ground_z(ground_xyz: np.ndarray, x: float, y: float, radius_m: float = 3.0) -> float | None:
+    """Median height of the ground points within ``radius_m`` (BEV) of (x, y), if any."""
+    if ground_xyz is None or len(ground_xyz) == 0:
+        return None
+    near = np.hypot(ground_xyz[:, 0] - x, ground_xyz[:, 1] - y) <= radius_m
+    return float(np.median(ground_xyz[near, 2])) if near.sum() >= 3 else None
+
+
+def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
+                   ground: GroundResult | np.ndarray | None, config: OneClickConfig = OneClickConfig(),
+                   cls: str | None = None, prior_yaw: float | None = None) -> ClickResult:
+    """Box of the object under ``click_xyz``; raises ClickError for empty space or ground.
+
+    ``ground``: the frame's ground planes, or its ground points (N, 3), or None (the box
+    bottom is then the cluster's lowest point)."""
     indices = cluster_from_click(nonground_xyz, click_xyz, config.cluster)
     cluster = np.asarray(nonground_xyz)[indices, :3]
     if len(cluster) < 2:
         raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
     centre = cluster.mean(axis=0)
-    ground_z = ground.ground_z(float(centre[0]), float(centre[1])) if ground is not None else None
+    if isinstance(ground, GroundResult):
+        ground_z = ground.ground_z(float(centre[0]), float(centre[1]))
+    else:
+        ground_z = local_ground_z(ground, float(centre[0]), float(centre[1])) if ground is not None else None
     box, label = fit_box(cluster, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
     return ClickResult(box, label, cluster)

@@ -1,0 +1,129 @@
+"""click_to_box: the ClickToBox service and RViz's /clicked_point -> a fitted box.
+
+Keeps the last ``history_size`` non-ground (and ground) clouds by stamp, so a click on an
+earlier frame is answered against that frame. Parameters: ``history_size``,
+``stamp_tolerance_s`` (a click's stamp matches a cloud within this), the cluster and box-fit
+parameters under ``cluster.*`` and ``boxfit.*``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import OrderedDict
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from latte_interfaces.srv import ClickToBox
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.boxfit import BoxFitConfig
+from latte_ros.cluster import ClickError, ClusterConfig
+from latte_ros.labels import LabelRecord
+from latte_ros.msgs_util.convert import cloud_msg
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, make_xyz_points, xyz_array
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
+from latte_ros.nodes.params import declare_config
+from latte_ros.oneclick import OneClickConfig, annotate_click
+
+
+class ClickToBoxNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("click_to_box", **kwargs)
+        self.history_size = self.declare_parameter("history_size", 20).value
+        self.tolerance_ns = int(self.declare_parameter("stamp_tolerance_s", 0.05).value * 1e9)
+        self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
+                                     boxfit=declare_config(self, BoxFitConfig, "boxfit"))
+        self.nonground: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.next_id = 0
+        self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
+        self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
+        self.create_subscription(PointCloud2, TOPICS["ground"], self.on_ground, data_qos())
+        self.create_subscription(PointStamped, TOPICS["clicked_point"], self.on_clicked_point, control_qos())
+        self.create_service(ClickToBox, "/latte/click_to_box", self.on_service)
+
+    def _remember(self, store: OrderedDict, stamp: int, value) -> None:
+        store[stamp] = value
+        while len(store) > self.history_size:
+            store.popitem(last=False)
+
+    def on_nonground(self, msg: PointCloud2) -> None:
+        try:
+            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"ignoring malformed non-ground cloud: {error}")
+            return
+        self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz))
+
+    def on_ground(self, msg: PointCloud2) -> None:
+        try:
+            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"ignoring malformed ground cloud: {error}")
+            return
+        self._remember(self.ground, stamp_to_ns(msg.header.stamp), xyz)
+
+    def _frame_for(self, stamp: int) -> int | None:
+        if not self.nonground:
+            return None
+        if stamp == 0:
+            return next(reversed(self.nonground))  # an unstamped click means "the latest frame"
+        best = min(self.nonground, key=lambda s: abs(s - stamp))
+        return best if abs(best - stamp) <= self.tolerance_ns else None
+
+    def answer(self, point: PointStamped) -> tuple[bool, str, LabelRecord | None, np.ndarray, int, str]:
+        """(success, message, record, cluster points, stamp, frame id) for a click."""
+        click = np.array([point.point.x, point.point.y, point.point.z])
+        stamp = stamp_to_ns(point.header.stamp)
+        key = self._frame_for(stamp)
+        if key is None:
+            known = f"{len(self.nonground)} frames held" if self.nonground else "no cloud received yet"
+            return False, f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})", \
+                None, np.zeros((0, 3)), stamp, point.header.frame_id
+        frame_id, nonground = self.nonground[key]
+        if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
+            return False, f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", None, \
+                np.zeros((0, 3)), key, frame_id
+        try:
+            result = annotate_click(nonground, click, self.ground.get(key), self.config)
+        except (ClickError, ValueError) as error:
+            return False, str(error), None, np.zeros((0, 3)), key, frame_id
+        self.next_id += 1
+        record = LabelRecord(frame=-1, cls=result.cls, box=result.box, track_id=self.next_id, score=1.0,
+                             source="click", stamp_ns=key)
+        box = result.box
+        message = (f"{result.cls} {box.size[0]:.2f} x {box.size[1]:.2f} x {box.size[2]:.2f} m at "
+                   f"({box.center[0]:.2f}, {box.center[1]:.2f}) yaw {np.rad2deg(box.yaw):.1f} deg, "
+                   f"{len(result.cluster_xyz)} points")
+        return True, message, record, result.cluster_xyz, key, frame_id
+
+    def on_service(self, request, response):
+        success, message, record, cluster, stamp, frame_id = self.answer(request.point)
+        response.success, response.message = success, message
+        if record is not None:
+            response.box = box_marker(record, stamp, frame_id)
+            response.cluster = cloud_msg(make_xyz_points(cluster.astype(np.float32)), stamp, frame_id)
+            self.pub_boxes.publish(boxes_to_marker_array([record], stamp, frame_id))
+        else:
+            self.get_logger().info(f"click not answered: {message}")
+        return response
+
+    def on_clicked_point(self, msg: PointStamped) -> None:
+        success, message, record, _, stamp, frame_id = self.answer(msg)
+        if record is None:
+            self.get_logger().warn(f"click not answered: {message}")
+            return
+        self.get_logger().info(message)
+        self.pub_boxes.publish(boxes_to_marker_array([record], stamp, frame_id))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ClickToBoxNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
