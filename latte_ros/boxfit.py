@@ -140,7 +140,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         float(ground_z), float(points[:, 2].min()))
     visible = (*(maxs - mins), z_top - z_bottom)
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],))
-    if config.complete_extent and label in TYPICAL_SIZE:
+    if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
         mins, maxs = _complete(axes, mins, maxs, TYPICAL_SIZE[label][:2], sensor_xy,
                                symmetric=label in ("Pedestrian", "Cyclist"))
     extent = np.maximum(maxs - mins, config.min_size_m[:2])

@@ -1,0 +1,83 @@
+"""ground_segmentation and click_to_box as separate processes; the test publishes a cloud and
+calls the ClickToBox service over real DDS."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point, PointStamped
+from latte_interfaces.srv import ClickToBox
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.geometry import bev_iou
+from latte_ros.msgs_util.convert import cloud_msg
+from latte_ros.msgs_util.factory import stamp_fields
+from latte_ros.msgs_util.markers import marker_array_to_boxes, marker_to_record
+from latte_ros.msgs_util.pointcloud2 import decode_cloud
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos
+from ros_helpers import Spinner, node_process, wait_until
+
+
+def _call(node, client, point, stamp_ns, frame_id="velodyne"):
+    from builtin_interfaces.msg import Time
+
+    request = ClickToBox.Request(point=PointStamped(header=Header(stamp=Time(**stamp_fields(stamp_ns)),
+                                                                  frame_id=frame_id),
+                                                    point=Point(x=float(point[0]), y=float(point[1]),
+                                                                z=float(point[2]))))
+    future = client.call_async(request)
+    assert wait_until(future.done, 20), "service did not answer"
+    return future.result()
+
+
+def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_id):
+    frame = small_synthetic[0]
+    node = Node("click_tester", context=ros_context)
+    boxes_seen = []
+    nonground_seen = []
+    pub = node.create_publisher(PointCloud2, TOPICS["points"], data_qos())
+    node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: boxes_seen.extend(marker_array_to_boxes(m)),
+                             control_qos())
+    node.create_subscription(PointCloud2, TOPICS["nonground"], nonground_seen.append, data_qos())
+    client = node.create_client(ClickToBox, "/latte/click_to_box")
+    spinner = Spinner(ros_context, node)
+    processes = [node_process("latte-ros-ground-segmentation", [], domain_id, tmp_path / "ground.log"),
+                 node_process("latte-ros-click-to-box", [], domain_id, tmp_path / "click.log")]
+    try:
+        assert client.wait_for_service(timeout_sec=30), (tmp_path / "click.log").read_text()
+        assert wait_until(lambda: pub.get_subscription_count() >= 1, 20)
+        pub.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))
+        assert wait_until(lambda: nonground_seen, 20), (tmp_path / "ground.log").read_text()
+        target = max((r for r in frame.gt if r.cls == "Car"), key=lambda r: r.extra["num_points"])
+        nonground = decode_cloud(nonground_seen[0])
+        inside = np.stack([nonground[n] for n in "xyz"], 1)[target.box.contains(
+            np.stack([nonground[n] for n in "xyz"], 1).astype(float))]
+        # the ground node publishes first; give click_to_box a moment to have stored the frame too
+        response = None
+        for _ in range(40):
+            response = _call(node, client, inside[0], frame.stamp_ns)
+            if response.success or "no cloud" not in response.message:
+                break
+            wait_until(lambda: False, 0.25)
+        assert response.success, response.message
+        record = marker_to_record(response.box)
+        assert record.cls == "Car" and bev_iou(record.box, target.box) > 0.7
+        assert response.cluster.width > 50
+        assert wait_until(lambda: boxes_seen, 10)
+        empty = _call(node, client, (0.0, 30.0, 5.0), frame.stamp_ns)
+        assert not empty.success and empty.message
+        unknown = _call(node, client, inside[0], frame.stamp_ns + 10 ** 9)
+        assert not unknown.success and "no cloud with stamp" in unknown.message
+        nan = _call(node, client, (float("nan"), 0.0, 0.0), frame.stamp_ns)
+        assert not nan.success and "finite" in nan.message
+        wrong_frame = _call(node, client, inside[0], frame.stamp_ns, frame_id="map")
+        assert not wrong_frame.success and "frame" in wrong_frame.message
+        for process in processes:
+            assert process.poll() is None, "a node died on bad input"
+    finally:
+        for process in processes:
+            process.terminate()
+            process.wait(timeout=20)
+        spinner.close()
