@@ -72,6 +72,38 @@ def kept_and_latency() -> None:
           f"p95 {np.percentile(latencies, 95):.1f} ms over {len(latencies)} clicks")
 
 
+def ground_f1_synthetic() -> None:
+    """Ground precision/recall/F1 against the synthetic scene's exact labels, beside Patchwork++."""
+    from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
+
+    try:
+        import pypatchworkpp
+        patchwork = pypatchworkpp.patchworkpp(pypatchworkpp.Parameters())
+    except ImportError:
+        patchwork = None
+
+    def scores(mask, truth):
+        tp = (mask & truth).sum()
+        precision, recall = tp / max(mask.sum(), 1), tp / max(truth.sum(), 1)
+        return precision, recall, 2 * precision * recall / max(precision + recall, 1e-9)
+
+    rows = {"latte_ros": [], "Patchwork++": []}
+    for frame in Synthetic(SyntheticConfig(frames=3, seed=11)):
+        xyz = xyz_array(frame.points).astype(np.float64)
+        truth = frame.extra["point_class"] == CLASS_IDS["ground"]
+        rows["latte_ros"].append(scores(segment_ground(xyz).ground, truth))
+        if patchwork is not None:
+            patchwork.estimateGround(np.hstack([xyz, np.zeros((len(xyz), 1))]))
+            theirs = np.zeros(len(xyz), dtype=bool)
+            theirs[np.asarray(patchwork.getGroundIndices())] = True
+            rows["Patchwork++"].append(scores(theirs, truth))
+    for name, values in rows.items():
+        if values:
+            p, r, f = np.mean(values, axis=0)
+            print(f"ground {name:<12} synthetic precision {p:.4f} recall {r:.4f} F1 {f:.4f}")
+
+
 if __name__ == "__main__":
     ground_speed()
+    ground_f1_synthetic()
     kept_and_latency()

@@ -51,21 +51,22 @@ class ClickToBoxNode(Node):
         while len(store) > self.history_size:
             store.popitem(last=False)
 
-    def on_nonground(self, msg: PointCloud2) -> None:
+    def _decode(self, msg: PointCloud2, what: str) -> np.ndarray | None:
         try:
-            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
+            return xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
         except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring malformed non-ground cloud: {error}")
-            return
-        self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz))
+            self.get_logger().error(f"ignoring malformed {what} cloud: {error}")
+            return None
+
+    def on_nonground(self, msg: PointCloud2) -> None:
+        xyz = self._decode(msg, "non-ground")
+        if xyz is not None:
+            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz))
 
     def on_ground(self, msg: PointCloud2) -> None:
-        try:
-            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring malformed ground cloud: {error}")
-            return
-        self._remember(self.ground, stamp_to_ns(msg.header.stamp), xyz)
+        xyz = self._decode(msg, "ground")
+        if xyz is not None:
+            self._remember(self.ground, stamp_to_ns(msg.header.stamp), xyz)
 
     def _frame_for(self, stamp: int) -> int | None:
         if not self.nonground:
