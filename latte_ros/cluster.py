@@ -26,7 +26,6 @@ class ClusterConfig:
     search_radius_m: float = 8.0      # prune to this BEV radius around the click
     snap_tolerance_m: float = 1.0     # a click this close (3D) to a non-ground point snaps to it
     voxel_m: float = 0.1              # downsample the neighbourhood (0: off); members map back
-    max_points: int = 200_000
 
 
 class ClickError(ValueError):
@@ -46,15 +45,12 @@ def grow_region(points_xyz: np.ndarray, seed_index: int, eps_m: float, min_neigh
     member = np.zeros(len(points_xyz), dtype=bool)
     member[seed_index] = True
     frontier = np.array([seed_index])
-    expanded_seed = False
     while len(frontier):
         neighbours = tree.query_ball_point(points_xyz[frontier], eps_m)
-        grow = []
-        for point, found in zip(frontier, neighbours):
-            # the seed always expands (a click on a sparse object must still give a cluster)
-            if len(found) - 1 >= min_neighbors or (point == seed_index and not expanded_seed):
-                grow.append(found)
-            expanded_seed = True
+        # the seed always expands (a click on a sparse object must still give a cluster); it is
+        # in the first frontier only, since members never re-enter
+        grow = [found for point, found in zip(frontier, neighbours)
+                if len(found) - 1 >= min_neighbors or point == seed_index]
         if not grow:
             break
         candidates = np.unique(np.concatenate([np.asarray(g, dtype=np.int64) for g in grow]))
@@ -97,12 +93,10 @@ def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
                          f"(tolerance {config.snap_tolerance_m} m): empty space or ground")
     seed = _core_seed(local, cost, nearest, config)
     if config.voxel_m > 0:
+        # row v of the downsampled cloud is voxel v, so region indices are voxel ids
         representatives, voxel_of = voxel_representatives(local, config.voxel_m)
-        seed_voxel = voxel_of[seed]
-        seed_rep = int(np.flatnonzero(voxel_of[representatives] == seed_voxel)[0])
-        region = grow_region(local[representatives], seed_rep, config.eps_m, config.min_neighbors)
-        in_region = np.isin(voxel_of, voxel_of[representatives[region]])
-        return near[in_region]
+        region = grow_region(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
+        return near[np.isin(voxel_of, region)]
     return near[grow_region(local, seed, config.eps_m, config.min_neighbors)]
 
 

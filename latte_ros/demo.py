@@ -25,14 +25,11 @@ def run_demo(frames: int = 10, seed: int = 7) -> int:
     from std_msgs.msg import Header
     from visualization_msgs.msg import MarkerArray
 
-    from latte_ros.evaluation import ClassSummary, InstanceResult, click_point_for, format_table, operations_to_fix
-    from latte_ros.cluster import ClickError
-    from latte_ros.geometry import bev_iou, iou_3d
+    from latte_ros.evaluation import EVALUATED_CLASSES, ClassSummary, evaluate_click, format_table, report
     from latte_ros.msgs_util.factory import stamp_to_ns
     from latte_ros.msgs_util.markers import marker_array_to_boxes
     from latte_ros.msgs_util.pointcloud2 import decode_cloud, xyz_array
-    from latte_ros.nodes.common import TOPICS, control_qos, data_qos, spin_in_thread, stop_spinning
-    from latte_ros.oneclick import annotate_click
+    from latte_ros.nodes.common import TOPICS, control_qos, data_qos, stop_spinning
 
     domain = str(os.environ.get("ROS_DOMAIN_ID", 42))
     env = dict(os.environ, ROS_DOMAIN_ID=domain)
@@ -67,18 +64,9 @@ def run_demo(frames: int = 10, seed: int = 7) -> int:
         ground = state["ground"].pop(stamp, None)
         with lock:
             for record in state["gt"].pop(stamp, []):
-                if (record.box.contains(nonground).sum() < 10):
-                    continue
-                click = click_point_for(record.box, nonground)
-                start = time.perf_counter()
-                try:
-                    result = annotate_click(nonground, click, ground)
-                    res = InstanceResult(state["frames"], record.cls, bev_iou(result.box, record.box),
-                                         iou_3d(result.box, record.box), 1 + operations_to_fix(result.box, record.box),
-                                         time.perf_counter() - start, True)
-                except ClickError:
-                    res = InstanceResult(state["frames"], record.cls, 0.0, 0.0, 4, time.perf_counter() - start, False)
-                summaries.setdefault(record.cls, ClassSummary()).results.append(res)
+                if record.cls in EVALUATED_CLASSES and record.box.contains(nonground).sum() >= 10:
+                    result = evaluate_click(record, state["frames"], nonground, ground)
+                    summaries.setdefault(record.cls, ClassSummary()).results.append(result)
             state["frames"] += 1
         ack.publish(Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id))
         print(f"frame {state['frames']}/{frames}: {len(nonground)} non-ground points", flush=True)
@@ -109,9 +97,6 @@ def run_demo(frames: int = 10, seed: int = 7) -> int:
     if code != 0 or state["frames"] != frames:
         print(f"demo failed: player exit {code}, {state['frames']}/{frames} frames processed", file=sys.stderr)
         return 1
-    overall = ClassSummary([r for s in summaries.values() for r in s.results])
-    report = {"mode": "oneclick", "dataset": f"synthetic:seed={seed} through the node graph", "frames": frames,
-              "classes": {c: summaries[c].as_dict() for c in sorted(summaries)}, "overall": overall.as_dict()}
-    print(format_table(report))
+    print(format_table(report("oneclick", f"synthetic:seed={seed} through the node graph", frames, summaries)))
     print(f"demo done in {time.monotonic() - started:.1f} s")
     return 0

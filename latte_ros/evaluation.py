@@ -15,6 +15,8 @@ import numpy as np
 
 from latte_ros.cluster import ClickError
 from latte_ros.geometry import Box3D, bev_iou, iou_3d, yaw_difference_mod_pi
+from latte_ros.labels import LabelRecord
+from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import OneClickConfig, annotate_click, prepare
 
 EVALUATED_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
@@ -45,7 +47,7 @@ class InstanceResult:
 class ClassSummary:
     results: list[InstanceResult] = field(default_factory=list)
 
-    def as_dict(self, detects: bool = False) -> dict:
+    def as_dict(self) -> dict:
         r = self.results
         if not r:
             return {"instances": 0}
@@ -67,6 +69,32 @@ def click_point_for(truth: Box3D, nonground_xyz: np.ndarray) -> np.ndarray | Non
     return inside[int(np.argmin(bev))]
 
 
+def evaluate_click(record: LabelRecord, frame_index: int, nonground_xyz: np.ndarray, ground,
+                   config: OneClickConfig = OneClickConfig(), cls: str | None = None) -> InstanceResult:
+    """Simulate one click on a GT object and score the fitted box (a miss costs the baseline)."""
+    click = click_point_for(record.box, nonground_xyz)
+    start = time.perf_counter()
+    result = None
+    if click is not None:
+        try:
+            result = annotate_click(nonground_xyz, click, ground, config, cls=cls)
+        except ClickError:
+            result = None
+    seconds = time.perf_counter() - start
+    if result is None:
+        return InstanceResult(frame_index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS, seconds, False)
+    return InstanceResult(frame_index, record.cls, bev_iou(result.box, record.box), iou_3d(result.box, record.box),
+                          1 + operations_to_fix(result.box, record.box), seconds, True)  # the click is one op
+
+
+def report(mode: str, dataset_name: str, frames: int, per_class: dict[str, ClassSummary]) -> dict:
+    """The JSON layout shared by every evaluation mode."""
+    overall = ClassSummary([r for s in per_class.values() for r in s.results])
+    return {"mode": mode, "dataset": dataset_name, "frames": frames,
+            "classes": {cls: per_class[cls].as_dict() for cls in sorted(per_class)},
+            "overall": overall.as_dict()}
+
+
 def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_frames: int = -1,
                       min_points: int = 10, use_gt_class: bool = False) -> dict:
     per_class: dict[str, ClassSummary] = {}
@@ -77,36 +105,16 @@ def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_fr
         frames += 1
         if len(frame.points) == 0:
             continue
-        xyz = np.stack([frame.points[n] for n in ("x", "y", "z")], axis=1).astype(np.float64)
-        prepared = prepare(xyz, config)
-        nonground = prepared.nonground_xyz
+        prepared = prepare(xyz_array(frame.points, np.float64), config)
         for record in frame.gt:
             if record.box is None or record.cls not in EVALUATED_CLASSES:
                 continue
             if record.box.contains(prepared.points_xyz).sum() < min_points:
                 continue
-            click = click_point_for(record.box, nonground)
-            start = time.perf_counter()
-            result = None
-            if click is not None:
-                try:
-                    result = annotate_click(nonground, click, prepared.ground, config,
-                                            cls=record.cls if use_gt_class else None)
-                except ClickError:
-                    result = None
-            seconds = time.perf_counter() - start
-            summary = per_class.setdefault(record.cls, ClassSummary())
-            if result is None:
-                summary.results.append(InstanceResult(frame.index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
-                                                      seconds, False))
-                continue
-            summary.results.append(InstanceResult(
-                frame.index, record.cls, bev_iou(result.box, record.box), iou_3d(result.box, record.box),
-                1 + operations_to_fix(result.box, record.box), seconds, True))  # the click is one op
-    overall = ClassSummary([r for s in per_class.values() for r in s.results])
-    return {"mode": "oneclick", "dataset": getattr(dataset, "name", str(dataset)), "frames": frames,
-            "classes": {cls: per_class[cls].as_dict() for cls in sorted(per_class)},
-            "overall": overall.as_dict()}
+            result = evaluate_click(record, frame.index, prepared.nonground_xyz, prepared.ground, config,
+                                    cls=record.cls if use_gt_class else None)
+            per_class.setdefault(record.cls, ClassSummary()).results.append(result)
+    return report("oneclick", getattr(dataset, "name", str(dataset)), frames, per_class)
 
 
 def format_table(report: dict) -> str:

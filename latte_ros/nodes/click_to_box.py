@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
@@ -28,6 +29,17 @@ from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud,
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.oneclick import OneClickConfig, annotate_click
+
+
+@dataclass
+class ClickAnswer:
+    """What a click gets: the record is set only on success; stamp/frame are the cloud's."""
+
+    message: str
+    stamp_ns: int
+    frame_id: str
+    record: LabelRecord | None = None
+    cluster_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 class ClickToBoxNode(Node):
@@ -76,23 +88,21 @@ class ClickToBoxNode(Node):
         best = min(self.nonground, key=lambda s: abs(s - stamp))
         return best if abs(best - stamp) <= self.tolerance_ns else None
 
-    def answer(self, point: PointStamped) -> tuple[bool, str, LabelRecord | None, np.ndarray, int, str]:
-        """(success, message, record, cluster points, stamp, frame id) for a click."""
+    def answer(self, point: PointStamped) -> ClickAnswer:
         click = np.array([point.point.x, point.point.y, point.point.z])
         stamp = stamp_to_ns(point.header.stamp)
         key = self._frame_for(stamp)
         if key is None:
             known = f"{len(self.nonground)} frames held" if self.nonground else "no cloud received yet"
-            return False, f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})", \
-                None, np.zeros((0, 3)), stamp, point.header.frame_id
+            return ClickAnswer(f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})",
+                               stamp, point.header.frame_id)
         frame_id, nonground = self.nonground[key]
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
-            return False, f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", None, \
-                np.zeros((0, 3)), key, frame_id
+            return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
         try:
             result = annotate_click(nonground, click, self.ground.get(key), self.config)
         except (ClickError, ValueError) as error:
-            return False, str(error), None, np.zeros((0, 3)), key, frame_id
+            return ClickAnswer(str(error), key, frame_id)
         self.next_id += 1
         record = LabelRecord(frame=-1, cls=result.cls, box=result.box, track_id=self.next_id, score=1.0,
                              source="click", stamp_ns=key)
@@ -100,26 +110,28 @@ class ClickToBoxNode(Node):
         message = (f"{result.cls} {box.size[0]:.2f} x {box.size[1]:.2f} x {box.size[2]:.2f} m at "
                    f"({box.center[0]:.2f}, {box.center[1]:.2f}) yaw {np.rad2deg(box.yaw):.1f} deg, "
                    f"{len(result.cluster_xyz)} points")
-        return True, message, record, result.cluster_xyz, key, frame_id
+        return ClickAnswer(message, key, frame_id, record, result.cluster_xyz)
+
+    def _publish(self, answer: ClickAnswer) -> bool:
+        """Publish a successful answer's box; log and report False otherwise."""
+        if answer.record is None:
+            self.get_logger().warn(f"click not answered: {answer.message}")
+            return False
+        self.get_logger().info(answer.message)
+        self.pub_boxes.publish(boxes_to_marker_array([answer.record], answer.stamp_ns, answer.frame_id))
+        return True
 
     def on_service(self, request, response):
-        success, message, record, cluster, stamp, frame_id = self.answer(request.point)
-        response.success, response.message = success, message
-        if record is not None:
-            response.box = box_marker(record, stamp, frame_id)
-            response.cluster = cloud_msg(make_xyz_points(cluster.astype(np.float32)), stamp, frame_id)
-            self.pub_boxes.publish(boxes_to_marker_array([record], stamp, frame_id))
-        else:
-            self.get_logger().info(f"click not answered: {message}")
+        answer = self.answer(request.point)
+        response.success, response.message = self._publish(answer), answer.message
+        if answer.record is not None:
+            response.box = box_marker(answer.record, answer.stamp_ns, answer.frame_id)
+            response.cluster = cloud_msg(make_xyz_points(answer.cluster_xyz.astype(np.float32)), answer.stamp_ns,
+                                         answer.frame_id)
         return response
 
     def on_clicked_point(self, msg: PointStamped) -> None:
-        success, message, record, _, stamp, frame_id = self.answer(msg)
-        if record is None:
-            self.get_logger().warn(f"click not answered: {message}")
-            return
-        self.get_logger().info(message)
-        self.pub_boxes.publish(boxes_to_marker_array([record], stamp, frame_id))
+        self._publish(self.answer(msg))
 
 
 def main(args: list[str] | None = None) -> int:
