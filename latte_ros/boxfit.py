@@ -21,6 +21,8 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
     "Car": (3.9, 1.6, 1.53), "Van": (5.1, 1.9, 2.2), "Truck": (10.0, 2.6, 3.3),
     "Pedestrian": (0.8, 0.6, 1.75), "Cyclist": (1.76, 0.6, 1.74),
 }
+RIGID_CLASSES = ("Car", "Van", "Truck")
+RIGID_MIN_HEIGHT_SHARE = 0.9  # of the typical height: the lowest a rigid class's box is made
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,18 @@ def _rectangle(points_xy: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndar
     return axes, projected.min(axis=0), projected.max(axis=0)
 
 
+def _upper_share(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, maxs: np.ndarray,
+                 z_bottom: float, z_top: float) -> float:
+    """Extent of the upper third of the points over the full extent, along the longer side."""
+    longer = int(np.argmax(maxs - mins))
+    full = float(maxs[longer] - mins[longer])
+    upper = points_xyz[points_xyz[:, 2] >= z_top - (z_top - z_bottom) / 3.0]
+    if full <= 0 or len(upper) < 2:
+        return 0.0
+    along = upper[:, :2] @ axes[longer]
+    return float(np.ptp(along)) / full
+
+
 def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[np.ndarray, np.ndarray]:
     """Grow each extent to its target away from the sensor (the unseen far side of a rigid
     body), or evenly on both sides (people: their points sit inside the box, not on its faces)."""
@@ -85,8 +99,11 @@ def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[
     sensor = axes @ np.asarray(sensor_xy)
     extent = maxs - mins
     order = np.argsort(-extent)  # longer axis gets the length target
-    if not symmetric and extent[order[0]] <= 1.25 * target_lw[1] and extent[order[1]] < 0.6:
-        order = order[::-1]  # one face seen, no longer than a width: the rear or front, depth unseen
+    if not symmetric and extent[order[0]] <= 1.25 * target_lw[1]:
+        # no side longer than a width: the side nearer the typical width is the width (the rear
+        # or front), the other a glimpse of the length
+        if abs(extent[order[0]] - target_lw[1]) < abs(extent[order[1]] - target_lw[1]):
+            order = order[::-1]
     for axis, target in zip(order, target_lw):
         missing = target - extent[axis]
         if missing <= 0:
@@ -102,14 +119,18 @@ def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[
     return mins, maxs
 
 
-def guess_class(size_lwh: tuple[float, float, float]) -> str:
-    """Class from the visible extent alone (used when nobody said what was clicked)."""
+def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) -> str:
+    """Class from the visible extent (used when nobody said what was clicked).
+
+    ``upper_share``: extent of the points in the upper third over the full extent, along the
+    longer side. A rider's torso is narrow over the bike; a car's rear seen end-on (the same
+    1.8 x 0.6 m footprint) is as wide at the roof as at the bumper."""
     length, width, height = size_lwh
     if length < 1.3 and width < 1.3 and height > 1.0:
         return "Pedestrian"
-    if length < 2.3 and width < 1.2 and height > 1.2:
+    if length < 2.3 and width < 1.2 and height > 1.2 and upper_share < 0.6:
         return "Cyclist"
-    if length > 6.5 or height > 2.8:
+    if length > 6.5 or height > 2.8 or width > 2.3:
         return "Truck"
     if height > 1.95:
         return "Van"
@@ -139,10 +160,11 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     z_bottom = float(points[:, 2].min()) if ground_z is None or not np.isfinite(ground_z) else min(
         float(ground_z), float(points[:, 2].min()))
     visible = (*(maxs - mins), z_top - z_bottom)
-    label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],))
+    label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
+                               _upper_share(points, axes, mins, maxs, z_bottom, z_top))
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
         mins, maxs = _complete(axes, mins, maxs, TYPICAL_SIZE[label][:2], sensor_xy,
-                               symmetric=label in ("Pedestrian", "Cyclist"))
+                               symmetric=label not in RIGID_CLASSES)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
     centre_xy = axes.T @ (0.5 * (mins + maxs))
     # length along the longer side
@@ -155,6 +177,9 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         if abs(wrap_angle(yaw + np.pi - prior_yaw)) < abs(wrap_angle(yaw - prior_yaw)):
             yaw += np.pi
     height = max(z_top - z_bottom, config.min_size_m[2])
+    if config.complete_extent and label in RIGID_CLASSES:
+        # a roof above the top beam or hidden behind another object is still there
+        height = max(height, RIGID_MIN_HEIGHT_SHARE * TYPICAL_SIZE[label][2])
     box = Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + height / 2), (float(length), float(width),
                 float(height)), float(wrap_angle(yaw)))
     return box, label

@@ -26,6 +26,8 @@ class ClusterConfig:
     search_radius_m: float = 8.0      # prune to this BEV radius around the click
     snap_tolerance_m: float = 1.0     # a click this close (3D) to a non-ground point snaps to it
     voxel_m: float = 0.1              # downsample the neighbourhood (0: off); members map back
+    fragment_points: int = 30         # a region this small is a fragment of a grazing face...
+    grazing_radial_scale: float = 0.3  # ...so it is regrown with gaps along the ray shrunk by this
 
 
 class ClickError(ValueError):
@@ -92,12 +94,31 @@ def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
         raise ClickError(f"nearest non-ground point is {bev[nearest]:.2f} m from the click "
                          f"(tolerance {config.snap_tolerance_m} m): empty space or ground")
     seed = _core_seed(local, cost, nearest, config)
-    if config.voxel_m > 0:
-        # row v of the downsampled cloud is voxel v, so region indices are voxel ids
-        representatives, voxel_of = voxel_representatives(local, config.voxel_m)
-        region = grow_region(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
-        return near[np.isin(voxel_of, region)]
-    return near[grow_region(local, seed, config.eps_m, config.min_neighbors)]
+    region = _grow(local, seed, config)
+    if len(region) < config.fragment_points and 0 < config.grazing_radial_scale < 1:
+        # A face seen at a grazing angle is sampled in columns far apart along the ray (one
+        # azimuth step spans r*dphi/sin(angle)), while side-by-side objects are apart across it.
+        regrown = _grow(_shrink_along_ray(local, click, config.grazing_radial_scale), seed, config)
+        region = regrown if len(regrown) > len(region) else region
+    return near[region]
+
+
+def _grow(local: np.ndarray, seed: int, config: ClusterConfig) -> np.ndarray:
+    if config.voxel_m <= 0:
+        return grow_region(local, seed, config.eps_m, config.min_neighbors)
+    # row v of the downsampled cloud is voxel v, so region indices are voxel ids
+    representatives, voxel_of = voxel_representatives(local, config.voxel_m)
+    region = grow_region(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
+    return np.flatnonzero(np.isin(voxel_of, region))
+
+
+def _shrink_along_ray(local: np.ndarray, click: np.ndarray, scale: float) -> np.ndarray:
+    """``local`` with its component along the sensor-to-click ray (BEV) scaled by ``scale``."""
+    ray = click[:2] / max(float(np.hypot(click[0], click[1])), 1e-6)
+    along = local[:, :2] @ ray
+    shrunk = local.copy()
+    shrunk[:, :2] -= (1.0 - scale) * along[:, None] * ray[None, :]
+    return shrunk
 
 
 def euclidean_clusters(points_xyz: np.ndarray, eps_m: float = 0.6, min_points: int = 10,

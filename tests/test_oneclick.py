@@ -5,7 +5,7 @@ import pytest
 
 from conftest import shared_path
 from latte_ros.boxfit import BoxFitConfig, fit_box, guess_class, lshape_heading
-from latte_ros.cluster import ClickError, cluster_from_click, euclidean_clusters
+from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click, euclidean_clusters
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.evaluation import evaluate_oneclick, operations_to_fix
@@ -135,15 +135,50 @@ def test_operations_rule():
     assert operations_to_fix(Box3D((10, 0, -1), (4.5, 1.5, 1.5), 0.3), truth) == 3
 
 
-def test_oneclick_on_synthetic_and_real_kitti():
+def test_oneclick_on_synthetic_scene():
     synthetic = evaluate_oneclick(Synthetic(SyntheticConfig(frames=2, seed=7)))
     assert synthetic["overall"]["instances"] > 20
-    assert synthetic["classes"]["Car"]["mean_bev_iou"] > 0.65  # measured 0.74 over 5 frames
-    assert synthetic["overall"]["ops_per_instance"] < 4.0       # better than drawing boxes by hand
+    assert synthetic["classes"]["Car"]["mean_bev_iou"] > 0.75        # measured 0.796
+    assert synthetic["overall"]["mean_bev_iou"] > 0.65               # measured 0.716
+    assert synthetic["overall"]["ops_per_instance"] < 2.6            # measured 2.24; by hand: 4
+
+
+def test_oneclick_on_real_kitti():
     kitti = evaluate_oneclick(KittiObject(shared_path("kitti_object")))
     assert kitti["classes"]["Car"]["instances"] >= 2 and kitti["classes"]["Car"]["mean_bev_iou"] > 0.6
     assert set(kitti["overall"]) >= {"instances", "mean_bev_iou", "mean_iou_3d", "iou_ge_0_7", "iou_ge_0_5",
                                      "precision", "recall", "ops_per_instance", "seconds_per_instance"}
+
+
+def _grazing_side_and_rear(columns_apart_m: float = 1.8):
+    """A car 24 m behind the sensor beside its lane: the side facing the sensor is hit at a
+    grazing angle (vertical columns ``columns_apart_m`` apart along the ray), the rear densely."""
+    z = np.arange(-1.5, -0.2, 0.14)
+    side = np.array([(x, 1.0, zz) for x in np.arange(-25.9, -22.2, columns_apart_m) for zz in z])
+    rear = np.array([(-22.1, y, zz) for y in np.arange(1.0, 2.6, 0.08) for zz in z])
+    return side, rear
+
+
+def test_click_on_a_grazing_face_column_regrows_along_the_ray():
+    side, rear = _grazing_side_and_rear()
+    bystander = np.array([(-24.0, -1.5, zz) for zz in np.arange(-1.5, 0.2, 0.1)])  # a pole 2.5 m across
+    cloud = np.vstack([side, rear, bystander])
+    members = cluster_from_click(cloud, side[0])
+    assert set(range(len(side) + len(rear))) <= set(members.tolist())
+    assert not set(range(len(side) + len(rear), len(cloud))) & set(members.tolist())
+    isotropic = cluster_from_click(cloud, side[0], ClusterConfig(grazing_radial_scale=1.0))
+    assert len(isotropic) < 20  # without the regrowth the click gets one column
+
+
+def test_class_guess_uses_shape_not_only_footprint():
+    # a car's rear seen end-on has a cyclist's footprint but is as wide at the roof
+    assert guess_class((1.8, 0.6, 1.35), upper_share=0.9) == "Car"
+    assert guess_class((1.8, 0.6, 1.7), upper_share=0.3) == "Cyclist"
+    assert guess_class((5.4, 2.6, 2.6)) == "Truck"  # a truck's front: too wide for a van
+    rear = np.array([(20.0, y, z) for y in np.arange(-0.8, 0.8, 0.05) for z in np.arange(-1.4, -0.8, 0.1)])
+    box, cls = fit_box(rear, ground_z=-1.7)
+    assert cls == "Car" and box.size[2] >= 0.9 * 1.53  # roof unseen: the height is completed
+    assert box.size[0] == pytest.approx(3.9, abs=0.05) and yaw_difference_mod_pi(box.yaw, 0.0) < 0.05
 
 
 def test_annotate_click_on_real_scan_with_ground_points():
