@@ -31,6 +31,8 @@ class BoxFitConfig:
     criterion: str = "closeness"      # "area", "closeness" or "variance"
     heading_resolution_deg: float = 1.0
     closeness_min_distance_m: float = 0.01
+    max_search_points: int = 1500     # above this the heading search runs on one point per cell
+    search_cell_m: float = 0.05
     min_size_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
     complete_extent: bool = True
 
@@ -61,6 +63,11 @@ def lshape_heading(points_xy: np.ndarray, config: BoxFitConfig = BoxFitConfig())
     thetas = np.deg2rad(np.arange(0.0, 90.0, config.heading_resolution_deg))
     e1 = np.stack([np.cos(thetas), np.sin(thetas)], axis=1)
     e2 = np.stack([-np.sin(thetas), np.cos(thetas)], axis=1)
+    if len(points_xy) > config.max_search_points:
+        # a dense cluster: one point per BEV cell keeps the outline, and the search cost bounded
+        cells = np.floor(points_xy / config.search_cell_m).astype(np.int64)
+        _, keep = np.unique(cells[:, 0] * 1_000_003 + cells[:, 1], return_index=True)
+        points_xy = points_xy[keep]
     centred = points_xy - points_xy.mean(axis=0)
     scores = _criterion_scores(e1 @ centred.T, e2 @ centred.T, config.criterion, config.closeness_min_distance_m)
     return float(thetas[int(np.argmax(scores))])

@@ -37,7 +37,11 @@ class ClickError(ValueError):
 def voxel_representatives(points_xyz: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(indices of one point per voxel, voxel id of every point)."""
     keys = np.floor(points_xyz[:, :3] / voxel_m).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    # one int64 per voxel: a 1-D unique is an order of magnitude faster than unique(axis=0)
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
     return first, inverse.reshape(-1)
 
 
@@ -66,7 +70,10 @@ def _core_seed(local: np.ndarray, cost: np.ndarray, nearest: int, config: Cluste
     roof edge would grow a tiny region); the nearest point if none is within tolerance."""
     candidates = np.flatnonzero(cost <= cost[nearest] + config.snap_tolerance_m)
     candidates = candidates[np.argsort(cost[candidates])][:64]
-    counts = np.array([len(n) - 1 for n in cKDTree(local).query_ball_point(local[candidates], config.eps_m)])
+    # neighbours of the candidates can only lie within eps of them: count over that patch only
+    low, high = local[candidates].min(axis=0) - config.eps_m, local[candidates].max(axis=0) + config.eps_m
+    patch = local[np.all((local >= low) & (local <= high), axis=1)]
+    counts = np.array([len(n) - 1 for n in cKDTree(patch).query_ball_point(local[candidates], config.eps_m)])
     core = candidates[counts >= config.min_neighbors]
     return int(core[0]) if len(core) else nearest
 
@@ -109,7 +116,9 @@ def _grow(local: np.ndarray, seed: int, config: ClusterConfig) -> np.ndarray:
     # row v of the downsampled cloud is voxel v, so region indices are voxel ids
     representatives, voxel_of = voxel_representatives(local, config.voxel_m)
     region = grow_region(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
-    return np.flatnonzero(np.isin(voxel_of, region))
+    in_region = np.zeros(len(representatives), dtype=bool)
+    in_region[region] = True
+    return np.flatnonzero(in_region[voxel_of])
 
 
 def _shrink_along_ray(local: np.ndarray, click: np.ndarray, scale: float) -> np.ndarray:

@@ -20,8 +20,8 @@ class GroundConfig:
     sectors: int = 48
     range_edges_m: tuple[float, ...] = (0.0, 5.0, 9.0, 14.0, 20.0, 28.0, 38.0, 52.0, 80.0, 200.0)
     seed_count: int = 20               # lowest points averaged for the seed height
-    seed_height_m: float = 0.3         # seeds: points within this of that average
-    distance_threshold_m: float = 0.15 # a point this close above its plane is ground
+    seed_height_m: float = 0.2         # seeds: points within this of that average
+    distance_threshold_m: float = 0.1  # a point this close above its plane is ground
     iterations: int = 3
     min_points: int = 8
     max_slope_deg: float = 20.0

@@ -21,6 +21,7 @@ class OneClickConfig:
     ground: GroundConfig = field(default_factory=GroundConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     boxfit: BoxFitConfig = field(default_factory=BoxFitConfig)
+    footprint_min_height_m: float = 0.15  # cluster points lower than this above ground don't shape the box
 
 
 @dataclass
@@ -68,9 +69,13 @@ def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
     if len(cluster) < 2:
         raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
     centre = cluster.mean(axis=0)
+    body = cluster
     if isinstance(ground, GroundResult):
         ground_z = ground.ground_z(float(centre[0]), float(centre[1]))
+        # ground clutter the region grew into widens the footprint; the box bottom is the plane
+        raised = ground.height_above_ground(cluster) > config.footprint_min_height_m
+        body = cluster[raised] if raised.sum() >= 3 else cluster
     else:
         ground_z = local_ground_z(ground, float(centre[0]), float(centre[1])) if ground is not None else None
-    box, label = fit_box(cluster, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
+    box, label = fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
     return ClickResult(box, label, cluster)
