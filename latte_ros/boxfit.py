@@ -33,6 +33,7 @@ class BoxFitConfig:
     closeness_min_distance_m: float = 0.01
     max_search_points: int = 1500     # above this the heading search runs on one point per cell
     search_cell_m: float = 0.05
+    prior_yaw_window_deg: float = 15.0  # a re-fit with a prior heading may turn this far from it
     min_size_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
     complete_extent: bool = True
 
@@ -112,18 +113,49 @@ def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[
         if abs(extent[order[0]] - target_lw[1]) < abs(extent[order[1]] - target_lw[1]):
             order = order[::-1]
     for axis, target in zip(order, target_lw):
-        missing = target - extent[axis]
-        if missing <= 0:
-            continue
-        centre = 0.5 * (mins[axis] + maxs[axis])
-        if symmetric:
-            mins[axis] -= 0.5 * missing
-            maxs[axis] += 0.5 * missing
-        elif sensor[axis] < centre:
-            maxs[axis] += missing
-        else:
-            mins[axis] -= missing
+        mins[axis], maxs[axis] = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], symmetric)
     return mins, maxs
+
+
+def _grow_extent(low: float, high: float, target: float, sensor: float, symmetric: bool) -> tuple[float, float]:
+    """[low, high] grown to ``target``: away from the sensor, or evenly if ``symmetric``."""
+    missing = target - (high - low)
+    if missing <= 0:
+        return low, high
+    if symmetric:
+        return low - 0.5 * missing, high + 0.5 * missing
+    return (low, high + missing) if sensor < 0.5 * (low + high) else (low - missing, high)
+
+
+def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
+                     config: BoxFitConfig = BoxFitConfig()) -> Box3D:
+    """A rigid object's box from a prior of known size (a tracked car's prediction).
+
+    The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
+    moves only as far as it must to hold the points, so a partial or occluded view (only a
+    cabin seen behind another car) keeps a good prediction instead of dragging it onto the
+    visible face."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    points = points[np.all(np.isfinite(points), axis=1)]
+    if len(points) == 0:
+        raise ValueError("cannot fit a box to an empty cluster")
+    yaw = prior.yaw
+    if len(points) >= 3 and np.ptp(points[:, :2], axis=0).max() > 1e-6:
+        theta = lshape_heading(points[:, :2], config)
+        candidates = theta + np.arange(4) * np.pi / 2
+        best = float(candidates[np.argmin([abs(wrap_angle(c - prior.yaw)) for c in candidates])])
+        if abs(wrap_angle(best - prior.yaw)) <= np.deg2rad(config.prior_yaw_window_deg):
+            yaw = best
+    axes, mins, maxs = _rectangle(points[:, :2], yaw)
+    centre = axes @ np.asarray(prior.center[:2])
+    half = 0.5 * np.asarray(prior.size[:2])
+    # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
+    centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs),
+                      np.clip(centre, maxs - half, mins + half))
+    centre_xy = axes.T @ centre
+    z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
+    size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2])
+    return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
 
 
 def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) -> str:

@@ -57,9 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=_demo)
     evaluate = sub.add_parser("evaluate", help="simulated-annotator evaluation against ground truth")
     evaluate.add_argument("data", help="KITTI folder, bag with ground truth, or 'synthetic'")
-    evaluate.add_argument("--mode", choices=("oneclick",), default="oneclick")
+    evaluate.add_argument("--mode", choices=("oneclick", "tracking"), default="oneclick")
     evaluate.add_argument("--json", help="write the metrics here")
-    evaluate.add_argument("--frames", type=int, default=-1, help="at most this many frames")
+    evaluate.add_argument("--frames", type=int, default=-1, help="at most this many frames (per sequence)")
+    evaluate.add_argument("--sequence", action="append",
+                          help="KITTI tracking sequence(s) to use (default: every sequence in the folder)")
+    evaluate.add_argument("--noise", type=float, default=0.0,
+                          help="tracking: std (m) of noise added to the fed boxes' centres")
     evaluate.set_defaults(run=_evaluate)
     prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder (not yet)")
     prelabel.add_argument("source")

@@ -41,6 +41,9 @@ class InstanceResult:
     ops: int
     seconds: float
     detected: bool
+    center_error_m: float | None = None    # tracking: propagated box vs GT
+    baseline_error_m: float | None = None  # tracking: constant-position baseline vs GT
+    track_key: tuple | None = None         # tracking: which GT trajectory
 
 
 @dataclass
@@ -57,7 +60,18 @@ class ClassSummary:
                 "iou_ge_0_7": float((bev >= 0.7).mean()), "iou_ge_0_5": float((bev >= 0.5).mean()),
                 "precision": None, "recall": None,
                 "ops_per_instance": float(np.mean([x.ops for x in r])),
-                "seconds_per_instance": float(np.mean([x.seconds for x in r]))}
+                "seconds_per_instance": float(np.mean([x.seconds for x in r])), **self._tracking_keys()}
+
+    def _tracking_keys(self) -> dict:
+        tracked = [x for x in self.results if x.center_error_m is not None]
+        if not tracked:
+            return {}
+        error = np.array([x.center_error_m for x in tracked])
+        baseline = np.array([x.baseline_error_m for x in tracked])
+        return {"tracks": len({x.track_key for x in tracked}), "predictions": len(tracked),
+                "pred_center_error_m": float(error.mean()), "pred_center_error_median_m": float(np.median(error)),
+                "baseline_center_error_m": float(baseline.mean()),
+                "error_ratio": float(error.mean() / baseline.mean()) if baseline.mean() > 0 else None}
 
 
 def click_point_for(truth: Box3D, nonground_xyz: np.ndarray) -> np.ndarray | None:
@@ -117,16 +131,25 @@ def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_fr
     return report("oneclick", getattr(dataset, "name", str(dataset)), frames, per_class)
 
 
+TABLE_KEYS = {
+    "tracking": ("tracks", "predictions", "pred_center_error_m", "pred_center_error_median_m",
+                 "baseline_center_error_m", "error_ratio", "iou_ge_0_7"),
+}
+DEFAULT_TABLE_KEYS = ("instances", "mean_bev_iou", "mean_iou_3d", "iou_ge_0_7", "iou_ge_0_5", "ops_per_instance",
+                      "seconds_per_instance")
+
+
 def format_table(report: dict) -> str:
-    keys = ("instances", "mean_bev_iou", "mean_iou_3d", "iou_ge_0_7", "iou_ge_0_5", "ops_per_instance",
-            "seconds_per_instance")
-    header = f"{'class':<12}" + "".join(f"{k:>22}" for k in keys)
+    keys = TABLE_KEYS.get(report["mode"], DEFAULT_TABLE_KEYS)
+    width = max(len(k) for k in keys) + 2
+    header = f"{'class':<12}" + "".join(f"{k:>{width}}" for k in keys)
     lines = [f"{report['mode']} on {report['dataset']} ({report['frames']} frames)", header]
     rows = list(report["classes"].items()) + [("overall", report["overall"])]
     for name, values in rows:
         cells = []
         for key in keys:
             value = values.get(key)
-            cells.append(f"{value:>22}" if isinstance(value, int) or value is None else f"{value:>22.3f}")
+            cells.append(f"{str(value):>{width}}" if isinstance(value, int) or value is None
+                         else f"{value:>{width}.3f}")
         lines.append(f"{name:<12}" + "".join(cells))
     return "\n".join(lines)

@@ -1,27 +1,63 @@
-"""``latte-ros evaluate DATA --mode oneclick [--json OUT]``."""
+"""``latte-ros evaluate DATA --mode oneclick|tracking [--json OUT]``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from latte_ros.datasets import DatasetError, open_dataset
 from latte_ros.evaluation import evaluate_oneclick, format_table
 from latte_ros.io_util import write_text_atomic
 
 
+def tracking_sequences(data: str, wanted: list[str] | None) -> dict[str, object]:
+    """Every KITTI tracking sequence of a folder (or the ones asked for), else the one dataset."""
+    from latte_ros.datasets.kitti import KittiTracking
+
+    path = Path(data)
+    base = path / "training" if (path / "training").is_dir() else path
+    if data != "synthetic" and (base / "label_02").is_dir():
+        names = wanted or KittiTracking.sequences(path)
+        return {name: KittiTracking(path, name) for name in names}
+    dataset = open_dataset(data)
+    return {getattr(dataset, "name", data): dataset}
+
+
+def _tracking_report(options: argparse.Namespace) -> dict:
+    from latte_ros.evaluation_tracking import evaluate_full_loop, evaluate_tracking
+
+    sequences = tracking_sequences(options.data, options.sequence)
+    report = evaluate_tracking(sequences, noise_std_m=options.noise, max_frames=options.frames,
+                               name=options.data)
+    with_points = {name: ds for name, ds in sequences.items() if getattr(ds, "has_points", False)}
+    if with_points:
+        # the full loop (propagate, re-fit, accept) needs clouds
+        name, dataset = next(iter(with_points.items()))
+        report["full_loop"] = evaluate_full_loop(dataset, max_frames=options.frames)
+    return report
+
+
 def run_evaluate(options: argparse.Namespace) -> int:
     try:
-        dataset = open_dataset(options.data)
+        if options.mode == "tracking":
+            report = _tracking_report(options)
+        else:
+            dataset = open_dataset(options.data)
+            if not getattr(dataset, "has_gt", False):
+                print(f"latte-ros evaluate: {dataset.name} has no ground truth to evaluate against", file=sys.stderr)
+                return 2
+            report = evaluate_oneclick(dataset, max_frames=options.frames)
     except (DatasetError, FileNotFoundError) as error:
         print(f"latte-ros evaluate: {error}", file=sys.stderr)
         return 2
-    if not getattr(dataset, "has_gt", False):
-        print(f"latte-ros evaluate: {dataset.name} has no ground truth to evaluate against", file=sys.stderr)
-        return 2
-    report = evaluate_oneclick(dataset, max_frames=options.frames)
     print(format_table(report))
+    if "full_loop" in report:
+        loop = report["full_loop"]
+        print(format_table(loop))
+        print(f"propagated boxes accepted without adjusting: {loop['accepted_share']:.3f} "
+              f"(re-fit at the old position: {loop['baseline_accepted_share']:.3f})")
     if options.json:
         write_text_atomic(options.json, json.dumps(report, indent=2) + "\n")
         print(f"wrote {options.json}")

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from latte_ros.boxfit import BoxFitConfig, fit_box
+from latte_ros.boxfit import BoxFitConfig, fit_box, fit_box_to_prior
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
@@ -68,14 +68,24 @@ def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
     cluster = np.asarray(nonground_xyz)[indices, :3]
     if len(cluster) < 2:
         raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
-    centre = cluster.mean(axis=0)
-    body = cluster
+    box, label = fit_cluster(cluster, ground, config, cls=cls, prior_yaw=prior_yaw)
+    return ClickResult(box, label, cluster)
+
+
+def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,
+                config: OneClickConfig = OneClickConfig(), cls: str | None = None,
+                prior_yaw: float | None = None, prior_box: Box3D | None = None) -> tuple[Box3D, str]:
+    """(box, class) of an object's points on the local ground. With ``prior_box`` (a tracked
+    rigid object's prediction) its size is kept and only heading and placement are fitted."""
+    centre = cluster_xyz.mean(axis=0)
+    body = cluster_xyz
     if isinstance(ground, GroundResult):
         ground_z = ground.ground_z(float(centre[0]), float(centre[1]))
         # ground clutter the region grew into widens the footprint; the box bottom is the plane
-        raised = ground.height_above_ground(cluster) > config.footprint_min_height_m
-        body = cluster[raised] if raised.sum() >= 3 else cluster
+        raised = ground.height_above_ground(cluster_xyz) > config.footprint_min_height_m
+        body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
     else:
         ground_z = local_ground_z(ground, float(centre[0]), float(centre[1])) if ground is not None else None
-    box, label = fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
-    return ClickResult(box, label, cluster)
+    if prior_box is not None:
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit), cls or "Car"
+    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)

@@ -136,6 +136,7 @@ class KittiTracking:
             self.by_frame.setdefault(record.frame, []).append(record)
         self.name = f"kitti_tracking:{self.root}:{self.sequence}"
         self.has_gt = bool(self.labels)
+        self.has_points = bool(self.scans)
 
     @staticmethod
     def sequences(root: str | Path, split: str = "training") -> list[str]:
@@ -152,6 +153,11 @@ class KittiTracking:
         image = read_rgb(self.root / "image_02" / self.sequence / f"{index:06d}.png")
         return Frame(index=index, stamp_ns=index * KITTI_PERIOD_NS, points=points, image=image,
                      calib=_with_image_size(self.calib, image), gt=list(self.by_frame.get(index, [])))
+
+    def frame_labels(self, index: int) -> Frame:
+        """Frame ``index`` with its labels and stamp only (no cloud or image read)."""
+        return Frame(index=index, stamp_ns=index * KITTI_PERIOD_NS, points=np.zeros(0, dtype=POINT_DTYPE),
+                     image=None, calib=self.calib, gt=list(self.by_frame.get(index, [])))
 
     def __iter__(self) -> Iterator[Frame]:
         return (self[i] for i in range(len(self)))

@@ -174,6 +174,7 @@ class Synthetic:
         self.elevations_rad = np.deg2rad(hdl64_elevations_deg(self.config.beams))
         self.name = f"synthetic:seed={self.config.seed}"
         self.has_gt = True
+        self.has_points = True
 
     def __len__(self) -> int:
         return self.config.frames
@@ -185,6 +186,13 @@ class Synthetic:
         stamp = self.stamp_ns(k)
         return [LabelRecord(frame=k, cls=a.cls, box=self.sampler.box_of(a, k), track_id=a.track_id,
                             source="gt", stamp_ns=stamp) for a in self.actors]
+
+    def frame_labels(self, k: int) -> Frame:
+        """Frame ``k`` with its GT boxes and stamp only (nothing rendered)."""
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        return Frame(index=k, stamp_ns=self.stamp_ns(k), points=np.zeros(0, dtype=POINT_DTYPE),
+                     calib=self.calib, gt=self.gt_boxes(k))
 
     def stamp_ns(self, k: int) -> int:
         return int(round(k * self.config.period_s * 1e9))

@@ -1,0 +1,316 @@
+"""Kalman box tracker: boxes accepted in one frame become proposals in the next.
+
+Each track runs a filterpy ``KalmanFilter`` with the paper's constant-acceleration model on
+the box centre in bird's-eye view: state [px, py, vx, vy, ax, ay] (m, m/s, m/s^2), measured
+[px, py]. F is built from the real time between stamps. Process noise is filterpy's
+``Q_discrete_white_noise`` with the acceleration changing by ``jerk_std * dt`` per step;
+P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
+(``scripts/fit_tracker_noise.py`` fits it and checks Q; the defaults below are its output).
+
+Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw.
+Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
+per-class gate. A person's correction is a high-certainty measurement and may name its
+track. Tracks coast through missed frames for ``max_coast_s`` and are then dropped.
+
+Frames: without poses everything is in the sensor frame (a parked car seen from a moving
+car moves); with ``T_world_from_sensor`` per step tracks live in the world frame and come
+back out in the sensor frame of the step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from latte_ros.geometry import Box3D, wrap_angle
+from latte_ros.labels import LabelRecord
+
+RIGID_CLASSES = ("Car", "Van", "Truck")
+
+
+@dataclass(frozen=True)
+class MotionNoise:
+    """Per-class filter noise. P0 terms are variances of the unknown initial velocity
+    ((m/s)^2) and acceleration ((m/s^2)^2); ``jerk_std`` is in m/s^3."""
+
+    p0_velocity_var: float
+    p0_acceleration_var: float
+    jerk_std: float
+
+
+# P0 fitted on the KITTI tracking labels 0000-0010 by scripts/fit_tracker_noise.py (sensor
+# frame, so ego motion is in it); jerk: the best on noisy measurements is 8, on clean labels
+# 64; 16 is within 8 % of both.
+DEFAULT_NOISE: dict[str, MotionNoise] = {
+    "Car": MotionNoise(p0_velocity_var=66.4, p0_acceleration_var=6.2, jerk_std=16.0),
+    "Pedestrian": MotionNoise(p0_velocity_var=38.8, p0_acceleration_var=3.8, jerk_std=16.0),
+    "Cyclist": MotionNoise(p0_velocity_var=28.1, p0_acceleration_var=1.9, jerk_std=16.0),
+}
+NOISE_CLASS = {"Van": "Car", "Truck": "Car", "Tram": "Car", "Person_sitting": "Pedestrian"}
+
+DEFAULT_MEASUREMENT_STD_M = {"correction": 0.02, "gt": 0.05, "click": 0.15, "refit": 0.25,
+                             "proposal": 0.3}
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    noise: dict[str, MotionNoise] = field(default_factory=lambda: dict(DEFAULT_NOISE))
+    measurement_std_m: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MEASUREMENT_STD_M))
+    default_measurement_std_m: float = 0.3
+    gate_m: dict[str, float] = field(default_factory=lambda: {"Car": 4.0, "Pedestrian": 1.5, "Cyclist": 2.5})
+    default_gate_m: float = 3.0
+    max_coast_s: float = 1.0        # a track not measured this long is dropped
+    min_hits: int = 1               # measurements before a track is reported
+    loop_reset_s: float = 1.0       # a stamp this far back means the source restarted: reset
+    max_gap_s: float = 5.0          # a forward jump longer than this also resets
+    default_period_s: float = 0.1   # frame period assumed until two stamps are seen
+    correction_vote: int = 10       # a person's class counts this many proposals
+
+
+@dataclass
+class Track:
+    track_id: int
+    kf: KalmanFilter
+    cls_votes: Counter
+    size_lwh: np.ndarray
+    size_weight: float
+    z_center: float
+    yaw: float
+    stamp_ns: int
+    last_measured_ns: int
+    hits: int = 1
+    source: str = ""
+
+    @property
+    def cls(self) -> str:
+        return self.cls_votes.most_common(1)[0][0]
+
+    @property
+    def velocity_xy(self) -> np.ndarray:
+        return self.kf.x[2:4, 0].copy()
+
+    def box_at(self, state: np.ndarray) -> Box3D:
+        return Box3D((float(state[0, 0]), float(state[1, 0]), self.z_center), tuple(self.size_lwh), self.yaw)
+
+
+@dataclass
+class TrackerStep:
+    """What one step gives: the boxes of this stamp, the predictions for ``next_stamp_ns``,
+    and what was rejected or reset, for the caller to log."""
+
+    stamp_ns: int
+    boxes: list[LabelRecord]
+    next_stamp_ns: int
+    predictions: list[LabelRecord]
+    warnings: list[str] = field(default_factory=list)
+    assigned: list[int] = field(default_factory=list)  # track id per measurement, -1: rejected
+
+
+def transition_matrix(dt_s: float) -> np.ndarray:
+    """Constant-acceleration F for state [px, py, vx, vy, ax, ay]."""
+    f = np.eye(6)
+    f[0, 2] = f[1, 3] = f[2, 4] = f[3, 5] = dt_s
+    f[0, 4] = f[1, 5] = 0.5 * dt_s * dt_s
+    return f
+
+
+def process_noise(dt_s: float, jerk_std: float) -> np.ndarray:
+    """Q: the acceleration changes by jerk_std * dt per step (filterpy's discrete white noise)."""
+    return Q_discrete_white_noise(dim=3, dt=dt_s, var=(jerk_std * dt_s) ** 2, block_size=2, order_by_dim=False)
+
+
+def measurement_problem(record: LabelRecord) -> str | None:
+    """Why a measurement cannot be used, or None."""
+    if record.box is None:
+        return "has no box"
+    values = (*record.box.center, *record.box.size, record.box.yaw)
+    if not all(math.isfinite(v) for v in values):
+        return f"has a non-finite box {values}"
+    return None
+
+
+class BoxTracker:
+    def __init__(self, config: TrackerConfig = TrackerConfig()) -> None:
+        self.config = config
+        self.tracks: list[Track] = []
+        self.next_id = 1
+        self.stamp_ns: int | None = None
+        self.period_ns = int(config.default_period_s * 1e9)
+
+    # ------------------------------------------------------------------ public
+    def step(self, stamp_ns: int, measurements: list[LabelRecord],
+             T_world_from_sensor: np.ndarray | None = None) -> TrackerStep:
+        """Advance to ``stamp_ns`` and update with ``measurements`` (boxes in the sensor frame).
+        A second step at the same stamp adds measurements without moving time."""
+        warnings: list[str] = []
+        assigned = [-1] * len(measurements)
+        if self.stamp_ns is not None:
+            dt_ns = stamp_ns - self.stamp_ns
+            if dt_ns < -self.config.loop_reset_s * 1e9 or dt_ns > self.config.max_gap_s * 1e9:
+                warnings.append(f"time jumped by {dt_ns / 1e9:+.3f} s: dropping {len(self.tracks)} tracks")
+                self.reset()
+            elif dt_ns < 0:
+                warnings.append(f"stamp {stamp_ns} is {-dt_ns / 1e9:.3f} s older than the tracker's; "
+                                f"{len(measurements)} measurements ignored")
+                return self._report(self.stamp_ns, T_world_from_sensor, warnings, assigned)
+            elif dt_ns > 0:
+                self.period_ns = dt_ns
+        usable: list[tuple[int, LabelRecord]] = []
+        for index, record in enumerate(measurements):
+            problem = measurement_problem(record)
+            if problem:
+                warnings.append(f"measurement {record.cls} (track {record.track_id}) {problem}: ignored")
+            else:
+                usable.append((index, record if T_world_from_sensor is None else
+                               record.with_box(record.box.transformed(T_world_from_sensor))))
+        self._predict_to(stamp_ns)
+        self._drop_stale(stamp_ns)
+        for index, track_id in self._associate_and_update(usable, stamp_ns, warnings):
+            assigned[index] = track_id
+        self.stamp_ns = stamp_ns
+        return self._report(stamp_ns, T_world_from_sensor, warnings, assigned)
+
+    def predict(self, stamp_ns: int, T_world_from_sensor: np.ndarray | None = None) -> list[LabelRecord]:
+        """Boxes of the reported tracks at ``stamp_ns`` without changing any state."""
+        out = []
+        for track in self._reported():
+            dt = max(stamp_ns - track.stamp_ns, 0) / 1e9
+            state = transition_matrix(dt) @ track.kf.x
+            out.append(self._record(track, track.box_at(state), stamp_ns, T_world_from_sensor, predicted=True))
+        return out
+
+    def reset(self) -> None:
+        self.tracks = []
+        self.stamp_ns = None
+
+    # ------------------------------------------------------------------ filter
+    def _noise(self, cls: str) -> MotionNoise:
+        noise = self.config.noise
+        return noise.get(cls) or noise.get(NOISE_CLASS.get(cls, "Car")) or next(iter(noise.values()))
+
+    def _measurement_std(self, source: str) -> float:
+        return self.config.measurement_std_m.get(source, self.config.default_measurement_std_m)
+
+    def _new_track(self, record: LabelRecord, stamp_ns: int) -> Track:
+        noise = self._noise(record.cls)
+        kf = KalmanFilter(dim_x=6, dim_z=2)
+        kf.x = np.array([[record.box.center[0]], [record.box.center[1]], [0.0], [0.0], [0.0], [0.0]])
+        kf.H = np.hstack([np.eye(2), np.zeros((2, 4))])
+        r = self._measurement_std(record.source) ** 2
+        kf.P = np.diag([r, r, noise.p0_velocity_var, noise.p0_velocity_var,
+                        noise.p0_acceleration_var, noise.p0_acceleration_var])
+        votes = Counter({record.cls: self._vote(record)})
+        track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
+                      record.box.yaw, stamp_ns, stamp_ns, source=record.source)
+        self.next_id += 1
+        return track
+
+    def _vote(self, record: LabelRecord) -> int:
+        return self.config.correction_vote if record.source == "correction" else 1
+
+    def _predict_to(self, stamp_ns: int) -> None:
+        for track in self.tracks:
+            dt = (stamp_ns - track.stamp_ns) / 1e9
+            if dt > 0:
+                track.kf.predict(F=transition_matrix(dt), Q=process_noise(dt, self._noise(track.cls).jerk_std))
+                track.stamp_ns = stamp_ns
+
+    def _drop_stale(self, stamp_ns: int) -> None:
+        limit = self.config.max_coast_s * 1e9
+        self.tracks = [t for t in self.tracks if stamp_ns - t.last_measured_ns <= limit]
+
+    def _update(self, track: Track, record: LabelRecord, stamp_ns: int) -> None:
+        box = record.box
+        r = self._measurement_std(record.source) ** 2
+        track.kf.update(np.array([[box.center[0]], [box.center[1]]]), R=np.eye(2) * r)
+        track.cls_votes[record.cls] += self._vote(record)
+        weight = 1.0 / r
+        if record.source == "correction" or track.cls not in RIGID_CLASSES:
+            track.size_lwh, track.size_weight = np.array(box.size), weight
+        else:  # rigid: a certainty-weighted running mean
+            total = track.size_weight + weight
+            track.size_lwh = (track.size_lwh * track.size_weight + np.array(box.size) * weight) / total
+            track.size_weight = total
+        track.z_center = box.center[2]
+        track.yaw = _yaw_near(box.yaw, track.yaw)
+        track.last_measured_ns = stamp_ns
+        track.hits += 1
+        track.source = record.source
+
+    # ------------------------------------------------------------------ association
+    def _gate(self, cls: str) -> float:
+        gates = self.config.gate_m
+        return gates.get(cls) or gates.get(NOISE_CLASS.get(cls, ""), self.config.default_gate_m)
+
+    def _associate_and_update(self, records: list[tuple[int, LabelRecord]], stamp_ns: int,
+                              warnings: list[str]) -> list[tuple[int, int]]:
+        """Update or create a track per (input index, record); returns (input index, track id)."""
+        by_id = {t.track_id: t for t in self.tracks}
+        claimed: set[int] = set()
+        done: list[tuple[int, int]] = []
+        free: list[tuple[int, LabelRecord]] = []
+        for index, record in records:  # a person's correction may name its track
+            track = by_id.get(record.track_id) if record.source == "correction" else None
+            if track is None:
+                free.append((index, record))
+            elif track.track_id in claimed:
+                warnings.append(f"two corrections name track {track.track_id}: the second is a new object")
+                free.append((index, replace(record, track_id=-1)))
+            else:
+                claimed.add(track.track_id)
+                self._update(track, record, stamp_ns)
+                done.append((index, track.track_id))
+        candidates = [t for t in self.tracks if t.track_id not in claimed]
+        matched: set[int] = set()
+        if candidates and free:
+            cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
+            gates = np.array([[max(self._gate(t.cls), self._gate(r.cls)) for _, r in free] for t in candidates])
+            rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
+            for row, col in zip(rows, cols):
+                if cost[row, col] <= gates[row, col]:
+                    self._update(candidates[row], free[col][1], stamp_ns)
+                    matched.add(col)
+                    done.append((free[col][0], candidates[row].track_id))
+        for position, (index, record) in enumerate(free):
+            if position not in matched:
+                track = self._new_track(record, stamp_ns)
+                self.tracks.append(track)
+                done.append((index, track.track_id))
+        return done
+
+    @staticmethod
+    def _distance(track: Track, record: LabelRecord) -> float:
+        return float(np.hypot(track.kf.x[0, 0] - record.box.center[0], track.kf.x[1, 0] - record.box.center[1]))
+
+    # ------------------------------------------------------------------ output
+    def _reported(self) -> list[Track]:
+        return [t for t in self.tracks if t.hits >= self.config.min_hits]
+
+    def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,
+                predicted: bool) -> LabelRecord:
+        if T_world_from_sensor is not None:
+            box = box.transformed(np.linalg.inv(T_world_from_sensor))
+        speed = float(np.hypot(*track.velocity_xy))
+        return LabelRecord(frame=-1, cls=track.cls, box=box, track_id=track.track_id,
+                           score=float(min(1.0, track.hits / 3.0)), source="tracker", stamp_ns=stamp_ns,
+                           extra={"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3),
+                                  "measured_by": track.source})
+
+    def _report(self, stamp_ns: int, T_world_from_sensor, warnings: list[str], assigned: list[int]) -> TrackerStep:
+        boxes = [self._record(t, t.box_at(t.kf.x), stamp_ns, T_world_from_sensor,
+                              predicted=t.last_measured_ns != stamp_ns) for t in self._reported()]
+        next_stamp = stamp_ns + self.period_ns
+        return TrackerStep(stamp_ns, boxes, next_stamp, self.predict(next_stamp, T_world_from_sensor), warnings,
+                           assigned)
+
+
+def _yaw_near(yaw: float, reference: float) -> float:
+    """``yaw`` or ``yaw + pi``, whichever is nearer ``reference`` (box front/back are ambiguous)."""
+    flipped = wrap_angle(yaw + np.pi)
+    return flipped if abs(wrap_angle(flipped - reference)) < abs(wrap_angle(yaw - reference)) else yaw

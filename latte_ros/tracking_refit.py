@@ -1,0 +1,54 @@
+"""Re-fit a tracker's predicted box on the new frame's points.
+
+The prediction seeds the one-click clustering (the point nearest its centre inside the
+predicted box grown by ``search_margin_m`` plays the click). A track keeps its size and only
+heading and placement are re-estimated (``boxfit.fit_box_to_prior``); classes listed in
+``reshape_classes`` get a fresh box instead, the paper's choice for people, who change shape.
+Measured on the synthetic full loop (30 frames), people re-shaped need an operation far more
+often (accepted share 0.79 against 0.90 with every class keeping its size), because a fresh
+fit of a few dozen points varies by more than the 10 % a scale costs; so the default keeps
+every size. No points there: no measurement (the track coasts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from latte_ros.cluster import ClickError, cluster_from_click
+from latte_ros.ground import GroundResult
+from latte_ros.labels import LabelRecord
+from latte_ros.oneclick import OneClickConfig, fit_cluster
+
+
+@dataclass(frozen=True)
+class RefitConfig:
+    search_margin_m: float = 1.0   # the object's points lie within the predicted box grown by this
+    min_points: int = 5
+    reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
+    oneclick: OneClickConfig = field(default_factory=OneClickConfig)
+
+
+def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,
+          config: RefitConfig = RefitConfig()) -> LabelRecord | None:
+    """A ``refit`` measurement for the predicted box, or None when its points are not there."""
+    box = prediction.box
+    near = box.contains(nonground_xyz, margin_m=config.search_margin_m)
+    if near.sum() < config.min_points:
+        return None
+    candidates = nonground_xyz[near]
+    click = candidates[np.argmin(np.hypot(candidates[:, 0] - box.center[0], candidates[:, 1] - box.center[1]))]
+    try:
+        members = cluster_from_click(nonground_xyz, click, config.oneclick.cluster)
+    except ClickError:
+        return None
+    cluster = nonground_xyz[members, :3]
+    cluster = cluster[box.contains(cluster, margin_m=config.search_margin_m)]  # not the neighbour it touches
+    if len(cluster) < config.min_points:
+        return None
+    keep_size = prediction.cls not in config.reshape_classes
+    fitted, _ = fit_cluster(cluster, ground, config.oneclick, cls=prediction.cls, prior_yaw=box.yaw,
+                            prior_box=box if keep_size else None)
+    return replace(prediction, box=fitted, source="refit",
+                   extra={**prediction.extra, "refit_points": int(len(cluster))})

@@ -1,0 +1,208 @@
+"""Kalman box tracker: filter maths, association, time handling, ego motion, the real KITTI
+trajectories and the synthetic full loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from latte_ros.boxfit import fit_box_to_prior
+from latte_ros.datasets.kitti import KittiTracking
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.evaluation_tracking import evaluate_full_loop, evaluate_tracking
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord
+from latte_ros.tracking import (DEFAULT_NOISE, BoxTracker, TrackerConfig, process_noise, transition_matrix)
+from latte_ros.tracking_noise import fit_p0, trajectories
+
+NS = 1_000_000_000
+
+
+def car(x, y, yaw=0.0, source="gt", track_id=-1, cls="Car", size=(4.0, 1.8, 1.5)):
+    return LabelRecord(frame=-1, cls=cls, box=Box3D((x, y, -0.9), size, yaw), source=source, track_id=track_id)
+
+
+def test_transition_and_process_noise_by_hand():
+    dt = 0.13
+    f = transition_matrix(dt)
+    state = np.array([1.0, 2.0, 3.0, -1.0, 0.5, 0.2])
+    expected = [1 + 3 * dt + 0.5 * 0.5 * dt ** 2, 2 - dt + 0.5 * 0.2 * dt ** 2, 3 + 0.5 * dt, -1 + 0.2 * dt, 0.5, 0.2]
+    np.testing.assert_allclose(f @ state, expected)
+    q = process_noise(dt, jerk_std=2.0)
+    g = np.array([dt ** 2 / 2, dt, 1.0]) * (2.0 * dt)  # acceleration steps by jerk * dt
+    np.testing.assert_allclose(q[np.ix_([0, 2, 4], [0, 2, 4])], np.outer(g, g))
+    np.testing.assert_allclose(q[np.ix_([0, 2, 4], [1, 3, 5])], 0.0)
+
+
+def test_one_predict_update_matches_the_kalman_equations():
+    config = TrackerConfig()
+    tracker = BoxTracker(config)
+    tracker.step(0, [car(10.0, 2.0)])
+    track = tracker.tracks[0]
+    x0, p0 = track.kf.x.copy(), track.kf.P.copy()
+    dt = 0.1
+    tracker.step(int(dt * NS), [car(10.5, 2.1)])
+    f, q = transition_matrix(dt), process_noise(dt, DEFAULT_NOISE["Car"].jerk_std)
+    h = np.hstack([np.eye(2), np.zeros((2, 4))])
+    r = np.eye(2) * config.measurement_std_m["gt"] ** 2
+    x, p = f @ x0, f @ p0 @ f.T + q
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+    x = x + k @ (np.array([[10.5], [2.1]]) - h @ x)
+    np.testing.assert_allclose(track.kf.x, x, atol=1e-12)
+    np.testing.assert_allclose(track.kf.P, (np.eye(6) - k @ h) @ p, atol=1e-9)
+
+
+def test_constant_acceleration_with_irregular_stamps_is_predicted():
+    tracker = BoxTracker()
+    rng = np.random.default_rng(1)
+    t = 0.0
+    for _ in range(40):
+        t += rng.uniform(0.05, 0.15)  # a real sensor's jittery period
+        tracker.step(int(t * NS), [car(5 + 8 * t + 0.5 * t * t, 1.0 + 0.3 * t)])
+    ahead = t + 0.1
+    predicted = tracker.predict(int(ahead * NS))[0].box
+    assert predicted.center[0] == pytest.approx(5 + 8 * ahead + 0.5 * ahead ** 2, abs=0.02)
+    assert predicted.center[1] == pytest.approx(1.0 + 0.3 * ahead, abs=0.02)
+    assert tracker.tracks[0].velocity_xy[0] == pytest.approx(8 + t, abs=0.1)
+
+
+def test_association_gates_births_coasting_and_deletion():
+    tracker = BoxTracker(TrackerConfig(max_coast_s=0.35))
+    step = tracker.step(0, [car(10, 0), car(10, 8), car(-20, 3, cls="Pedestrian", size=(0.8, 0.6, 1.7))])
+    first_ids = step.assigned
+    assert len(set(first_ids)) == 3
+    # swapped order, small moves: the same ids; a far measurement is a birth
+    step = tracker.step(NS // 10, [car(10.3, 8), car(10.3, 0), car(40, 40)])
+    assert step.assigned[:2] == [first_ids[1], first_ids[0]]
+    assert step.assigned[2] not in first_ids
+    # the pedestrian is missed: it coasts (reported as predicted), then is dropped
+    coasting = [b for b in step.boxes if b.track_id == first_ids[2]]
+    assert coasting and coasting[0].extra["predicted"]
+    for k in range(2, 6):
+        step = tracker.step(k * NS // 10, [car(10 + 0.3 * k, 0)])
+    assert first_ids[2] not in {b.track_id for b in step.boxes}
+    assert first_ids[0] in {b.track_id for b in step.boxes}
+
+
+def test_a_person_correction_overrides_and_names_its_track():
+    tracker = BoxTracker()
+    ids = tracker.step(0, [car(10, 0), car(10, 5)]).assigned
+    # the proposal drifted onto the neighbour; the person drags track ids[0] to where it is
+    step = tracker.step(NS // 10, [car(10.2, 5.0, source="proposal"),
+                                   car(12.0, 0.5, source="correction", track_id=ids[0], size=(4.4, 1.9, 1.6))])
+    assert step.assigned == [ids[1], ids[0]]
+    track = next(t for t in tracker.tracks if t.track_id == ids[0])
+    assert track.kf.x[0, 0] == pytest.approx(12.0, abs=0.05)  # high certainty: it lands there
+    assert tuple(track.size_lwh) == (4.4, 1.9, 1.6)
+    duplicate = tracker.step(2 * NS // 10, [car(12, 0.5, source="correction", track_id=ids[0]),
+                                            car(30, 0.5, source="correction", track_id=ids[0])])
+    assert any("two corrections" in w for w in duplicate.warnings)
+    assert len(set(duplicate.assigned)) == 2
+
+
+def test_class_vote_and_rigid_size_running_estimate():
+    tracker = BoxTracker()
+    tracker.step(0, [car(10, 0, cls="Van", size=(5.0, 2.0, 2.0), source="proposal")])
+    for k, length in enumerate((4.0, 4.2, 3.8, 4.0), start=1):
+        tracker.step(k * NS // 10, [car(10, 0, size=(length, 1.8, 1.5), source="proposal")])
+    track = tracker.tracks[0]
+    assert track.cls == "Car"  # 4 votes to 1
+    assert track.size_lwh[0] == pytest.approx(np.mean([5.0, 4.0, 4.2, 3.8, 4.0]), abs=1e-9)
+
+
+def test_bad_measurements_and_time_jumps_never_corrupt_state():
+    tracker = BoxTracker()
+    tracker.step(NS, [car(10, 0)])
+    tracker.step(NS + NS // 10, [car(11, 0)])
+    broken = car(11, 0)
+    object.__setattr__(broken.box, "center", (float("nan"), 0.0, -0.9))  # as a corrupt message would
+    step = tracker.step(NS + 2 * NS // 10, [broken])
+    assert any("non-finite" in w for w in step.warnings) and step.assigned == [-1]
+    assert np.all(np.isfinite(tracker.tracks[0].kf.x))
+    state_after_nan = tracker.tracks[0].kf.x.copy()
+    late = tracker.step(NS + NS // 20, [car(50, 50)])  # an old frame arriving late
+    assert any("older" in w for w in late.warnings) and len(tracker.tracks) == 1
+    np.testing.assert_array_equal(tracker.tracks[0].kf.x, state_after_nan)
+    looped = tracker.step(0, [car(3, 3)])  # the bag started over
+    assert any("time jumped" in w for w in looped.warnings)
+    assert len(tracker.tracks) == 1 and tracker.tracks[0].kf.x[0, 0] == pytest.approx(3.0)
+    jumped = tracker.step(100 * NS, [car(3, 3)])
+    assert any("time jumped" in w for w in jumped.warnings)
+
+
+def test_world_frame_tracking_with_ego_poses():
+    """A parked car seen from a car driving at 10 m/s: with poses it stands still in the world."""
+    with_poses, without = BoxTracker(), BoxTracker()
+    for k in range(20):
+        ego_x = 1.0 * k  # 10 m/s at 10 Hz
+        T_world_from_sensor = np.eye(4)
+        T_world_from_sensor[0, 3] = ego_x
+        seen = car(30.0 - ego_x, 4.0)  # in the sensor frame
+        a = with_poses.step(k * NS // 10, [seen], T_world_from_sensor)
+        b = without.step(k * NS // 10, [seen])
+    assert np.hypot(*with_poses.tracks[0].velocity_xy) < 0.1
+    assert without.tracks[0].velocity_xy[0] == pytest.approx(-10.0, abs=0.2)
+    assert a.boxes[0].box.center[0] == pytest.approx(30.0 - 19.0, abs=0.05)  # reported in the sensor frame
+    nxt = np.eye(4)
+    nxt[0, 3] = 20.0
+    assert with_poses.predict(2 * NS, nxt)[0].box.center[0] == pytest.approx(10.0, abs=0.1)
+    assert b.predictions[0].box.center[0] == pytest.approx(10.0, abs=0.1)
+
+
+def test_fit_box_to_prior_keeps_an_occluded_prediction():
+    prior = Box3D((-31.4, -1.8, -1.0), (4.3, 1.6, 1.4), 0.0)
+    # only the cabin's rear face and roof edge are visible, 1 m inside the car's far half
+    cabin = np.array([(-32.3, y, z) for y in np.arange(-2.5, -1.1, 0.05) for z in np.arange(-0.9, -0.4, 0.1)])
+    kept = fit_box_to_prior(cabin, prior, ground_z=-1.7)
+    assert np.hypot(kept.center[0] - prior.center[0], kept.center[1] - prior.center[1]) < 0.05
+    # points beyond the prior's front: the box moves just enough to hold them
+    ahead = cabin + np.array([4.0, 0.0, 0.0])  # face at x = -28.3, the prior's front is at -29.25
+    moved = fit_box_to_prior(ahead, prior, ground_z=-1.7)
+    assert moved.center[0] == pytest.approx(-28.3 - 4.3 / 2, abs=0.05)
+    assert moved.size == pytest.approx(prior.size)
+
+
+def test_p0_fit_recovers_known_motion_and_matches_shipped_defaults():
+    rng = np.random.default_rng(2)
+    frames = []
+    speeds = rng.normal(0.0, 5.0, size=(60, 2))  # E[v^2] = 25 per axis
+    for k in range(30):
+        records = [LabelRecord(k, "Car", Box3D((float(v[0] * k / 10), float(v[1] * k / 10), 0.0), (4, 2, 1.5)),
+                               track_id=i) for i, v in enumerate(speeds)]
+        frames.append((k * NS // 10, records))
+    fitted = fit_p0(trajectories(frames))["Car"]
+    assert fitted.velocity_var == pytest.approx(np.mean(speeds ** 2), rel=1e-6)
+    assert fitted.acceleration_var == pytest.approx(0.0, abs=1e-9)
+    root = shared_path("kitti_tracking")
+    runs = []
+    for name in KittiTracking.sequences(root):
+        dataset = KittiTracking(root, name)
+        runs += trajectories([(f.stamp_ns, f.gt) for f in (dataset.frame_labels(k) for k in range(len(dataset)))])
+    for group, fit in fit_p0(runs).items():
+        assert fit.velocity_var == pytest.approx(DEFAULT_NOISE[group].p0_velocity_var, rel=0.01)
+        assert fit.acceleration_var == pytest.approx(DEFAULT_NOISE[group].p0_acceleration_var, rel=0.05)
+
+
+def test_tracking_on_real_kitti_trajectories_beats_constant_position():
+    root = shared_path("kitti_tracking")
+    sequences = {name: KittiTracking(root, name) for name in ("0000", "0001", "0003")}
+    report = evaluate_tracking(sequences)
+    cars = report["classes"]["Car"]
+    assert cars["tracks"] > 30 and cars["predictions"] > 1000
+    assert cars["error_ratio"] <= 0.3          # target 0.5; measured 0.09 over 0000-0010
+    assert cars["iou_ge_0_7"] > 0.85
+    noisy = evaluate_tracking(sequences, noise_std_m=0.2)["classes"]["Car"]
+    assert noisy["error_ratio"] <= 0.5         # still with 0.2 m noise on every fed box
+    assert set(cars) >= {"tracks", "predictions", "pred_center_error_m", "pred_center_error_median_m",
+                         "baseline_center_error_m", "error_ratio", "iou_ge_0_7", "instances", "mean_bev_iou"}
+
+
+def test_full_loop_on_synthetic_points_beats_refit_at_old_position():
+    report = evaluate_full_loop(Synthetic(SyntheticConfig(frames=8, seed=7)))
+    assert report["overall"]["instances"] > 80
+    assert report["accepted_share"] > 0.75                      # measured 0.90 over 30 frames
+    assert report["accepted_share"] > report["baseline_accepted_share"] + 0.1
+    assert math.isfinite(report["overall"]["pred_center_error_m"])
