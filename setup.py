@@ -16,6 +16,7 @@ setup(
             "latte-ros-player = latte_ros.nodes.player:main",
             "latte-ros-ground-segmentation = latte_ros.nodes.ground_segmentation:main",
             "latte-ros-click-to-box = latte_ros.nodes.click_to_box:main",
+            "latte-ros-box-tracker = latte_ros.nodes.box_tracker:main",
         ],
     },
 )

@@ -8,9 +8,15 @@ VENV=$ROOT/.venv
 PYTHON=${PYTHON:-python3.11}
 command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
 
-quiet_pip() {  # pip's notes about missing local index folders are noise here
-  "$VENV/bin/python" -m pip "$@" 2>&1 | grep -v "is ignored: it is neither a file nor a directory" || true
-  return "${PIPESTATUS[0]}"
+quiet_pip() {  # pip's output only when it fails (its notes and build warnings are noise)
+  local log status
+  log=$(mktemp)
+  if "$VENV/bin/python" -m pip "$@" >"$log" 2>&1; then status=0; else status=$?; fi
+  if [ "$status" -ne 0 ]; then
+    grep -v "is ignored: it is neither a file nor a directory" "$log" >&2
+  fi
+  rm -f "$log"
+  return "$status"
 }
 
 hash_of() { cat "$@" | sha256sum | cut -c1-16; }

@@ -30,6 +30,15 @@ def transform_matrix(transform: Any) -> np.ndarray:
     return T
 
 
+def pose_matrix(pose: Any) -> np.ndarray:
+    """4x4 of a geometry_msgs/Pose (T_frame_from_body)."""
+    T = np.eye(4)
+    q, p = pose.orientation, pose.position
+    T[:3, :3] = quaternion_matrix(q.x, q.y, q.z, q.w)
+    T[:3, 3] = (p.x, p.y, p.z)
+    return T
+
+
 class TransformTree:
     """Edges parent -> child (T_parent_from_child) from TransformStamped messages."""
 

@@ -97,6 +97,19 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
                        stamp_ns=stamp_to_ns(marker.header.stamp))
 
 
-def marker_array_to_boxes(msg: Any) -> list[LabelRecord]:
-    """Box records of a MarkerArray: CUBE markers with action ADD; text and deletes skipped."""
-    return [marker_to_record(m) for m in msg.markers if int(m.type) == CUBE and int(m.action) == ADD]
+def marker_array_to_boxes(msg: Any, errors: list[str] | None = None) -> list[LabelRecord]:
+    """Box records of a MarkerArray: CUBE markers with action ADD; text and deletes skipped.
+
+    With ``errors`` a broken marker (NaN pose, negative scale) is skipped and described there;
+    without it the first one raises ValueError."""
+    records = []
+    for marker in msg.markers:
+        if int(marker.type) != CUBE or int(marker.action) != ADD:
+            continue
+        try:
+            records.append(marker_to_record(marker))
+        except ValueError as error:
+            if errors is None:
+                raise
+            errors.append(f"marker {marker.ns}/{marker.id}: {error}")
+    return records

@@ -17,7 +17,8 @@ TOPICS = {
     "nonground": "/latte/points/nonground", "ground": "/latte/points/ground",
     "labeled": "/latte/points/labeled", "proposals": "/latte/fusion/proposals",
     "overlay": "/latte/fusion/overlay", "click_boxes": "/latte/click/boxes", "crop": "/latte/click/crop",
-    "tracker_boxes": "/latte/tracker/boxes", "clicked_point": "/clicked_point",
+    "tracker_boxes": "/latte/tracker/boxes", "tracker_predictions": "/latte/tracker/predictions",
+    "corrections": "/latte/corrections", "clicked_point": "/clicked_point",
 }
 
 

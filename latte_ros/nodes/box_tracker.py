@@ -1,0 +1,122 @@
+"""box_tracker: accepted, clicked and proposed boxes -> tracks with stable ids.
+
+In: MarkerArray measurement topics (``measurement_topics``; the boxes' own ``source`` is
+kept, except on ``correction_topics``, whose boxes are a person's corrections and may name
+the track they fix by marker id), the non-ground cloud (with ``refit``: each frame's
+predictions are re-fitted on it, so tracks move with their points even before anyone
+clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
+frame, its pose taken as the sensor's). Out: ``/latte/tracker/boxes`` (this frame's boxes,
+marker id = track id) and ``/latte/tracker/predictions`` (the next frame's, stamped with
+it). Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import OrderedDict
+from dataclasses import replace
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.datasets.transforms import pose_matrix
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, xyz_array
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
+from latte_ros.nodes.params import declare_config
+from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
+from latte_ros.tracking_refit import RefitConfig, refit
+
+
+class BoxTrackerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("box_tracker", **kwargs)
+        topics = self.declare_parameter(
+            "measurement_topics", [TOPICS["click_boxes"], TOPICS["proposals"], TOPICS["corrections"]]).value
+        corrections = set(self.declare_parameter("correction_topics", [TOPICS["corrections"]]).value)
+        self.refit_enabled = self.declare_parameter("refit", True).value
+        odom_topic = self.declare_parameter("odom_topic", "").value
+        self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
+        self.tracker = BoxTracker(declare_config(self, TrackerConfig))
+        self.refit_config = RefitConfig()
+        self.frame_id = ""
+        self.poses: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["tracker_boxes"], control_qos())
+        self.pub_predictions = self.create_publisher(MarkerArray, TOPICS["tracker_predictions"], control_qos())
+        for topic in topics:
+            self.create_subscription(MarkerArray, topic, self._measurement_callback(topic, topic in corrections),
+                                     control_qos())
+        self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
+        if odom_topic:
+            self.create_subscription(Odometry, odom_topic, self.on_odometry, control_qos())
+
+    def _measurement_callback(self, topic: str, is_correction: bool):
+        def on_markers(msg: MarkerArray) -> None:
+            errors: list[str] = []
+            records = marker_array_to_boxes(msg, errors)
+            for error in errors:
+                self.get_logger().warn(f"{topic}: skipping {error}")
+            if is_correction:
+                records = [replace(r, source="correction") for r in records]
+            stamps = {r.stamp_ns for r in records}
+            if not stamps:
+                return
+            if len(stamps) > 1:
+                self.get_logger().warn(f"{topic}: one MarkerArray with {len(stamps)} stamps; using each")
+            for stamp in sorted(stamps):
+                frame_id = next((r.box.frame_id for r in records if r.box.frame_id), self.frame_id)
+                self._step(stamp, [r for r in records if r.stamp_ns == stamp], frame_id)
+        return on_markers
+
+    def on_nonground(self, msg: PointCloud2) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self.refit_enabled:
+            return
+        try:
+            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"ignoring malformed non-ground cloud at stamp {stamp}: {error}")
+            return
+        pose = self._pose_at(stamp)
+        measurements = []
+        for prediction in self.tracker.predict(stamp, pose):
+            fitted = refit(prediction, xyz, None, self.refit_config) if len(xyz) else None
+            if fitted is not None:
+                measurements.append(fitted)
+        self._step(stamp, measurements, msg.header.frame_id)
+
+    def on_odometry(self, msg: Odometry) -> None:
+        self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)
+        while len(self.poses) > 200:
+            self.poses.popitem(last=False)
+
+    def _pose_at(self, stamp: int) -> np.ndarray | None:
+        if not self.poses:
+            return None
+        best = min(self.poses, key=lambda s: abs(s - stamp))
+        if abs(best - stamp) > self.pose_tolerance_ns:
+            self.get_logger().warn(f"no odometry within {self.pose_tolerance_ns / 1e9} s of {stamp}: sensor frame")
+            return None
+        return self.poses[best]
+
+    def _step(self, stamp: int, measurements, frame_id: str) -> TrackerStep:
+        self.frame_id = frame_id or self.frame_id
+        result = self.tracker.step(stamp, measurements, self._pose_at(stamp))
+        for warning in result.warnings:
+            self.get_logger().warn(warning)
+        self.pub_boxes.publish(boxes_to_marker_array(result.boxes, result.stamp_ns, self.frame_id))
+        self.pub_predictions.publish(boxes_to_marker_array(result.predictions, result.next_stamp_ns, self.frame_id))
+        return result
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(BoxTrackerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""box_tracker as its own process over real DDS: stable ids across frames, predictions for
+the next frame, a person's correction naming its track, broken markers logged and skipped,
+and refitting on the non-ground cloud."""
+
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord
+from latte_ros.msgs_util.convert import cloud_msg
+from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import make_xyz_points
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos
+from ros_helpers import Spinner, node_process, wait_until
+
+NS = 1_000_000_000
+
+
+def _car(x: float, y: float, source: str = "click", track_id: int = 0) -> LabelRecord:
+    return LabelRecord(frame=-1, cls="Car", box=Box3D((x, y, -0.9), (4.0, 1.8, 1.5), 0.0), source=source,
+                       track_id=track_id)
+
+
+def _latest(received: list, stamp: int) -> list[LabelRecord] | None:
+    for msg in reversed(received):
+        boxes = marker_array_to_boxes(msg)
+        if msg.markers and msg.markers[0].header.stamp.sec * NS + msg.markers[0].header.stamp.nanosec == stamp:
+            return boxes
+    return None
+
+
+def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
+    node = Node("tracker_tester", context=ros_context)
+    boxes_seen: list[MarkerArray] = []
+    predictions_seen: list[MarkerArray] = []
+    clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
+    corrections = node.create_publisher(MarkerArray, TOPICS["corrections"], control_qos())
+    clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
+    node.create_subscription(MarkerArray, TOPICS["tracker_predictions"], predictions_seen.append, control_qos())
+    spinner = Spinner(ros_context, node)
+    log = tmp_path / "tracker.log"
+    process = node_process("latte-ros-box-tracker", ["--ros-args", "-p", "max_coast_s:=0.35", "-p", "gate_m.Car:=3.0", "-p", "noise.Car.jerk_std:=16.0"], domain_id, log)
+    try:
+        assert wait_until(lambda: clicks.get_subscription_count() >= 1 and clouds.get_subscription_count() >= 1,
+                          30), log.read_text()
+        ids = None
+        for k in range(5):  # two cars driving at 10 m/s, one frame every 0.1 s
+            stamp = (k + 1) * NS // 10
+            clicks.publish(boxes_to_marker_array([_car(10 + k, 0), _car(-5 - k, 6)], stamp, "velodyne"))
+            assert wait_until(lambda: _latest(boxes_seen, stamp) is not None, 10), log.read_text()
+            current = {round(b.box.center[1]): b.track_id for b in _latest(boxes_seen, stamp)}
+            ids = ids or current
+            assert current == ids, "track ids changed between frames"
+        next_stamp = 6 * NS // 10
+        assert wait_until(lambda: _latest(predictions_seen, next_stamp) is not None, 10)
+        ahead = {round(b.box.center[1]): b for b in _latest(predictions_seen, next_stamp)}
+        assert abs(ahead[0].box.center[0] - 15.0) < 0.3 and abs(ahead[6].box.center[0] + 10.0) < 0.3
+
+        # a person moves track ids[0] and a broken (NaN) marker rides along: logged, skipped
+        stamp = next_stamp
+        broken = boxes_to_marker_array([_car(1, 1)], stamp, "velodyne")
+        broken.markers[1].pose.position.x = float("nan")
+        corrections.publish(broken)
+        fix = boxes_to_marker_array([_car(15.6, 0.4, track_id=ids[0])], stamp, "velodyne")
+        corrections.publish(fix)
+        assert wait_until(lambda: any(abs(b.box.center[0] - 15.6) < 0.05 and b.track_id == ids[0]
+                                      for b in (_latest(boxes_seen, stamp) or [])), 10), log.read_text()
+
+        # refit: the cloud of the next frame holds car ids[0]'s points 0.5 m ahead of its prediction
+        stamp = 7 * NS // 10
+        predicted = next(b for b in _latest(predictions_seen, stamp) if b.track_id == ids[0]).box
+        face = predicted.center[0] + 0.5 + 2.0  # the car's front face, seen from behind
+        ends = [(face - d, y) for d in (0.0, 4.0) for y in np.arange(-0.9, 0.91, 0.1)]
+        side = [(face - d, -0.9) for d in np.arange(0.0, 4.01, 0.1)]
+        points = np.array([(x, y, z) for x, y in ends + side for z in np.arange(-1.5, -0.3, 0.1)], dtype=np.float32)
+        clouds.publish(cloud_msg(make_xyz_points(points), stamp, "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, stamp) is not None, 10), log.read_text()
+        refitted = next(b for b in _latest(boxes_seen, stamp) if b.track_id == ids[0])
+        # pulled towards the points by the Kalman gain: the fresh correction is far more certain
+        # (0.02 m) than a refit (0.25 m), so only part of the way
+        assert predicted.center[0] + 0.02 < refitted.box.center[0] < predicted.center[0] + 0.5
+        assert process.poll() is None, "the node died"
+        text = log.read_text()
+        assert "skipping" in text and "non-finite" in text.lower()
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()
