@@ -6,7 +6,7 @@ setup(
     description="LiDAR point-cloud pre-labelling for ROS 2: sensor fusion, one-click boxes, tracking (LATTE)",
     license="Apache-2.0",
     packages=find_packages(include=["latte_ros", "latte_ros.*"]),
-    package_data={"latte_ros": ["config/*.yaml", "config/*.xml"]},
+    package_data={"latte_ros": ["config/*.yaml", "config/*.xml", "config/*.txt", "models/*.onnx"]},
     data_files=[("share/latte_ros", ["package.xml"])],
     python_requires=">=3.11",
     install_requires=["numpy", "scipy", "rosbags", "filterpy", "onnxruntime", "opencv-python-headless", "PyYAML"],
@@ -17,6 +17,7 @@ setup(
             "latte-ros-ground-segmentation = latte_ros.nodes.ground_segmentation:main",
             "latte-ros-click-to-box = latte_ros.nodes.click_to_box:main",
             "latte-ros-box-tracker = latte_ros.nodes.box_tracker:main",
+            "latte-ros-image-fusion = latte_ros.nodes.image_fusion:main",
         ],
     },
 )

@@ -57,7 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=_demo)
     evaluate = sub.add_parser("evaluate", help="simulated-annotator evaluation against ground truth")
     evaluate.add_argument("data", help="KITTI folder, bag with ground truth, or 'synthetic'")
-    evaluate.add_argument("--mode", choices=("oneclick", "tracking"), default="oneclick")
+    evaluate.add_argument("--mode", choices=("oneclick", "tracking", "fusion"), default="oneclick")
+    evaluate.add_argument("--model", help="fusion: an ONNX image model (see README: YOLOX, YOLOv8, Mask R-CNN, "
+                                          "semantic); 'synthetic' for the shipped synthetic-scene segmenter")
+    evaluate.add_argument("--model-format", default="auto", help="fusion: override the recognised model format")
+    evaluate.add_argument("--tiles", type=int, default=-1,
+                          help="fusion: square tiles across wide images (default: 4 for detectors, 0 for semantic)")
+    evaluate.add_argument("--labels", default="", help="fusion: the model's class names, one per line")
     evaluate.add_argument("--json", help="write the metrics here")
     evaluate.add_argument("--frames", type=int, default=-1, help="at most this many frames (per sequence)")
     evaluate.add_argument("--sequence", action="append",

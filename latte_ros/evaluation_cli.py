@@ -1,4 +1,4 @@
-"""``latte-ros evaluate DATA --mode oneclick|tracking [--json OUT]``."""
+"""``latte-ros evaluate DATA --mode oneclick|tracking|fusion [--model M] [--json OUT]``."""
 
 from __future__ import annotations
 
@@ -39,20 +39,52 @@ def _tracking_report(options: argparse.Namespace) -> dict:
     return report
 
 
+def fusion_summary(report: dict) -> str:
+    rows = [f"{cls:<12} precision {_fmt(v.get('precision'))} recall {_fmt(v.get('recall'))} "
+            f"mean matched BEV IoU {_fmt(v.get('mean_matched_bev_iou'))} false proposals {v.get('false_proposals', 0)}"
+            for cls, v in [*report["classes"].items(), ("overall", report["overall"])]]
+    points = report["point_label_accuracy"]
+    rows.append(f"point labels: inside GT {_fmt(points['inside_gt'])} ({points['points_inside']} points), "
+                f"outside GT {_fmt(points['outside_gt'])} ({points['points_outside']} points)")
+    timing = report["seconds_per_frame"]
+    rows.append(f"per frame: model {timing['model_s'] * 1e3:.1f} ms, projection + labels + proposals "
+                f"{timing['fusion_s'] * 1e3:.1f} ms ({report['model']})")
+    return "\n".join(rows)
+
+
+def _fmt(value) -> str:
+    return "  n/a" if value is None else f"{value:.3f}"
+
+
+def _fusion_report(options: argparse.Namespace) -> dict:
+    from latte_ros.evaluation_fusion import evaluate_fusion
+    from latte_ros.segmentation import open_model
+
+    if not options.model:
+        raise DatasetError("--mode fusion needs --model (an ONNX file, or 'synthetic')")
+    model = open_model(options.model, options.model_format, options.tiles, options.labels)
+    dataset = open_dataset(options.data)
+    return evaluate_fusion(dataset, model, max_frames=options.frames)
+
+
 def run_evaluate(options: argparse.Namespace) -> int:
     try:
         if options.mode == "tracking":
             report = _tracking_report(options)
+        elif options.mode == "fusion":
+            report = _fusion_report(options)
         else:
             dataset = open_dataset(options.data)
             if not getattr(dataset, "has_gt", False):
                 print(f"latte-ros evaluate: {dataset.name} has no ground truth to evaluate against", file=sys.stderr)
                 return 2
             report = evaluate_oneclick(dataset, max_frames=options.frames)
-    except (DatasetError, FileNotFoundError) as error:
+    except (DatasetError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros evaluate: {error}", file=sys.stderr)
         return 2
     print(format_table(report))
+    if report["mode"] == "fusion":
+        print(fusion_summary(report))
     if "full_loop" in report:
         loop = report["full_loop"]
         print(format_table(loop))

@@ -14,7 +14,7 @@ from typing import Iterable
 import numpy as np
 
 from latte_ros.datasets.base import DatasetError, Frame
-from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg
+from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
 from latte_ros.msgs_util.factory import RosbagsFactory, header
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 
@@ -30,20 +30,9 @@ class BagTopics:
 
 
 def _tf_static(factory: RosbagsFactory, frame: Frame, stamp_ns: int):
-    T = np.linalg.inv(frame.calib.T_cam_from_lidar)  # T_lidar_from_cam: camera pose in the LiDAR frame
-    w = np.sqrt(max(1e-12, 1.0 + np.trace(T[:3, :3]))) / 2.0
-    R = T[:3, :3]
-    if w > 1e-3:
-        q = ((R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w), w)
-    else:
-        from scipy.spatial.transform import Rotation
-        q = tuple(Rotation.from_matrix(R).as_quat())
-    transform = factory.new(
-        "geometry_msgs/msg/Transform",
-        translation=factory.new("geometry_msgs/msg/Vector3", x=T[0, 3], y=T[1, 3], z=T[2, 3]),
-        rotation=factory.new("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=q[3]))
-    stamped = factory.new("geometry_msgs/msg/TransformStamped", header=header(factory, stamp_ns, frame.lidar_frame),
-                          child_frame_id=frame.camera_frame, transform=transform)
+    # T_lidar_from_cam: the camera's pose in the LiDAR frame, as tf holds it
+    stamped = transform_stamped_msg(np.linalg.inv(frame.calib.T_cam_from_lidar), stamp_ns, frame.lidar_frame,
+                                    frame.camera_frame, factory)
     return factory.new("tf2_msgs/msg/TFMessage", transforms=[stamped])
 
 

@@ -68,3 +68,19 @@ def decode_camera_info(msg: Any) -> CameraModel:
 def _field(msg: Any, name: str) -> Any:
     """A field by its ROS 2 name, or by the ROS 1 capitalised name (K, D, P, R)."""
     return getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper())
+
+
+def transform_stamped_msg(T_parent_from_child: np.ndarray, stamp_ns: int, parent: str, child: str,
+                          factory: MessageFactory = RCLPY) -> Any:
+    """geometry_msgs/TransformStamped of a rigid 4x4 (header frame = parent)."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.asarray(T_parent_from_child, dtype=float)
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()  # x, y, z, w
+    transform = factory.new(
+        "geometry_msgs/msg/Transform",
+        translation=factory.new("geometry_msgs/msg/Vector3", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+        rotation=factory.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]),
+                             w=float(q[3])))
+    return factory.new("geometry_msgs/msg/TransformStamped", header=header(factory, stamp_ns, parent),
+                       child_frame_id=child, transform=transform)

@@ -141,3 +141,13 @@ def make_xyz_points(points_xyz: np.ndarray, **extra_fields: np.ndarray) -> np.nd
     for name, values in extra_fields.items():
         out[name] = values
     return out
+
+
+def with_fields(points: np.ndarray, **columns: np.ndarray) -> np.ndarray:
+    """``points`` (structured) with ``columns`` added as fields, replacing same-named ones."""
+    from numpy.lib import recfunctions
+
+    names = [n for n in columns if n in (points.dtype.names or ())]
+    base = recfunctions.drop_fields(points, names, usemask=False) if names else points
+    return recfunctions.append_fields(base, list(columns), [np.asarray(c) for c in columns.values()],
+                                      usemask=False)

@@ -18,13 +18,14 @@ import time
 
 import numpy as np
 import rclpy
+from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, UInt32
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.datasets import DatasetError, Frame, open_dataset
-from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg
+from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread, stop_spinning
@@ -48,6 +49,8 @@ class PlayerNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, TOPICS["camera_info"], qos)
         self.pub_gt = self.create_publisher(MarkerArray, TOPICS["gt_boxes"], qos)
         self.pub_done = self.create_publisher(UInt32, TOPICS["player_done"], latched_qos())
+        self.pub_extrinsic = self.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
+        self.sent_extrinsic: np.ndarray | None = None
         self.acked: set[int] = set()
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
@@ -69,12 +72,20 @@ class PlayerNode(Node):
                     options[option] = self.params[key]
         return open_dataset(source, **options)
 
+    def _send_extrinsic(self, frame: Frame, stamp: int) -> None:
+        """The LiDAR -> camera transform, latched, whenever it changes (no tf in a pip install)."""
+        T = frame.calib.T_cam_from_lidar
+        if self.sent_extrinsic is None or not np.allclose(T, self.sent_extrinsic):
+            self.pub_extrinsic.publish(transform_stamped_msg(T, stamp, frame.camera_frame, frame.lidar_frame))
+            self.sent_extrinsic = T
+
     def publish_frame(self, frame: Frame) -> None:
         stamp = frame.stamp_ns
         if frame.gt:
             self.pub_gt.publish(boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame))
         if frame.image is not None:
             if frame.calib is not None:
+                self._send_extrinsic(frame, stamp)
                 height, width = frame.image.shape[:2]
                 model = CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5))
                 self.pub_info.publish(camera_info_msg(model, stamp, frame.camera_frame))

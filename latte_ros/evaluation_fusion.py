@@ -1,0 +1,151 @@
+"""Fusion mode of ``latte-ros evaluate``: the image model's proposals against GT.
+
+GT objects count when at least ``min_points`` of their LiDAR points are in the camera view;
+a proposal on a GT object that does not count (fewer points, another class) is ignored.
+A proposal matches a GT object at BEV IoU >= 0.5 (Hungarian, one to one) when their classes
+are compatible (COCO has no van: a Car proposal may be a Van). Per class: precision,
+recall, mean IoU of matches; operations a person still needs (a matched proposal's fixes, a
+missed object's manual box, a false proposal's delete). Point-label accuracy: points inside
+GT boxes (grown by 0.2 m) with the right class, points outside with background.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from latte_ros.evaluation import (BASELINE_OPERATIONS, EVALUATED_CLASSES, ClassSummary, InstanceResult,
+                                  operations_to_fix, report)
+from latte_ros.fusion import LABEL_CLASSES, FusionConfig, label_points, project, proposals
+from latte_ros.geometry import bev_iou, iou_3d
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.oneclick import prepare
+
+COMPATIBLE = {"Van": {"Van", "Car", "Truck"}, "Truck": {"Truck", "Van"}}
+MATCH_IOU = 0.5
+IGNORE_IOU = 0.1
+POINT_MARGIN_M = 0.2
+
+
+def compatible(gt_cls: str, proposal_cls: str) -> bool:
+    return proposal_cls in COMPATIBLE.get(gt_cls, {gt_cls})
+
+
+def match(gt_boxes: list, proposal_records: list) -> list[tuple[int, int, float]]:
+    """(gt index, proposal index, BEV IoU) pairs, one to one, IoU >= MATCH_IOU, compatible."""
+    if not gt_boxes or not proposal_records:
+        return []
+    iou = np.array([[bev_iou(p.box, g.box) if compatible(g.cls, p.cls) else 0.0 for p in proposal_records]
+                    for g in gt_boxes])
+    rows, cols = linear_sum_assignment(-iou)
+    return [(r, c, float(iou[r, c])) for r, c in zip(rows, cols) if iou[r, c] >= MATCH_IOU]
+
+
+class FusionTally:
+    """Counts across frames for precision/recall and point-label accuracy."""
+
+    def __init__(self) -> None:
+        self.proposals: dict[str, int] = {}
+        self.false: dict[str, int] = {}
+        self.inside_right = self.inside_total = self.outside_right = self.outside_total = 0
+
+    def add_points(self, point_label: np.ndarray, visible: np.ndarray, gt_records: list, nonground_xyz) -> None:
+        inside_any = np.zeros(len(nonground_xyz), dtype=bool)
+        for record in gt_records:
+            # a GT box drawn tight on the surface leaves half its face points outside by range noise
+            inside = record.box.contains(nonground_xyz, margin_m=POINT_MARGIN_M) & visible
+            inside_any |= inside
+            names = np.array(("",) + LABEL_CLASSES)[point_label[inside]]
+            self.inside_right += int(sum(compatible(record.cls, n) for n in names))
+            self.inside_total += int(inside.sum())
+        outside = visible & ~inside_any
+        self.outside_right += int((point_label[outside] == 0).sum())
+        self.outside_total += int(outside.sum())
+
+
+def evaluate_fusion(dataset, model, config: FusionConfig = FusionConfig(), max_frames: int = -1,
+                    min_points: int = 10) -> dict:
+    per_class: dict[str, ClassSummary] = {}
+    tally = FusionTally()
+    frames = 0
+    timings = {"model_s": 0.0, "fusion_s": 0.0}
+    for frame in dataset:
+        if 0 <= max_frames <= frames:
+            break
+        if frame.image is None or frame.calib is None or len(frame.points) == 0:
+            continue
+        frames += 1
+        prepared = prepare(xyz_array(frame.points, np.float64))
+        nonground = prepared.nonground_xyz
+        height, width = frame.image.shape[:2]
+        start = time.perf_counter()
+        image_labels = model(frame.image)
+        timings["model_s"] += time.perf_counter() - start
+        start = time.perf_counter()
+        projection = project(nonground, frame.calib, width, height, config.min_depth_m)
+        point_labels = label_points(nonground, image_labels, projection, config)
+        boxes = proposals(nonground, point_labels, prepared.ground, frame.stamp_ns, config)
+        seconds = time.perf_counter() - start
+        timings["fusion_s"] += seconds
+        visible_all = project(prepared.points_xyz, frame.calib, width, height, config.min_depth_m).visible
+        counted = [r.box is not None and r.cls in EVALUATED_CLASSES
+                   and (r.box.contains(prepared.points_xyz) & visible_all).sum() >= min_points for r in frame.gt]
+        gt = [r for r, keep in zip(frame.gt, counted) if keep]
+        ignored = [r for r, keep in zip(frame.gt, counted) if not keep and r.box is not None]
+        tally.add_points(point_labels.label, projection.visible, gt, nonground)
+        pairs = match(gt, boxes)
+        matched_gt = {g: (p, iou) for g, p, iou in pairs}
+        matched_proposals = {p for _, p, _ in pairs}
+        per_second = seconds / max(len(boxes), 1)
+        for g, record in enumerate(gt):
+            summary = per_class.setdefault(record.cls, ClassSummary())
+            if g in matched_gt:
+                proposal = boxes[matched_gt[g][0]]
+                summary.results.append(InstanceResult(frame.index, record.cls, matched_gt[g][1],
+                                                      iou_3d(proposal.box, record.box),
+                                                      operations_to_fix(proposal.box, record.box), per_second, True))
+            else:
+                summary.results.append(InstanceResult(frame.index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
+                                                      per_second, False))
+        for p, proposal in enumerate(boxes):
+            if p not in matched_proposals and any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
+                continue  # an object GT has but does not count (too few points, other class): not false
+            tally.proposals[proposal.cls] = tally.proposals.get(proposal.cls, 0) + 1
+            if p not in matched_proposals:
+                tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
+    result = report("fusion", getattr(dataset, "name", str(dataset)), frames, per_class)
+    _add_detection_keys(result, per_class, tally)
+    result["model"] = getattr(model, "name", "")
+    result["seconds_per_frame"] = {k: v / max(frames, 1) for k, v in timings.items()}
+    return result
+
+
+def _add_detection_keys(result: dict, per_class: dict[str, ClassSummary], tally: FusionTally) -> None:
+    """Precision, recall, mean matched IoU and deletes for false proposals, per class and overall."""
+    total_tp = total_gt = total_false = 0
+    for cls, summary in per_class.items():
+        entry = result["classes"][cls]
+        tp = sum(r.detected for r in summary.results)
+        false = tally.false.get(cls, 0)
+        proposed = tp + false
+        entry["precision"] = tp / proposed if proposed else None
+        entry["recall"] = tp / len(summary.results) if summary.results else None
+        matched = [r.bev_iou for r in summary.results if r.detected]
+        entry["mean_matched_bev_iou"] = float(np.mean(matched)) if matched else None
+        entry["false_proposals"] = false
+        entry["ops_per_instance"] = (sum(r.ops for r in summary.results) + false) / max(len(summary.results), 1)
+        total_tp, total_gt, total_false = total_tp + tp, total_gt + len(summary.results), total_false + false
+    unmatched_classes = sum(v for k, v in tally.false.items() if k not in per_class)
+    total_false += unmatched_classes
+    overall = result["overall"]
+    overall["precision"] = total_tp / (total_tp + total_false) if total_tp + total_false else None
+    overall["recall"] = total_tp / total_gt if total_gt else None
+    all_ops = sum(r.ops for s in per_class.values() for r in s.results) + total_false
+    overall["ops_per_instance"] = all_ops / max(total_gt, 1)
+    overall["false_proposals"] = total_false
+    result["point_label_accuracy"] = {
+        "inside_gt": tally.inside_right / tally.inside_total if tally.inside_total else None,
+        "outside_gt": tally.outside_right / tally.outside_total if tally.outside_total else None,
+        "points_inside": tally.inside_total, "points_outside": tally.outside_total}

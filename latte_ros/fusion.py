@@ -1,0 +1,207 @@
+"""Sensor fusion: an image model's labels moved onto the LiDAR points, box proposals, crops.
+
+Points are projected with the camera calibration (KITTI's, or CameraInfo plus the LiDAR to
+camera extrinsic); points behind the camera or outside the image get no label. A mask
+labels the points it covers; a detector without masks labels the points of the object's
+cluster in its 2D box's frustum (the frustum also holds what is behind and in front of the
+object: of the clusters covering the box best, the nearest is the object). Semantic maps
+label points by pixel, and instances are the 3D clusters of each class. Every instance's
+points become a proposal box through the one-click box fit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from latte_ros.calibration import Calibration
+from latte_ros.boxfit import TYPICAL_SIZE
+from latte_ros.cluster import euclidean_clusters
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord
+from latte_ros.oneclick import OneClickConfig, fit_cluster
+from latte_ros.segmentation import Detection, ImageLabels
+
+LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
+# A vehicle the points show bigger than the image class allows takes the bigger class (an
+# 8 m long "car" is a truck); the image's class stands otherwise.
+RIGID_ORDER = {"Car": 0, "Van": 1, "Truck": 2}
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    min_depth_m: float = 0.5
+    box_shrink: float = 0.1          # per side, of a 2D box before its frustum is taken (edges bleed)
+    cluster_eps_m: float = 0.6
+    min_instance_points: int = 10
+    cover_share: float = 0.95         # clusters covering at least this share of the best one compete on depth
+    mask_depth_gap_m: float = 2.0    # mask points this far behind the instance's median depth are background
+    max_size_ratio: float = 2.0      # a proposal larger than this times its class's typical size is dropped
+    oneclick: OneClickConfig = field(default_factory=OneClickConfig)
+
+
+@dataclass
+class PointLabels:
+    """Per point: ``label`` (0 background, else LABEL_CLASSES index + 1), ``instance`` (-1
+    none) and ``score``; ``instances`` holds each instance's point indices, class and score."""
+
+    label: np.ndarray
+    instance: np.ndarray
+    score: np.ndarray
+    instances: list[tuple[np.ndarray, str, float]]
+
+
+@dataclass
+class Projection:
+    uv: np.ndarray       # (N, 2) pixels
+    depth: np.ndarray    # (N,) metres along the optical axis
+    visible: np.ndarray  # (N,) in front of the camera and inside the image
+
+
+def project(points_xyz: np.ndarray, calib: Calibration, width: int, height: int,
+            min_depth_m: float = 0.5) -> Projection:
+    uv, depth = calib.project_lidar(points_xyz[:, :3])
+    return Projection(uv, depth, calib.in_image(uv, depth, width, height, min_depth_m))
+
+
+def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
+                 config: FusionConfig = FusionConfig()) -> PointLabels:
+    count = len(points_xyz)
+    labels = PointLabels(np.zeros(count, np.uint8), np.full(count, -1, np.int32), np.zeros(count, np.float32), [])
+    if image_labels.class_map is not None:
+        _label_semantic(points_xyz, image_labels, projection, labels, config)
+    # surest first: a point claimed by one detection is not another's
+    for detection in sorted(image_labels.detections, key=lambda d: -d.score):
+        free = projection.visible & (labels.instance < 0)
+        members = _detection_points(points_xyz, detection, projection, free, config)
+        if len(members) >= config.min_instance_points:
+            _claim(labels, members, detection.cls, detection.score)
+    return labels
+
+
+def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float) -> None:
+    labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
+    labels.instance[members] = len(labels.instances)
+    labels.score[members] = score
+    labels.instances.append((members, cls, score))
+
+
+def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, free: np.ndarray,
+                      config: FusionConfig) -> np.ndarray:
+    u, v = projection.uv[:, 0], projection.uv[:, 1]
+    if detection.mask is not None:
+        height, width = detection.mask.shape
+        inside = free.copy()
+        inside[free] = detection.mask[np.clip(v[free].astype(int), 0, height - 1),
+                                      np.clip(u[free].astype(int), 0, width - 1)]
+        members = np.flatnonzero(inside)
+        if len(members) == 0:
+            return members
+        median = np.median(projection.depth[members])
+        return members[projection.depth[members] <= median + config.mask_depth_gap_m]
+    x0, y0, x1, y1 = detection.box_xyxy
+    dx, dy = config.box_shrink * (x1 - x0), config.box_shrink * (y1 - y0)
+    frustum = np.flatnonzero(free & (u >= x0 + dx) & (u <= x1 - dx) & (v >= y0 + dy) & (v <= y1 - dy))
+    if len(frustum) < config.min_instance_points:
+        return np.zeros(0, dtype=np.int64)
+    clusters = euclidean_clusters(points_xyz[frustum], eps_m=config.cluster_eps_m,
+                                  min_points=config.min_instance_points)
+    if not clusters:
+        return np.zeros(0, dtype=np.int64)
+    cover = np.array([_box_cover(projection.uv[frustum[c]], detection.box_xyxy) for c in clusters])
+    depth = np.array([np.median(projection.depth[frustum[c]]) for c in clusters])
+    contenders = np.flatnonzero(cover >= config.cover_share * cover.max())
+    return frustum[clusters[contenders[np.argmin(depth[contenders])]]]
+
+
+def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:
+    """IoU of the points' pixel bounding box with the detection box."""
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    inter = max(0.0, min(hi[0], box[2]) - max(lo[0], box[0])) * max(0.0, min(hi[1], box[3]) - max(lo[1], box[1]))
+    union = (hi[0] - lo[0]) * (hi[1] - lo[1]) + (box[2] - box[0]) * (box[3] - box[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
+                    labels: PointLabels, config: FusionConfig) -> None:
+    """Instances are the 3D clusters of the points on any object class; each is named by
+    its points' score-weighted vote (a pixel model confuses classes within one object)."""
+    visible = np.flatnonzero(projection.visible)
+    height, width = image_labels.class_map.shape
+    u = np.clip(projection.uv[visible, 0].astype(int), 0, width - 1)
+    v = np.clip(projection.uv[visible, 1].astype(int), 0, height - 1)
+    pixel_class, pixel_score = image_labels.class_map[v, u], image_labels.score_map[v, u]
+    on_object = pixel_class >= 0
+    members_all, classes, scores = visible[on_object], pixel_class[on_object], pixel_score[on_object]
+    for cluster in euclidean_clusters(points_xyz[members_all], eps_m=config.cluster_eps_m,
+                                      min_points=config.min_instance_points):
+        votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
+        winner = int(np.argmax(votes))
+        _claim(labels, members_all[cluster], image_labels.classes[winner], float(votes[winner] / votes.sum()))
+
+
+def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,
+              config: FusionConfig = FusionConfig()) -> list[LabelRecord]:
+    """One box per labelled instance, fitted like a click's (class from the image model,
+    raised to a bigger vehicle class when the points demand it)."""
+    out = []
+    for index, (members, cls, score) in enumerate(point_labels.instances):
+        if len(members) < config.min_instance_points:
+            continue
+        cluster = points_xyz[members, :3]
+        try:
+            _, seen_as = fit_cluster(cluster, ground, config.oneclick)
+            cls = seen_as if RIGID_ORDER.get(seen_as, -1) > RIGID_ORDER.get(cls, 99) else cls
+            box, _ = fit_cluster(cluster, ground, config.oneclick, cls=cls)
+        except ValueError:
+            continue
+        if not plausible(box, cls, config.max_size_ratio):
+            continue  # a pole or a wall the image model took for a person or a car
+        out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
+                               stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
+    return out
+
+
+def plausible(box: Box3D, cls: str, max_ratio: float) -> bool:
+    """No dimension more than ``max_ratio`` times the class's typical one."""
+    typical = TYPICAL_SIZE.get(cls)
+    return typical is None or all(s <= max_ratio * max(t, 1.0) for s, t in zip(box.size, typical))
+
+
+def crop_for_box(box: Box3D, points_xyz: np.ndarray, image: np.ndarray, calib: Calibration,
+                 margin: float = 0.15) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
+    """The image patch of a box (the paper's visual confirmation): the pixel extent of its
+    points (its corners when it holds fewer than 3), grown by ``margin`` per side, or None
+    when the box is not in view."""
+    height, width = image.shape[:2]
+    inside = points_xyz[box.contains(points_xyz[:, :3])] if len(points_xyz) else np.zeros((0, 3))
+    source = inside[:, :3] if len(inside) >= 3 else box.corners()
+    uv, depth = calib.project_lidar(source)
+    uv = uv[depth > 0.1]
+    if len(uv) == 0:
+        return None
+    (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+    du, dv = margin * max(u1 - u0, 4.0), margin * max(v1 - v0, 4.0)
+    x0, y0 = int(max(0, np.floor(u0 - du))), int(max(0, np.floor(v0 - dv)))
+    x1, y1 = int(min(width, np.ceil(u1 + du))), int(min(height, np.ceil(v1 + dv)))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return image[y0:y1, x0:x1].copy(), (x0, y0, x1, y1)
+
+
+def overlay(image: np.ndarray, projection: Projection, point_labels: PointLabels) -> np.ndarray:
+    """The image with every projected point drawn in its class colour (background grey)."""
+    from latte_ros.msgs_util.markers import class_colour
+
+    out = image.copy()
+    colours = np.array([(128, 128, 128)] + [tuple(int(255 * c) for c in class_colour(n)) for n in LABEL_CLASSES],
+                       dtype=np.uint8)
+    visible = np.flatnonzero(projection.visible)
+    u = projection.uv[visible, 0].astype(int)
+    v = projection.uv[visible, 1].astype(int)
+    colour = colours[point_labels.label[visible]]
+    for du in (0, 1):
+        for dv in (0, 1):
+            out[np.clip(v + dv, 0, out.shape[0] - 1), np.clip(u + du, 0, out.shape[1] - 1)] = colour
+    return out

@@ -1,0 +1,188 @@
+"""image_fusion: non-ground cloud + image + camera info -> labelled points, proposals, overlay, crops.
+
+Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_diff_s``),
+runs the image model, and publishes ``/latte/points/labeled`` (the cloud plus ``label``
+(0 background, else 1 + index in Car, Van, Truck, Pedestrian, Cyclist, Tram), ``instance``
+and ``score`` fields), ``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay``
+(the image with points in class colours). For every box on ``/latte/click/boxes`` it
+publishes the image patch on ``/latte/click/crop`` (the paper's visual confirmation).
+
+The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-major) or the
+latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the player sends the
+dataset's). Parameters: ``model_path`` (empty: fusion is off, proposals stay empty),
+``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``.
+A missing camera, stamps too far apart, or a model that cannot be used: a log line, and the
+node keeps going (a frame without fusion still gets its, empty, proposals).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import OrderedDict
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.calibration import Calibration
+from latte_ros.datasets.transforms import transform_matrix
+from latte_ros.fusion import FusionConfig, crop_for_box, label_points, overlay, project, proposals
+from latte_ros.msgs_util.convert import cloud_msg, decode_camera_info, image_msg
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.image import decode_image, to_rgb
+from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, with_fields, xyz_array
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
+from latte_ros.segmentation import ModelError, open_model
+
+
+class ImageFusionNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("image_fusion", **kwargs)
+        declare = self.declare_parameter
+        model_path = declare("model_path", "").value
+        self.tolerance_ns = int(declare("max_stamp_diff_s", 0.05).value * 1e9)
+        extrinsic = list(declare("T_cam_from_lidar", [0.0]).value)
+        self.crop_margin = declare("crop_margin", 0.15).value
+        self.history = declare("history_size", 10).value
+        self.T_cam_from_lidar = np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None
+        self.config = FusionConfig()
+        self.model = None
+        if model_path:
+            try:
+                self.model = open_model(model_path, declare("model_format", "auto").value, declare("tiles", -1).value,
+                                        declare("labels_path", "").value, declare("threads", 1).value)
+                self.get_logger().info(f"fusion on: {self.model.name} ({self.model.format}, tiles "
+                                       f"{self.model.config.tiles})")
+            except (ModelError, OSError, ValueError) as error:
+                self.get_logger().error(f"fusion is off: {error}")
+        else:
+            self.get_logger().info("fusion is off: no model_path configured (proposals stay empty)")
+        self.camera = None
+        self.images: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
+        self.pub_labeled = self.create_publisher(PointCloud2, TOPICS["labeled"], data_qos())
+        self.pub_proposals = self.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
+        self.pub_overlay = self.create_publisher(Image, TOPICS["overlay"], data_qos())
+        self.pub_crop = self.create_publisher(Image, TOPICS["crop"], control_qos())
+        self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_cloud, data_qos())
+        self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos())
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
+        self.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
+        self.create_subscription(MarkerArray, TOPICS["click_boxes"], self.on_click_boxes, control_qos())
+
+    # ----------------------------------------------------------------- inputs
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = decode_camera_info(msg)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"ignoring camera info: {error}")
+
+    def on_extrinsic(self, msg: TransformStamped) -> None:
+        try:
+            self.T_cam_from_lidar = transform_matrix(msg.transform)
+        except ValueError as error:
+            self.get_logger().error(f"ignoring extrinsic: {error}")
+
+    def on_image(self, msg: Image) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            rgb = to_rgb(decode_image(msg), msg.encoding)
+        except (MalformedMessageError, ValueError) as error:
+            self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
+            return
+        self._remember(self.images, stamp, (msg.header.frame_id, rgb))
+        for cloud_stamp in [s for s in self.pending if abs(s - stamp) <= self.tolerance_ns]:
+            self._fuse(self.pending.pop(cloud_stamp))
+
+    def on_cloud(self, msg: PointCloud2) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.model is None or self._image_for(stamp) is not None:
+            self._fuse(msg)
+        else:  # the image of this frame may still be on its way
+            self._remember(self.pending, stamp, msg)
+            if len(self.pending) > 1:
+                self._fuse(self.pending.popitem(last=False)[1])  # its image never came: no fusion
+
+    def on_click_boxes(self, msg: MarkerArray) -> None:
+        errors: list[str] = []
+        for record in marker_array_to_boxes(msg, errors):
+            image = self._image_for(record.stamp_ns)
+            calib = self._calibration(image[1] if image else None)
+            if image is None or calib is None:
+                self.get_logger().warn(f"no crop for the {record.cls} box at {record.stamp_ns}: "
+                                       f"{'no image of that stamp' if image is None else 'no camera calibration'}")
+                continue
+            cloud = self.clouds.get(record.stamp_ns, ("", np.zeros((0, 3))))[1]
+            crop = crop_for_box(record.box, cloud, image[1], calib, self.crop_margin)
+            if crop is None:
+                self.get_logger().info(f"the {record.cls} box at {record.stamp_ns} is not in the camera's view")
+                continue
+            self.pub_crop.publish(image_msg(crop[0], "rgb8", record.stamp_ns, image[0]))
+        for error in errors:
+            self.get_logger().warn(f"click boxes: skipping {error}")
+
+    # ----------------------------------------------------------------- fusion
+    def _remember(self, store: OrderedDict, stamp: int, value) -> None:
+        store[stamp] = value
+        while len(store) > self.history:
+            store.popitem(last=False)
+
+    def _image_for(self, stamp: int) -> tuple[str, np.ndarray] | None:
+        if not self.images:
+            return None
+        best = min(self.images, key=lambda s: abs(s - stamp))
+        return self.images[best] if abs(best - stamp) <= self.tolerance_ns else None
+
+    def _calibration(self, image: np.ndarray | None) -> Calibration | None:
+        if self.camera is None or self.T_cam_from_lidar is None:
+            return None
+        width, height = (image.shape[1], image.shape[0]) if image is not None else (self.camera.width,
+                                                                                   self.camera.height)
+        return Calibration(P=self.camera.P, R0_rect=np.eye(3), Tr_velo_to_cam=self.T_cam_from_lidar[:3, :],
+                           image_size=(width, height))
+
+    def _fuse(self, msg: PointCloud2) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            points = np.array(decode_cloud(msg, skip_nans=True))
+            xyz = xyz_array(points).astype(np.float64)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"dropping malformed cloud at stamp {stamp}: {error}")
+            return
+        self._remember(self.clouds, stamp, (msg.header.frame_id, xyz))
+        image = self._image_for(stamp)
+        calib = self._calibration(image[1] if image else None)
+        if self.model is None or image is None or calib is None:
+            if self.model is not None:
+                why = "no image of that stamp" if image is None else "no camera info or extrinsic yet"
+                self.get_logger().warn(f"no fusion for cloud {stamp}: {why}")
+            self._publish(msg, points, None, [])
+            return
+        rgb = image[1]
+        projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
+        point_labels = label_points(xyz, self.model(rgb), projection, self.config)
+        boxes = proposals(xyz, point_labels, None, stamp, self.config)
+        self._publish(msg, points, point_labels, boxes)
+        self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
+
+    def _publish(self, msg: PointCloud2, points: np.ndarray, point_labels, boxes) -> None:
+        stamp, frame_id = stamp_to_ns(msg.header.stamp), msg.header.frame_id
+        count = len(points)
+        labels = point_labels.label if point_labels else np.zeros(count, np.uint8)
+        instance = point_labels.instance if point_labels else np.full(count, -1, np.int32)
+        score = point_labels.score if point_labels else np.zeros(count, np.float32)
+        self.pub_labeled.publish(cloud_msg(with_fields(points, label=labels, instance=instance, score=score),
+                                           stamp, frame_id))
+        self.pub_proposals.publish(boxes_to_marker_array(boxes, stamp, frame_id))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ImageFusionNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
