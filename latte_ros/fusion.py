@@ -11,7 +11,7 @@ points become a proposal box through the one-click box fit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,9 +24,13 @@ from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.segmentation import Detection, ImageLabels
 
 LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
-# A vehicle the points show bigger than the image class allows takes the bigger class (an
-# 8 m long "car" is a truck); the image's class stands otherwise.
-RIGID_ORDER = {"Car": 0, "Van": 1, "Truck": 2}
+# Spread of each class's (length, width, height), m: how far a visible extent may exceed the
+# typical size (a partial view is smaller, never larger) and how far a height may stray.
+SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.35, 0.5),
+            "Pedestrian": (0.3, 0.2, 0.2), "Cyclist": (0.3, 0.2, 0.2), "Tram": (5.0, 0.4, 0.5)}
+# Any view of a vehicle shows at least about its width: a longest visible side below this is
+# unlikely for the class (m).
+MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,8 @@ class FusionConfig:
     cover_share: float = 0.95         # clusters covering at least this share of the best one compete on depth
     mask_depth_gap_m: float = 2.0    # mask points this far behind the instance's median depth are background
     max_size_ratio: float = 2.0      # a proposal larger than this times its class's typical size is dropped
+    vote_floor: float = 0.02         # image evidence for a class no pixel voted for
+    min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
 
 
@@ -49,7 +55,17 @@ class PointLabels:
     label: np.ndarray
     instance: np.ndarray
     score: np.ndarray
-    instances: list[tuple[np.ndarray, str, float]]
+    instances: list["Instance"]
+
+
+@dataclass
+class Instance:
+    """One object's points, its class, score, and the image's class evidence (vote shares)."""
+
+    members: np.ndarray
+    cls: str
+    score: float
+    votes: dict[str, float]
 
 
 @dataclass
@@ -80,11 +96,12 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
     return labels
 
 
-def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float) -> None:
+def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,
+           votes: dict[str, float] | None = None) -> None:
     labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
     labels.instance[members] = len(labels.instances)
     labels.score[members] = score
-    labels.instances.append((members, cls, score))
+    labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}))
 
 
 def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, free: np.ndarray,
@@ -137,23 +154,32 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     for cluster in euclidean_clusters(points_xyz[members_all], eps_m=config.cluster_eps_m,
                                       min_points=config.min_instance_points):
         votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
+        confidence = float(np.mean(scores[cluster]))
+        if confidence < config.min_semantic_confidence:
+            continue  # a patch of wall or hedge the model was unsure about
+        shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         winner = int(np.argmax(votes))
-        _claim(labels, members_all[cluster], image_labels.classes[winner], float(votes[winner] / votes.sum()))
+        _claim(labels, members_all[cluster], image_labels.classes[winner], confidence, shares)
 
 
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,
               config: FusionConfig = FusionConfig()) -> list[LabelRecord]:
-    """One box per labelled instance, fitted like a click's (class from the image model,
-    raised to a bigger vehicle class when the points demand it)."""
+    """One box per labelled instance, fitted like a click's; its class weighs the image's
+    evidence with what the points' extent allows (see ``most_likely_class``), and the
+    instance's points in ``point_labels`` are relabelled with it."""
     out = []
-    for index, (members, cls, score) in enumerate(point_labels.instances):
+    for index, instance in enumerate(point_labels.instances):
+        members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:
             continue
         cluster = points_xyz[members, :3]
         try:
-            _, seen_as = fit_cluster(cluster, ground, config.oneclick)
-            cls = seen_as if RIGID_ORDER.get(seen_as, -1) > RIGID_ORDER.get(cls, 99) else cls
+            seen, _ = fit_cluster(cluster, ground, replace(config.oneclick, boxfit=replace(
+                config.oneclick.boxfit, complete_extent=False)), cls="Car")
+            cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
             box, _ = fit_cluster(cluster, ground, config.oneclick, cls=cls)
+            instance.cls = cls  # the points carry the class their box was given
+            point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:
             continue
         if not plausible(box, cls, config.max_size_ratio):
@@ -161,6 +187,25 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
     return out
+
+
+def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, float], floor: float) -> str:
+    """argmax over classes of log(image vote share, floored) + log N(size | class): an extent
+    larger than the class's typical one, or a height off it, costs; a smaller one does not
+    (a partial view), unless it is smaller than any view of the class (a 0.6 m "car"). A detector's one confident class stands unless the size rules it out
+    (an 8 m "car" is a truck); a semantic model's spread votes let the size decide."""
+    length, width = sorted(visible_lwh[:2], reverse=True)
+    best, best_score = max(votes, key=votes.get), -np.inf
+    for cls in set(votes) | {c for c in SIZE_STD if c in TYPICAL_SIZE}:
+        if cls not in TYPICAL_SIZE:
+            continue
+        (tl, tw, th), (sl, sw, sh) = TYPICAL_SIZE[cls], SIZE_STD[cls]
+        penalty = (max(0.0, length - tl) / sl) ** 2 + (max(0.0, width - tw) / sw) ** 2 + \
+                  ((visible_lwh[2] - th) / sh) ** 2 + (max(0.0, MIN_VISIBLE_M.get(cls, 0.0) - length) / sw) ** 2
+        score = np.log(max(votes.get(cls, 0.0), floor)) - 0.5 * penalty
+        if score > best_score:
+            best, best_score = cls, score
+    return best
 
 
 def plausible(box: Box3D, cls: str, max_ratio: float) -> bool:

@@ -110,9 +110,15 @@ def recognise_format(input_shapes: list[list], output_shapes: list[list]) -> str
         return "yolov8-seg"
     if len(outs) == 1 and len(outs[0]) == 3:
         a, b = outs[0][1], outs[0][2]
-        if b > 0 and (a < 0 or a > b):
-            return "yolox"        # [1, anchors, 5 + C]
-        return "yolov8"           # [1, 4 + C, anchors]
+        # both heads have one row per cell of the stride 8/16/32 grids; where that row count sits
+        # tells [1, anchors, 5 + C] (YOLOX) from [1, 4 + C, anchors] (YOLOv8)
+        height, width = (dims(input_shapes[0])[-2:] if input_shapes else [-1, -1])
+        anchors = sum((height // s) * (width // s) for s in (8, 16, 32)) if height > 0 and width > 0 else -1
+        if a == anchors:
+            return "yolox"
+        if b == anchors:
+            return "yolov8"
+        return "yolox" if b > 0 and (a < 0 or a > b) else "yolov8"
     if len(outs) == 1 and len(outs[0]) == 4:
         return "semantic"
     raise ModelError(f"unrecognised model signature: inputs {input_shapes}, outputs {output_shapes}")

@@ -26,8 +26,8 @@ from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 
 CLASSES = ("background", "Car", "Van", "Truck", "Pedestrian", "Cyclist")
 HEIGHT, WIDTH = 188, 621
-TRAIN_SEEDS, TEST_SEED = tuple(range(101, 141)), 200  # many seeds: many actor colours
-HIDDEN = 48
+TRAIN_SEEDS, TEST_SEED = tuple(range(101, 181)), 200  # many seeds: many actor colours
+HIDDEN = 64
 
 
 def _const(name: str, array: np.ndarray) -> onnx.TensorProto:

@@ -1,0 +1,232 @@
+"""Sensor fusion: model adapters (the real YOLOX-nano and small graphs with the exact output
+signatures of the other formats), projection against KITTI's own boxes, point labels,
+proposals and crops."""
+
+from __future__ import annotations
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+from conftest import MODELS, shared_path
+from latte_ros.datasets.kitti import KittiObject
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.evaluation_fusion import evaluate_fusion
+from latte_ros.fusion import LABEL_CLASSES, crop_for_box, label_points, project, proposals
+from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.oneclick import prepare
+from latte_ros.segmentation import (Detection, ImageModel, ModelError, SegmentationConfig, open_model,
+                                    recognise_format, riders_to_cyclists)
+
+COCO = {"person": 0, "bicycle": 1, "car": 2}
+
+
+def _iou_2d(a, b) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - ix * iy
+    return ix * iy / union
+
+
+def _constant_model(path, input_shape, outputs: dict[str, np.ndarray], input_name="images"):
+    """A graph whose outputs are the given tensors (the input feeds a zero term, so it is used)."""
+    x = helper.make_tensor_value_info(input_name, TensorProto.FLOAT, input_shape)
+    nodes = [helper.make_node("ReduceMean", [input_name], ["mean"], keepdims=0),
+             helper.make_node("Mul", ["mean", "zero"], ["nothing"])]
+    inits = [numpy_helper.from_array(np.array(0.0, np.float32), "zero")]
+    infos = []
+    for name, value in outputs.items():
+        inits.append(numpy_helper.from_array(value.astype(np.float32), f"{name}_value"))
+        nodes.append(helper.make_node("Add", [f"{name}_value", "nothing"], [name]))
+        infos.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(value.shape)))
+    model = helper.make_model(helper.make_graph(nodes, "signature", [x], infos, inits),
+                              opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return str(path)
+
+
+def test_recognise_each_signature():
+    assert recognise_format([[1, 3, 416, 416]], [[1, 3549, 85]]) == "yolox"
+    assert recognise_format([[1, 3, 640, 640]], [[1, 84, 8400]]) == "yolov8"
+    assert recognise_format([[1, 3, 640, 640]], [[1, 116, 8400], [1, 32, 160, 160]]) == "yolov8-seg"
+    assert recognise_format([[3, "h", "w"]], [["n", 4], ["n"], ["n"], ["n", 1, 28, 28]]) == "maskrcnn"
+    assert recognise_format([[1, 3, 188, 621]], [[1, 6, 188, 621]]) == "semantic"
+    with pytest.raises(ModelError):
+        recognise_format([[1, 3, 10, 10]], [[5]])
+
+
+def test_yolov8_adapter_undoes_the_letterbox(tmp_path):
+    table = np.zeros((1, 84, 8400))          # one column per cell of the 80/40/20 grids of 640 px
+    table[0, :4, 3] = (320, 320, 64, 32)   # centre of the 640 letterbox, 64 x 32 px
+    table[0, 4 + COCO["car"], 3] = 0.9
+    table[0, :4, 5] = (100, 300, 20, 20)
+    table[0, 4 + COCO["person"], 5] = 0.1  # under the score threshold
+    model = ImageModel(SegmentationConfig(model_path=_constant_model(tmp_path / "v8.onnx", [1, 3, 640, 640],
+                                                                     {"output0": table})))
+    assert model.format == "yolov8"
+    labels = model(np.zeros((320, 1280, 3), np.uint8))  # scale 0.5, 160 px bars above and below
+    assert len(labels.detections) == 1
+    car = labels.detections[0]
+    assert car.cls == "Car" and car.score == pytest.approx(0.9)
+    np.testing.assert_allclose(car.box_xyxy, [576, 128, 704, 192], atol=1e-3)
+
+
+def test_yolov8_seg_masks(tmp_path):
+    table = np.zeros((1, 4 + 80 + 32, 2100))
+    table[0, :4, 0] = (160, 160, 100, 100)
+    table[0, 4 + COCO["person"], 0] = 0.8
+    table[0, 84, 0] = 10.0                   # coefficient on prototype 0
+    protos = np.full((1, 32, 80, 80), -10.0)
+    protos[0, 0, 30:50, 30:50] = 1.0         # prototype 0: the middle of the 320 px input
+    model = ImageModel(SegmentationConfig(model_path=_constant_model(tmp_path / "seg.onnx", [1, 3, 320, 320],
+                                                                     {"output0": table, "output1": protos})))
+    assert model.format == "yolov8-seg"
+    person = model(np.zeros((320, 320, 3), np.uint8)).detections[0]
+    assert person.cls == "Pedestrian" and person.mask.shape == (320, 320)
+    assert person.mask[160, 160] and not person.mask[20, 20] and not person.mask[160, 300]
+    assert 100 * 100 * 0.5 < person.mask.sum() <= 100 * 100
+
+
+def test_maskrcnn_adapter(tmp_path):
+    boxes = np.array([[10, 20, 50, 100], [0, 0, 5, 5]], np.float32)
+    labels = np.array([COCO["car"] + 1, COCO["person"] + 1], np.float32)  # 1-based, background 0
+    scores = np.array([0.95, 0.05], np.float32)
+    masks = np.zeros((2, 1, 28, 28), np.float32)
+    masks[0, 0, :, :14] = 1.0                                            # the left half of the box
+    path = _constant_model(tmp_path / "mrcnn.onnx", [3, "height", "width"],
+                           {"boxes": boxes, "labels": labels, "scores": scores, "masks": masks}, "image")
+    model = ImageModel(SegmentationConfig(model_path=path))
+    assert model.format == "maskrcnn"
+    found = model(np.zeros((120, 160, 3), np.uint8)).detections
+    assert len(found) == 1 and found[0].cls == "Car"
+    assert found[0].mask[60, 20] and not found[0].mask[60, 45] and not found[0].mask[5, 5]
+
+
+def test_semantic_adapter_and_class_map(tmp_path):
+    logits = np.zeros((1, 3, 40, 80))
+    logits[0, 0] = 5.0                        # background everywhere...
+    logits[0, 2, 10:30, 20:40] = 10.0         # ...but a Car patch
+    labels_file = tmp_path / "seg.labels"
+    labels_file.write_text("background\nPedestrian\nCar\n")
+    model = ImageModel(SegmentationConfig(model_path=_constant_model(tmp_path / "seg.onnx", [1, 3, 40, 80],
+                                                                     {"logits": logits})))
+    out = model(np.zeros((80, 160, 3), np.uint8))  # twice the model's size: upsampled back
+    assert out.class_map.shape == (80, 160)
+    assert out.classes[out.class_map[40, 60]] == "Car" and out.class_map[5, 5] == -1
+
+
+def test_bad_models_are_clear_errors(tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        ImageModel(SegmentationConfig(model_path=str(tmp_path / "missing.onnx")))
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(ModelError, match="not a readable"):
+        ImageModel(SegmentationConfig(model_path=str(tmp_path / "junk.onnx")))
+    path = _constant_model(tmp_path / "odd.onnx", [1, 3, 8, 8], {"out": np.zeros(7)})
+    with pytest.raises(ModelError, match="unrecognised"):
+        ImageModel(SegmentationConfig(model_path=path))
+
+
+def test_riders_become_cyclists():
+    person = Detection(np.array([100.0, 50, 140, 150]), "Pedestrian", 0.8)
+    bike = Detection(np.array([90.0, 100, 150, 170]), "@two_wheeler", 0.6)
+    lone_bike = Detection(np.array([400.0, 100, 450, 170]), "@two_wheeler", 0.7)
+    walker = Detection(np.array([600.0, 50, 640, 150]), "Pedestrian", 0.9)
+    out = riders_to_cyclists([person, bike, lone_bike, walker])
+    assert sorted(d.cls for d in out) == ["Cyclist", "Pedestrian"]
+    cyclist = next(d for d in out if d.cls == "Cyclist")
+    np.testing.assert_allclose(cyclist.box_xyxy, [90, 50, 150, 170])
+
+
+def test_projection_lands_in_kittis_own_2d_boxes():
+    for frame in KittiObject(shared_path("kitti_object")):
+        xyz = xyz_array(frame.points).astype(float)
+        height, width = frame.image.shape[:2]
+        for record in frame.gt:
+            if record.box is None or record.bbox_2d is None:
+                continue
+            inside = xyz[record.box.contains(xyz)]
+            if len(inside) < 10:
+                continue
+            projection = project(inside, frame.calib, width, height)
+            uv = projection.uv[projection.visible]
+            x0, y0, x1, y1 = record.bbox_2d
+            held = (uv[:, 0] >= x0 - 2) & (uv[:, 0] <= x1 + 2) & (uv[:, 1] >= y0 - 2) & (uv[:, 1] <= y1 + 2)
+            assert held.mean() > 0.95, f"{record.cls} in frame {frame.index}: {held.mean():.2f}"
+        behind = project(np.array([[-10.0, 0.0, 0.0]]), frame.calib, width, height)
+        assert not behind.visible.any()
+
+
+def test_box_frustum_picks_the_object_not_the_wall_or_the_pole():
+    """A car 15 m ahead, a wall 6 m behind it, a thin pole 5 m in front, all in the 2D box."""
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    car = np.array([(x, y, z) for x in (15.0,) for y in np.arange(-0.9, 0.9, 0.05) for z in np.arange(-1.4, 0.0, 0.05)])
+    side = np.array([(x, -0.9, z) for x in np.arange(15.0, 19.0, 0.1) for z in np.arange(-1.4, 0.0, 0.1)])
+    wall = np.array([(21.0, y, z) for y in np.arange(-3, 3, 0.05) for z in np.arange(-1.4, 2.0, 0.05)])
+    pole = np.array([(10.0, 0.3, z) for z in np.arange(-1.6, 1.5, 0.05)])
+    points = np.vstack([car, side, wall, pole])
+    projection = project(points, calib, width, height)
+    uv = projection.uv[: len(car) + len(side)]
+    box = np.concatenate([uv.min(axis=0) - 3, uv.max(axis=0) + 3])
+    from latte_ros.segmentation import ImageLabels
+
+    labels = label_points(points, ImageLabels(detections=[Detection(box, "Car", 0.9)]), projection)
+    chosen = np.flatnonzero(labels.label == LABEL_CLASSES.index("Car") + 1)
+    assert set(chosen.tolist()) <= set(range(len(car) + len(side)))  # not the wall, not the pole
+    assert len(chosen) > 0.6 * len(car)  # the 2D box is shrunk by 10 % a side against bleeding edges
+    boxes = proposals(points, labels)
+    assert len(boxes) == 1 and boxes[0].cls == "Car"
+    assert bev_iou(boxes[0].box, Box3D((17.0, 0.0, -0.7), (4.0, 1.8, 1.4), 0.0)) > 0.5
+
+
+def test_crop_of_a_box():
+    frame = KittiObject(shared_path("kitti_object"))[0]
+    pedestrian = next(r for r in frame.gt if r.cls == "Pedestrian")
+    xyz = xyz_array(frame.points).astype(float)
+    patch, (x0, y0, x1, y1) = crop_for_box(pedestrian.box, xyz, frame.image, frame.calib)
+    assert patch.shape == (y1 - y0, x1 - x0, 3)
+    assert _iou_2d((x0, y0, x1, y1), pedestrian.bbox_2d) > 0.5
+    assert x0 <= pedestrian.bbox_2d[0] + 5 and x1 >= pedestrian.bbox_2d[2] - 5
+    assert crop_for_box(Box3D((-20, 0, 0), (4, 2, 1.5)), xyz, frame.image, frame.calib) is None  # behind
+
+
+def test_yolox_nano_on_real_kitti_with_tiles():
+    model_path = MODELS / "yolox_nano" / "yolox_nano.onnx"
+    if not model_path.is_file():
+        pytest.skip(f"model not available: {model_path}")
+    dataset = KittiObject(shared_path("kitti_object"))
+    whole = open_model(str(model_path), tiles=0)
+    tiled = open_model(str(model_path))
+    assert whole.format == "yolox" and tiled.config.tiles == 4
+    frame = dataset[0]
+    pedestrian = next(r for r in frame.gt if r.cls == "Pedestrian")
+    found = [d for d in whole(frame.image).detections if d.cls == "Pedestrian"]
+    assert max(_iou_2d(d.box_xyxy, pedestrian.bbox_2d) for d in found) > 0.7
+    # the far car of frame 1 is too small for the whole image at 416 px; tiles find it
+    car = next(r for r in dataset[1].gt if r.cls == "Car")
+    assert not [d for d in whole(dataset[1].image).detections if _iou_2d(d.box_xyxy, car.bbox_2d) > 0.5]
+    assert [d for d in tiled(dataset[1].image).detections if d.cls == "Car" and _iou_2d(d.box_xyxy, car.bbox_2d) > 0.5]
+    report = evaluate_fusion(dataset, tiled)
+    cars = report["classes"]["Car"]
+    assert cars["recall"] >= 0.5 and cars["precision"] >= 0.5        # measured 1.0 / 0.67 over 2 cars
+    assert report["point_label_accuracy"]["outside_gt"] > 0.98
+
+
+def test_shipped_synthetic_model_runs_fusion_on_synthetic_frames():
+    dataset = Synthetic(SyntheticConfig(frames=4, seed=7))
+    model = open_model("synthetic")
+    assert model.format == "semantic" and model.config.tiles == 0
+    report = evaluate_fusion(dataset, model)
+    assert report["overall"]["recall"] > 0.35         # measured 0.46 here, 0.73 over the 10-frame scene
+    assert report["point_label_accuracy"]["inside_gt"] > 0.8    # measured 0.90
+    assert report["point_label_accuracy"]["outside_gt"] > 0.9   # measured 0.955
+    frame = dataset[0]
+    prepared = prepare(xyz_array(frame.points, np.float64))
+    projection = project(prepared.nonground_xyz, frame.calib, frame.image.shape[1], frame.image.shape[0])
+    labels = label_points(prepared.nonground_xyz, model(frame.image), projection)
+    truth = frame.extra["point_class"][~prepared.ground.ground] >= 10  # actor classes
+    on_object = labels.label > 0
+    assert (on_object & truth).sum() / max(truth[projection.visible].sum(), 1) > 0.8  # objectness recall

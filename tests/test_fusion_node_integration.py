@@ -1,0 +1,100 @@
+"""image_fusion as its own process over real DDS with the shipped synthetic model: labelled
+cloud, proposals, overlay, crops; and without a usable model: fusion off, proposals empty."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
+from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import decode_cloud
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos
+from latte_ros.oneclick import prepare
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+from ros_helpers import Spinner, node_process, wait_until
+
+
+class _Probe:
+    def __init__(self, node: Node) -> None:
+        self.labeled, self.proposals, self.overlay, self.crops = [], [], [], []
+        node.create_subscription(PointCloud2, TOPICS["labeled"], self.labeled.append, data_qos())
+        node.create_subscription(MarkerArray, TOPICS["proposals"], self.proposals.append, control_qos())
+        node.create_subscription(Image, TOPICS["overlay"], self.overlay.append, data_qos())
+        node.create_subscription(Image, TOPICS["crop"], self.crops.append, control_qos())
+        self.image = node.create_publisher(Image, TOPICS["image"], data_qos())
+        self.info = node.create_publisher(CameraInfo, TOPICS["camera_info"], data_qos())
+        self.extrinsic = node.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
+        self.cloud = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
+        self.clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
+
+    def send_frame(self, frame, nonground_points) -> None:
+        height, width = frame.image.shape[:2]
+        self.extrinsic.publish(transform_stamped_msg(frame.calib.T_cam_from_lidar, frame.stamp_ns, "camera",
+                                                     "velodyne"))
+        self.info.publish(camera_info_msg(CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5)),
+                                          frame.stamp_ns, "camera"))
+        self.image.publish(image_msg(frame.image, "rgb8", frame.stamp_ns, "camera"))
+        self.cloud.publish(cloud_msg(nonground_points, frame.stamp_ns, "velodyne"))
+
+
+def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, domain_id):
+    frame = small_synthetic[1]
+    prepared = prepare(xyz_array(frame.points, np.float64))
+    keep = np.isfinite(xyz_array(frame.points)).all(axis=1)
+    nonground = frame.points[keep][~prepared.ground.ground]
+    node = Node("fusion_tester", context=ros_context)
+    probe = _Probe(node)
+    spinner = Spinner(ros_context, node)
+    log = tmp_path / "fusion.log"
+    process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", "model_path:=synthetic"], domain_id, log)
+    try:
+        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1
+                          and probe.image.get_subscription_count() >= 1, 30), log.read_text()
+        for _ in range(3):  # the latched extrinsic and camera info may reach the node after the first frame
+            probe.send_frame(frame, nonground)
+            if wait_until(lambda: probe.overlay, 5):
+                break
+        assert wait_until(lambda: probe.labeled and probe.proposals and probe.overlay, 20), log.read_text()
+        labeled = decode_cloud(probe.labeled[-1])
+        assert {"label", "instance", "score"} <= set(labeled.dtype.names) and len(labeled) == len(nonground)
+        assert (labeled["label"] > 0).sum() > 100
+        boxes = marker_array_to_boxes(probe.proposals[-1])
+        assert boxes and all(b.source == "proposal" for b in boxes)
+        overlay = probe.overlay[-1]
+        assert (overlay.width, overlay.height) == (frame.image.shape[1], frame.image.shape[0])
+        target = max((r for r in frame.gt if r.cls == "Car"), key=lambda r: r.extra["num_points"])
+        probe.clicks.publish(boxes_to_marker_array([target.with_box(target.box)], frame.stamp_ns, "velodyne"))
+        assert wait_until(lambda: probe.crops, 10), log.read_text()
+        assert 4 < probe.crops[-1].width <= frame.image.shape[1]
+        assert process.poll() is None
+        assert "fusion on" in log.read_text()
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()
+
+
+def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic, ros_context, domain_id):
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"nonsense")
+    frame = small_synthetic[0]
+    node = Node("fusion_tester_off", context=ros_context)
+    probe = _Probe(node)
+    spinner = Spinner(ros_context, node)
+    log = tmp_path / "fusion_off.log"
+    process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", f"model_path:={bad}"], domain_id, log)
+    try:
+        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1, 30), log.read_text()
+        probe.cloud.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))  # no camera at all
+        assert wait_until(lambda: probe.proposals and probe.labeled, 20), log.read_text()
+        assert marker_array_to_boxes(probe.proposals[-1]) == []
+        assert (decode_cloud(probe.labeled[-1])["label"] == 0).all()
+        assert "fusion is off" in log.read_text() and process.poll() is None
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()
