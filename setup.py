@@ -18,6 +18,7 @@ setup(
             "latte-ros-click-to-box = latte_ros.nodes.click_to_box:main",
             "latte-ros-box-tracker = latte_ros.nodes.box_tracker:main",
             "latte-ros-image-fusion = latte_ros.nodes.image_fusion:main",
+            "latte-ros-label-recorder = latte_ros.nodes.label_recorder:main",
         ],
     },
 )

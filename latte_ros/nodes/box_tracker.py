@@ -7,7 +7,9 @@ predictions are re-fitted on it, so tracks move with their points even before an
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
 frame, its pose taken as the sensor's). Out: ``/latte/tracker/boxes`` (this frame's boxes,
 marker id = track id) and ``/latte/tracker/predictions`` (the next frame's, stamped with
-it). Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+it). With ``step_topic`` (pre-labelling: the proposals topic) a frame is stepped once, when
+that topic's message for it arrives, with its boxes plus the re-fits of tracks they do not
+cover; otherwise every message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
 ``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...).
 """
 
@@ -40,10 +42,15 @@ class BoxTrackerNode(Node):
             "measurement_topics", [TOPICS["click_boxes"], TOPICS["proposals"], TOPICS["corrections"]]).value
         corrections = set(self.declare_parameter("correction_topics", [TOPICS["corrections"]]).value)
         self.refit_enabled = self.declare_parameter("refit", True).value
+        self.step_topic = self.declare_parameter("step_topic", "").value
+        self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.pending: dict[int, tuple[list, str]] = {}
         odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
         self.tracker = BoxTracker(declare_config(self, TrackerConfig))
+        self.tracker.next_id = max(1, self.declare_parameter("first_track_id", 1).value)  # resumed runs go on
         self.refit_config = RefitConfig()
+        self.near_m = self.declare_parameter("refit_skip_near_m", 2.0).value
         self.frame_id = ""
         self.poses: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["tracker_boxes"], control_qos())
@@ -64,13 +71,21 @@ class BoxTrackerNode(Node):
             if is_correction:
                 records = [replace(r, source="correction") for r in records]
             stamps = {r.stamp_ns for r in records}
-            if not stamps:
+            if not stamps and topic != self.step_topic:
                 return
             if len(stamps) > 1:
                 self.get_logger().warn(f"{topic}: one MarkerArray with {len(stamps)} stamps; using each")
+            if topic == self.step_topic and not records:
+                stamps = {stamp_to_ns(msg.markers[0].header.stamp)} if msg.markers else set()
             for stamp in sorted(stamps):
                 frame_id = next((r.box.frame_id for r in records if r.box.frame_id), self.frame_id)
-                self._step(stamp, [r for r in records if r.stamp_ns == stamp], frame_id)
+                measured = [r for r in records if r.stamp_ns == stamp]
+                if topic != self.step_topic:
+                    self._step(stamp, measured, frame_id)
+                elif self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]):
+                    self.pending[stamp] = (measured, frame_id)  # its cloud is on the way: re-fit then
+                else:
+                    self._step(stamp, measured + self._refits(stamp, measured), frame_id)
         return on_markers
 
     def on_nonground(self, msg: PointCloud2) -> None:
@@ -82,13 +97,30 @@ class BoxTrackerNode(Node):
         except MalformedMessageError as error:
             self.get_logger().error(f"ignoring malformed non-ground cloud at stamp {stamp}: {error}")
             return
-        pose = self._pose_at(stamp)
-        measurements = []
-        for prediction in self.tracker.predict(stamp, pose):
-            fitted = refit(prediction, xyz, None, self.refit_config) if len(xyz) else None
+        self.clouds[stamp] = xyz
+        while len(self.clouds) > 10:
+            self.clouds.popitem(last=False)
+        self.frame_id = msg.header.frame_id or self.frame_id
+        if stamp in self.pending:
+            measured, frame_id = self.pending.pop(stamp)
+            self._step(stamp, measured + self._refits(stamp, measured), frame_id)
+        elif not self.step_topic:  # otherwise the frame is stepped when its step_topic message comes
+            self._step(stamp, self._refits(stamp, []), msg.header.frame_id)
+
+    def _refits(self, stamp: int, measured) -> list:
+        """Re-fits of the predicted tracks no measurement of this stamp is near."""
+        xyz = self.clouds.get(stamp)
+        if xyz is None or not len(xyz) or not self.refit_enabled:
+            return []
+        out = []
+        for prediction in self.tracker.predict(stamp, self._pose_at(stamp)):
+            centre = np.array(prediction.box.center[:2])
+            if any(np.hypot(*(np.array(m.box.center[:2]) - centre)) < self.near_m for m in measured):
+                continue
+            fitted = refit(prediction, xyz, None, self.refit_config)
             if fitted is not None:
-                measurements.append(fitted)
-        self._step(stamp, measurements, msg.header.frame_id)
+                out.append(fitted)
+        return out
 
     def on_odometry(self, msg: Odometry) -> None:
         self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)

@@ -19,7 +19,7 @@ TOPICS = {
     "overlay": "/latte/fusion/overlay", "click_boxes": "/latte/click/boxes", "crop": "/latte/click/crop",
     "tracker_boxes": "/latte/tracker/boxes", "tracker_predictions": "/latte/tracker/predictions",
     "corrections": "/latte/corrections", "clicked_point": "/clicked_point",
-    "extrinsic": "/latte/camera/extrinsic",
+    "extrinsic": "/latte/camera/extrinsic", "player_frame": "/latte/player/frame",
 }
 
 

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -26,7 +27,7 @@ from visualization_msgs.msg import MarkerArray
 
 from latte_ros.datasets import DatasetError, Frame, open_dataset
 from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
-from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread, stop_spinning
 
@@ -38,7 +39,8 @@ class PlayerNode(Node):
             ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
             ("max_frames", -1), ("lockstep_timeout_s", 10.0), ("wait_timeout_s", 60.0),
             ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
-            ("camera_info_topic_in", ""), ("wait_for_subscribers", False), ("synthetic_frames", 30), ("synthetic_seed", 7), ("qos_depth", 5),
+            ("camera_info_topic_in", ""), ("wait_for_subscribers", False), ("synthetic_frames", 30),
+            ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]),
         ])
         self.params = {param.name: param.value for param in p}
         if self.params["mode"] not in ("rate", "lockstep"):
@@ -51,6 +53,7 @@ class PlayerNode(Node):
         self.pub_done = self.create_publisher(UInt32, TOPICS["player_done"], latched_qos())
         self.pub_extrinsic = self.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
         self.sent_extrinsic: np.ndarray | None = None
+        self.pub_frame = self.create_publisher(Header, TOPICS["player_frame"], control_qos())
         self.acked: set[int] = set()
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
@@ -81,6 +84,7 @@ class PlayerNode(Node):
 
     def publish_frame(self, frame: Frame) -> None:
         stamp = frame.stamp_ns
+        self.pub_frame.publish(Header(stamp=Time(**stamp_fields(stamp)), frame_id=str(frame.index)))
         if frame.gt:
             self.pub_gt.publish(boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame))
         if frame.image is not None:
@@ -97,10 +101,21 @@ class PlayerNode(Node):
         deadline = time.monotonic() + self.params["wait_timeout_s"]
         while time.monotonic() < deadline and rclpy.ok(context=self.context):
             if (self.count_publishers(TOPICS["ack"]) >= ackers
-                    and self.pub_points.get_subscription_count() >= 1):
+                    and self.pub_points.get_subscription_count() >= 1 and self._graph_ready()):
                 return True
             time.sleep(0.05)
         return False
+
+    def _graph_ready(self) -> bool:
+        """Every ``ready_topics`` entry ("topic:count") has that many subscribers: the whole
+        graph is up, so frame 0 reaches every stage (volatile topics do not replay)."""
+        for entry in self.params["ready_topics"]:
+            if not entry:
+                continue
+            topic, _, count = entry.rpartition(":")
+            if self.count_subscribers(topic) < int(count or 1):
+                return False
+        return True
 
     def wait_for_ack(self, stamp_ns: int) -> bool:
         waited = 0.0
@@ -132,7 +147,7 @@ class PlayerNode(Node):
                                         (f" and acker on {TOPICS['ack']}" if lockstep else "") +
                                         f" within {self.params['wait_timeout_s']} s")
                 return 3
-            time.sleep(0.2)  # matched is not yet connected on every topic: let discovery settle
+            time.sleep(0.5)  # matched is not yet connected on every topic: let discovery settle
         while True:
             code = self._play_once(dataset, lockstep)
             if code or not self.params["loop"] or lockstep:
@@ -156,7 +171,9 @@ class PlayerNode(Node):
         wall_start = stamp_start = None
         sent = 0
         try:
-            for frame in dataset:
+            indexed = hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")
+            frames = (dataset[k] for k in range(start, len(dataset))) if indexed and start > 0 else iter(dataset)
+            for frame in frames:
                 if frame.index < start:
                     continue
                 if 0 <= limit <= sent or not rclpy.ok(context=self.context):

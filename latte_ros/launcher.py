@@ -1,0 +1,195 @@
+"""Start a node graph from one YAML file: one process per node (there is no ``ros2 launch`` in
+a pip install).
+
+The YAML::
+
+    dds_profile: fastdds_large_clouds.xml   # relative to the YAML; "" for Fast DDS defaults
+    environment: {ROS_DOMAIN_ID: "7"}       # optional
+    nodes:
+      - name: player
+        executable: latte-ros-player        # a console script of the venv, or a path
+        parameters: {source: synthetic, mode: lockstep}
+        remappings: {/latte/points: /velodyne_points}
+        ends_run: true                      # its clean exit ends the run (the player is done)
+
+Every node's output is forwarded line by line as ``[name] ...``. Ctrl-C, or the clean exit
+of an ``ends_run`` node, stops the others (SIGINT, then SIGTERM after ``stop_timeout_s``);
+any other node exiting ends the run with a non-zero code naming it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, TextIO
+
+import yaml
+
+LAUNCH_DIR = Path(__file__).resolve().parents[1] / "launch_scripts"
+
+
+class GraphError(ValueError):
+    """A graph file that cannot be run."""
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    executable: str
+    parameters: dict = field(default_factory=dict)
+    remappings: dict = field(default_factory=dict)
+    ends_run: bool = False
+    arguments: list = field(default_factory=list)
+
+
+@dataclass
+class Graph:
+    nodes: list[NodeSpec]
+    environment: dict[str, str] = field(default_factory=dict)
+    dds_profile: Path | None = None
+
+
+def load_graph(path: str | Path, overrides: dict[str, dict] | None = None) -> Graph:
+    """A graph from YAML; ``overrides``: node name -> parameters merged over the file's."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise GraphError(f"{path}: {error}") from error
+    if not isinstance(data, dict) or not isinstance(data.get("nodes"), list) or not data["nodes"]:
+        raise GraphError(f"{path}: expected a mapping with a non-empty 'nodes' list")
+    nodes = []
+    for entry in data["nodes"]:
+        if not isinstance(entry, dict) or "name" not in entry or "executable" not in entry:
+            raise GraphError(f"{path}: every node needs a name and an executable, got {entry!r}")
+        params = dict(entry.get("parameters") or {})
+        params.update((overrides or {}).get(entry["name"], {}))
+        nodes.append(NodeSpec(str(entry["name"]), str(entry["executable"]), params,
+                              dict(entry.get("remappings") or {}), bool(entry.get("ends_run", False)),
+                              list(entry.get("arguments") or [])))
+    names = [n.name for n in nodes]
+    if len(set(names)) != len(names):
+        raise GraphError(f"{path}: node names must be unique, got {names}")
+    profile = data.get("dds_profile", "")
+    return Graph(nodes, {str(k): str(v) for k, v in (data.get("environment") or {}).items()},
+                 (path.parent / profile).resolve() if profile else None)
+
+
+def _parameter_text(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_parameter_text(v) if not isinstance(v, str) else f"'{v}'" for v in value) + "]"
+    return str(value)
+
+
+def command_line(spec: NodeSpec, bin_dir: Path) -> list[str]:
+    executable = spec.executable if "/" in spec.executable else str(bin_dir / spec.executable)
+    args = [executable, *map(str, spec.arguments), "--ros-args", "-r", f"__node:={spec.name}"]
+    for key, value in spec.parameters.items():
+        args += ["-p", f"{key}:={_parameter_text(value)}"]
+    for source, target in spec.remappings.items():
+        args += ["-r", f"{source}:={target}"]
+    return args
+
+
+class GraphRun:
+    """The running processes of a graph."""
+
+    def __init__(self, graph: Graph, out: TextIO = sys.stdout, env: dict[str, str] | None = None,
+                 stop_timeout_s: float = 10.0, log_filter: Callable[[str, str], bool] | None = None) -> None:
+        self.graph, self.out, self.stop_timeout_s = graph, out, stop_timeout_s
+        self.log_filter = log_filter or (lambda name, line: True)
+        self.env = dict(os.environ if env is None else env)
+        self.env.update(graph.environment)
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        if graph.dds_profile is not None and "FASTRTPS_DEFAULT_PROFILES_FILE" not in (env or os.environ):
+            if not graph.dds_profile.is_file():
+                raise GraphError(f"DDS profile not found: {graph.dds_profile}")
+            self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(graph.dds_profile)
+            self.env.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "0")
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.threads: list[threading.Thread] = []
+        self.lock = threading.Lock()
+
+    def start(self) -> None:
+        bin_dir = Path(sys.executable).parent
+        for spec in self.graph.nodes:
+            try:
+                process = subprocess.Popen(command_line(spec, bin_dir), env=self.env, stdout=subprocess.PIPE,
+                                           stderr=subprocess.STDOUT, text=True, bufsize=1)
+            except OSError as error:
+                self.stop()
+                raise GraphError(f"cannot start node {spec.name} ({spec.executable}): {error}") from error
+            self.processes[spec.name] = process
+            thread = threading.Thread(target=self._forward, args=(spec.name, process), daemon=True)
+            thread.start()
+            self.threads.append(thread)
+
+    def _forward(self, name: str, process: subprocess.Popen) -> None:
+        for line in process.stdout:
+            line = line.rstrip("\n")
+            if self.log_filter(name, line):
+                with self.lock:
+                    print(f"[{name}] {line}", file=self.out, flush=True)
+
+    def wait(self, poll_s: float = 0.1, on_poll: Callable[[], None] | None = None) -> int:
+        """Block until the run ends; returns 0 when an ``ends_run`` node finished cleanly."""
+        enders = {n.name for n in self.graph.nodes if n.ends_run}
+        try:
+            while True:
+                for name, process in self.processes.items():
+                    code = process.poll()
+                    if code is None:
+                        continue
+                    if name in enders and code == 0:
+                        self.stop()
+                        return 0
+                    self._say(f"node {name} exited with code {code}: stopping the graph")
+                    self.stop()
+                    return code or 1
+                if on_poll:
+                    on_poll()
+                time.sleep(poll_s)
+        except KeyboardInterrupt:
+            self._say("interrupted: stopping the graph")
+            self.stop()
+            return 130
+
+    def stop(self) -> None:
+        running = [p for p in self.processes.values() if p.poll() is None]
+        for process in running:
+            process.send_signal(signal.SIGINT)  # nodes close their files on SIGINT
+        deadline = time.monotonic() + self.stop_timeout_s
+        for process in running:
+            try:
+                process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.terminate()
+                try:
+                    process.wait(timeout=3)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+        for thread in self.threads:
+            thread.join(timeout=2)
+
+    def _say(self, text: str) -> None:
+        with self.lock:
+            print(f"[launch] {text}", file=self.out, flush=True)
+
+
+def run_graph(path: str | Path, overrides: dict[str, dict] | None = None) -> int:
+    """``latte-ros launch GRAPH.yaml``: start, forward logs, stop, return the run's exit code."""
+    try:
+        run = GraphRun(load_graph(path, overrides))
+        run.start()
+    except GraphError as error:
+        print(f"latte-ros launch: {error}", file=sys.stderr)
+        return 2
+    return run.wait()

@@ -1,0 +1,180 @@
+"""label_recorder: every box topic -> label files and an output mcap bag; acks each frame.
+
+Labels come from ``label_topic`` (default the tracker's boxes): per frame JSON lines, KITTI
+object and KITTI tracking files under ``out_dir`` (see ``latte_ros.recording``), written
+atomically. The output bag (``out_dir``/bags/prelabel_NNN, mcap) holds ``bag_topics``: input
+and labelled clouds, every box topic and the overlay, as RViz-style viewers open them. A frame
+is acknowledged on ``/latte/ack`` (lockstep) once every topic of ``ack_requires`` has
+arrived for its stamp and its labels are on disk. The frame index of a stamp comes from the
+player's ``/latte/player/frame``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import OrderedDict
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from latte_ros.calibration import Calibration
+from latte_ros.datasets.transforms import transform_matrix
+from latte_ros.msgs_util.convert import decode_camera_info
+from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
+from latte_ros.msgs_util.markers import marker_array_to_boxes
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
+from latte_ros.recording import LabelStore
+
+MSG_TYPES = {"sensor_msgs/msg/PointCloud2": PointCloud2, "sensor_msgs/msg/Image": Image,
+             "visualization_msgs/msg/MarkerArray": MarkerArray}
+DEFAULT_BAG_TOPICS = [f"{TOPICS[k]}:{t}" for k, t in (
+    ("points", "sensor_msgs/msg/PointCloud2"), ("labeled", "sensor_msgs/msg/PointCloud2"),
+    ("proposals", "visualization_msgs/msg/MarkerArray"), ("tracker_boxes", "visualization_msgs/msg/MarkerArray"),
+    ("click_boxes", "visualization_msgs/msg/MarkerArray"), ("gt_boxes", "visualization_msgs/msg/MarkerArray"),
+    ("overlay", "sensor_msgs/msg/Image"))]
+
+
+class BagOut:
+    """An mcap bag written as messages arrive (rosbags; CDR from rclpy's serializer)."""
+
+    def __init__(self, path) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections: dict[str, object] = {}
+        self.count = 0
+
+    def write(self, topic: str, msgtype: str, msg, stamp_ns: int) -> None:
+        if topic not in self.connections:
+            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+        self.writer.write(self.connections[topic], stamp_ns, serialize_message(msg))
+        self.count += 1
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class LabelRecorderNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("label_recorder", **kwargs)
+        declare = self.declare_parameter
+        out_dir = declare("out_dir", "latte_out").value
+        self.label_topic = declare("label_topic", TOPICS["tracker_boxes"]).value
+        self.ack_requires = set(declare("ack_requires", [self.label_topic]).value)
+        bag_topics = list(declare("bag_topics", DEFAULT_BAG_TOPICS).value)
+        self.store = LabelStore(out_dir)
+        self.store.source = declare("source", "").value or self.store.source
+        self.bag = BagOut(self.store.bag_path()) if declare("write_bag", True).value else None
+        self.frame_of: OrderedDict[int, int] = OrderedDict()
+        self.seen: OrderedDict[int, set[str]] = OrderedDict()
+        self.labels: dict[int, list] = {}
+        self.camera = None
+        self.T_cam_from_lidar = None
+        self.pub_ack = self.create_publisher(Header, TOPICS["ack"], control_qos())
+        self.create_subscription(Header, TOPICS["player_frame"], self.on_frame, control_qos())
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
+        self.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
+        subscribed = set()
+        for entry in bag_topics + [f"{self.label_topic}:visualization_msgs/msg/MarkerArray"]:
+            topic, _, msgtype = entry.rpartition(":")
+            if topic in subscribed:
+                continue
+            if msgtype not in MSG_TYPES:
+                raise ValueError(f"bag_topics entry {entry!r}: type must be one of {', '.join(MSG_TYPES)}")
+            subscribed.add(topic)
+            qos = data_qos() if msgtype != "visualization_msgs/msg/MarkerArray" else control_qos()
+            self.create_subscription(MSG_TYPES[msgtype], topic, self._callback(topic, msgtype), qos)
+        self.get_logger().info(f"recording to {out_dir} ({len(self.store.done)} frames already done)")
+
+    def on_frame(self, msg: Header) -> None:
+        stamp = stamp_to_ns(msg.stamp)
+        self.frame_of[stamp] = int(msg.frame_id)
+        while len(self.frame_of) > 1000:
+            self.frame_of.popitem(last=False)
+        self._maybe_complete(stamp)
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = decode_camera_info(msg)
+        except MalformedMessageError as error:
+            self.get_logger().error(f"ignoring camera info: {error}")
+        self._update_calibration()
+
+    def on_extrinsic(self, msg: TransformStamped) -> None:
+        self.T_cam_from_lidar = transform_matrix(msg.transform)
+        self._update_calibration()
+
+    def _update_calibration(self) -> None:
+        if self.camera is not None and self.T_cam_from_lidar is not None and self.store.calib is None:
+            self.store.calib = Calibration(self.camera.P, np.eye(3), self.T_cam_from_lidar[:3, :],
+                                           (self.camera.width, self.camera.height))
+
+    def _callback(self, topic: str, msgtype: str):
+        def on_message(msg) -> None:
+            stamp = stamp_to_ns(msg.markers[0].header.stamp if msgtype.endswith("MarkerArray") and msg.markers
+                                else getattr(msg, "header", Header()).stamp)
+            if self.bag is not None and self._frame(stamp, quiet=True) not in self.store.done:
+                self.bag.write(topic, msgtype, msg, stamp)
+            if topic == self.label_topic:
+                errors: list[str] = []
+                self.labels[stamp] = marker_array_to_boxes(msg, errors)
+                for error in errors:
+                    self.get_logger().warn(f"{topic}: skipping {error}")
+            self.seen.setdefault(stamp, set()).add(topic)
+            self._maybe_complete(stamp)
+        return on_message
+
+    def _frame(self, stamp: int, quiet: bool = False) -> int | None:
+        frame = self.frame_of.get(stamp)
+        if frame is None and not quiet:
+            self.get_logger().warn(f"no frame index for stamp {stamp} (is the player publishing "
+                                   f"{TOPICS['player_frame']}?): numbering after the last frame")
+        return frame
+
+    def _maybe_complete(self, stamp: int) -> None:
+        if not self.ack_requires <= self.seen.get(stamp, set()) or stamp not in self.labels:
+            return
+        frame = self._frame(stamp, quiet=True)
+        if frame is None:
+            if self.count_publishers(TOPICS["player_frame"]):
+                return  # its index is on the way
+            frame = self._frame(stamp) or self.store.next_frame
+        self.store.write_frame(frame, stamp, [r for r in self.labels.pop(stamp) if r.box is not None])
+        self.seen.pop(stamp, None)
+        self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
+
+    def close(self) -> None:
+        self.store.write_tracking()
+        if self.bag is not None:
+            self.bag.close()
+        summary = self.store.summary()
+        # printed, not logged: at shutdown the context that carries log messages is gone
+        print(f"label_recorder: {summary['frames']} frames, {summary['boxes']} boxes, {summary['tracks']} tracks "
+              f"in {self.store.root}", flush=True)
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def _stamp(stamp_ns: int):
+    from builtin_interfaces.msg import Time
+
+    return Time(**stamp_fields(stamp_ns))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LabelRecorderNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""The output folder of a pre-labelling run: labels per frame, progress, resumption.
+
+Layout under ``root``::
+
+    labels/jsonl/000042.jsonl          one file per frame (the source of truth)
+    labels/kitti_object/label_2/000042.txt   when a camera calibration is known
+    labels/kitti_tracking/label_02/0000.txt  every frame of the run, rewritten as it grows
+    progress.json                      frames done (index -> stamp), highest track id
+    bags/prelabel_000.mcap ...         one output bag per (resumed) run
+
+Every file is written atomically (temp file, fsync, rename) and a frame counts as done only
+once its label files are on disk, so a run killed at any moment resumes after its last
+complete frame without losing or duplicating one.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+from latte_ros.calibration import Calibration
+from latte_ros.io_util import write_text_atomic
+from latte_ros.labels import (LabelRecord, kitti_object_text, kitti_tracking_text, read_jsonl, write_jsonl)
+
+TRACKING_REWRITE_EVERY = 25  # frames; the per-frame JSON lines always hold everything
+
+
+class LabelStore:
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.jsonl_dir = self.root / "labels" / "jsonl"
+        self.kitti_dir = self.root / "labels" / "kitti_object" / "label_2"
+        self.tracking_path = self.root / "labels" / "kitti_tracking" / "label_02" / "0000.txt"
+        self.progress_path = self.root / "progress.json"
+        self.done: dict[int, int] = {}
+        self.max_track_id = 0
+        self.calib: Calibration | None = None
+        self.source = ""
+        if self.progress_path.is_file():
+            self._load_progress()
+        self.records: dict[int, list[LabelRecord]] = {}
+        self._unsaved_tracking = 0
+
+    def _load_progress(self) -> None:
+        try:
+            data = json.loads(self.progress_path.read_text())
+            self.done = {int(k): int(v) for k, v in data.get("frames", {}).items()}
+            self.max_track_id = int(data.get("max_track_id", 0))
+            self.source = str(data.get("source", ""))
+        except (ValueError, TypeError, AttributeError) as error:
+            raise ValueError(f"{self.progress_path}: unreadable progress file ({error}); "
+                             "remove it to start over") from error
+        # a frame whose label file is missing is not done (the progress file may be newer)
+        self.done = {k: v for k, v in self.done.items() if (self.jsonl_dir / f"{k:06d}.jsonl").is_file()}
+
+    @property
+    def next_frame(self) -> int:
+        return max(self.done) + 1 if self.done else 0
+
+    def bag_path(self) -> Path:
+        """A new output bag for this run (resumed runs do not touch earlier bags)."""
+        bags = self.root / "bags"
+        bags.mkdir(parents=True, exist_ok=True)
+        index = len(list(bags.glob("prelabel_*")))
+        return bags / f"prelabel_{index:03d}"
+
+    def write_frame(self, frame: int, stamp_ns: int, records: list[LabelRecord]) -> None:
+        """Write one frame's labels; the frame is done when this returns."""
+        records = [replace(r, frame=frame) for r in records if r.box is not None]
+        write_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl", records)
+        if self.calib is not None:
+            write_text_atomic(self.kitti_dir / f"{frame:06d}.txt", kitti_object_text(records, self.calib, True))
+        self.records[frame] = records
+        self.done[frame] = stamp_ns
+        self.max_track_id = max([self.max_track_id] + [r.track_id for r in records])
+        self._unsaved_tracking += 1
+        if self._unsaved_tracking >= TRACKING_REWRITE_EVERY:
+            self.write_tracking()
+        self._write_progress()
+
+    def _write_progress(self) -> None:
+        data = {"source": self.source, "frames": {str(k): v for k, v in sorted(self.done.items())},
+                "last_frame": max(self.done) if self.done else -1, "max_track_id": self.max_track_id}
+        write_text_atomic(self.progress_path, json.dumps(data, indent=1) + "\n")
+
+    def all_records(self) -> list[LabelRecord]:
+        for frame in self.done:
+            if frame not in self.records:
+                self.records[frame] = read_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl")
+        return [r for frame in sorted(self.done) for r in self.records[frame]]
+
+    def write_tracking(self) -> None:
+        if self.calib is not None and self.done:
+            write_text_atomic(self.tracking_path, kitti_tracking_text(self.all_records(), self.calib, True))
+        self._unsaved_tracking = 0
+
+    def summary(self) -> dict:
+        records = self.all_records()
+        return {"frames": len(self.done), "boxes": len(records),
+                "boxes_per_class": dict(sorted(Counter(r.cls for r in records).items())),
+                "tracks": len({r.track_id for r in records if r.track_id >= 0})}

@@ -1,0 +1,33 @@
+# Offline pre-labelling in lockstep: `latte-ros prelabel SOURCE --out DIR` fills in source,
+# out_dir, model_path (and, when resuming, start and first_track_id). Run it by hand with
+# `latte-ros launch launch_scripts/prelabel.yaml` after setting those below.
+dds_profile: fastdds_large_clouds.xml
+nodes:
+  - name: player
+    executable: latte-ros-player
+    ends_run: true
+    parameters:
+      source: synthetic
+      mode: lockstep
+      lockstep_peers: 1            # the label_recorder acknowledges every frame
+      wait_timeout_s: 120.0
+      # start only when every stage listens (frame 0 must reach all of them)
+      ready_topics: [/latte/points/nonground:2, /latte/fusion/proposals:1, /latte/tracker/boxes:1,
+                     /latte/points/labeled:1]
+  - name: ground_segmentation
+    executable: latte-ros-ground-segmentation
+  - name: image_fusion
+    executable: latte-ros-image-fusion
+    parameters:
+      model_path: ""               # empty: fusion is off (proposals stay empty)
+  - name: box_tracker
+    executable: latte-ros-box-tracker
+    parameters:
+      step_topic: /latte/fusion/proposals   # one tracker step per frame, when its proposals arrive
+      refit: true
+  - name: label_recorder
+    executable: latte-ros-label-recorder
+    parameters:
+      out_dir: latte_out
+      label_topic: /latte/tracker/boxes
+      ack_requires: [/latte/tracker/boxes, /latte/points/labeled]
