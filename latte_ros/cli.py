@@ -25,7 +25,7 @@ def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
 def _demo(options: argparse.Namespace, ros_args: list[str]) -> int:
     from latte_ros.demo import run_demo
 
-    return run_demo(frames=options.frames, seed=options.seed)
+    return run_demo(frames=options.frames, seed=options.seed, out=options.out)
 
 
 def _evaluate(options: argparse.Namespace, ros_args: list[str]) -> int:
@@ -34,11 +34,16 @@ def _evaluate(options: argparse.Namespace, ros_args: list[str]) -> int:
     return run_evaluate(options)
 
 
-def _not_yet(name: str):
-    def run(options: argparse.Namespace, ros_args: list[str]) -> int:
-        print(f"latte-ros {name}: not yet implemented in this version", file=sys.stderr)
-        return 1
-    return run
+def _prelabel(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.prelabel import main_prelabel
+
+    return main_prelabel(options)
+
+
+def _launch(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.launcher import run_graph
+
+    return run_graph(options.graph)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,8 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--max-frames", type=int, default=-1)
     play.set_defaults(run=_play)
     demo = sub.add_parser("demo", help="the first minute: synthetic scene through the node graph, evaluated")
-    demo.add_argument("--frames", type=int, default=10)
+    demo.add_argument("--frames", type=int, default=30)
     demo.add_argument("--seed", type=int, default=7)
+    demo.add_argument("--out", default="latte_demo", help="output folder (replaced on every demo run)")
     demo.set_defaults(run=_demo)
     evaluate = sub.add_parser("evaluate", help="simulated-annotator evaluation against ground truth")
     evaluate.add_argument("data", help="KITTI folder, bag with ground truth, or 'synthetic'")
@@ -71,9 +77,17 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--noise", type=float, default=0.0,
                           help="tracking: std (m) of noise added to the fed boxes' centres")
     evaluate.set_defaults(run=_evaluate)
-    prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder (not yet)")
-    prelabel.add_argument("source")
-    prelabel.set_defaults(run=_not_yet("prelabel"))
+    prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder through the node graph (lockstep)")
+    prelabel.add_argument("source", help="a bag (.bag, .mcap, ROS 2 folder), a KITTI folder, or 'synthetic'")
+    prelabel.add_argument("--out", required=True, help="output folder; a rerun resumes there")
+    prelabel.add_argument("--config", help="graph YAML (default launch_scripts/prelabel.yaml)")
+    prelabel.add_argument("--model", help="ONNX image model for fusion ('synthetic': the shipped one); none: off")
+    prelabel.add_argument("--max-frames", type=int, default=-1)
+    prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
+    prelabel.set_defaults(run=_prelabel)
+    launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")
+    launch.add_argument("graph")
+    launch.set_defaults(run=_launch)
     return parser
 
 

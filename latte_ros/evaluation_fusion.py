@@ -65,6 +65,61 @@ class FusionTally:
         self.outside_total += int(outside.sum())
 
 
+def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m: float = 0.5):
+    """(GT records that count: evaluated class, >= min_points points in the camera view when
+    there is a camera, else in the cloud; the other GT boxes, whose proposals are ignored)."""
+    if frame.image is not None and frame.calib is not None:
+        height, width = frame.image.shape[:2]
+        seen = project(points_xyz, frame.calib, width, height, min_depth_m).visible
+    else:
+        seen = np.ones(len(points_xyz), dtype=bool)
+    counts = [r.box is not None and r.cls in EVALUATED_CLASSES
+              and (r.box.contains(points_xyz) & seen).sum() >= min_points for r in frame.gt]
+    return ([r for r, keep in zip(frame.gt, counts) if keep],
+            [r for r, keep in zip(frame.gt, counts) if not keep and r.box is not None])
+
+
+def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_class: dict[str, ClassSummary],
+                tally: FusionTally, seconds_per_box: float = 0.0) -> None:
+    """Match one frame's machine boxes to its GT and add the results (misses cost a manual
+    box, false boxes a delete; boxes on ignored GT count neither way)."""
+    pairs = match(gt, boxes)
+    matched_gt = {g: (p, iou) for g, p, iou in pairs}
+    matched_boxes = {p for _, p, _ in pairs}
+    for g, record in enumerate(gt):
+        summary = per_class.setdefault(record.cls, ClassSummary())
+        if g in matched_gt:
+            box = boxes[matched_gt[g][0]].box
+            summary.results.append(InstanceResult(frame_index, record.cls, matched_gt[g][1], iou_3d(box, record.box),
+                                                  operations_to_fix(box, record.box), seconds_per_box, True))
+        else:
+            summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
+                                                  seconds_per_box, False))
+    for p, proposal in enumerate(boxes):
+        if p not in matched_boxes and any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
+            continue  # an object GT has but does not count (too few points, other class): not false
+        tally.proposals[proposal.cls] = tally.proposals.get(proposal.cls, 0) + 1
+        if p not in matched_boxes:
+            tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
+
+
+def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_points: int = 10) -> dict:
+    """Machine boxes already made (a pre-labelling run's labels, by frame index) against GT."""
+    per_class: dict[str, ClassSummary] = {}
+    tally = FusionTally()
+    frames = 0
+    for index in sorted(boxes_by_frame):
+        frame = dataset[index]
+        frames += 1
+        points = xyz_array(frame.points, np.float64)
+        points = points[np.all(np.isfinite(points), axis=1)]
+        gt, ignored = counted_gt(frame, points, min_points)
+        score_boxes(index, gt, ignored, boxes_by_frame[index], per_class, tally)
+    result = report(mode, getattr(dataset, "name", str(dataset)), frames, per_class)
+    _add_detection_keys(result, per_class, tally)
+    return result
+
+
 def evaluate_fusion(dataset, model, config: FusionConfig = FusionConfig(), max_frames: int = -1,
                     min_points: int = 10) -> dict:
     per_class: dict[str, ClassSummary] = {}
@@ -89,32 +144,9 @@ def evaluate_fusion(dataset, model, config: FusionConfig = FusionConfig(), max_f
         boxes = proposals(nonground, point_labels, prepared.ground, frame.stamp_ns, config)
         seconds = time.perf_counter() - start
         timings["fusion_s"] += seconds
-        visible_all = project(prepared.points_xyz, frame.calib, width, height, config.min_depth_m).visible
-        counted = [r.box is not None and r.cls in EVALUATED_CLASSES
-                   and (r.box.contains(prepared.points_xyz) & visible_all).sum() >= min_points for r in frame.gt]
-        gt = [r for r, keep in zip(frame.gt, counted) if keep]
-        ignored = [r for r, keep in zip(frame.gt, counted) if not keep and r.box is not None]
+        gt, ignored = counted_gt(frame, prepared.points_xyz, min_points, config.min_depth_m)
         tally.add_points(point_labels.label, projection.visible, gt, nonground)
-        pairs = match(gt, boxes)
-        matched_gt = {g: (p, iou) for g, p, iou in pairs}
-        matched_proposals = {p for _, p, _ in pairs}
-        per_second = seconds / max(len(boxes), 1)
-        for g, record in enumerate(gt):
-            summary = per_class.setdefault(record.cls, ClassSummary())
-            if g in matched_gt:
-                proposal = boxes[matched_gt[g][0]]
-                summary.results.append(InstanceResult(frame.index, record.cls, matched_gt[g][1],
-                                                      iou_3d(proposal.box, record.box),
-                                                      operations_to_fix(proposal.box, record.box), per_second, True))
-            else:
-                summary.results.append(InstanceResult(frame.index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
-                                                      per_second, False))
-        for p, proposal in enumerate(boxes):
-            if p not in matched_proposals and any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
-                continue  # an object GT has but does not count (too few points, other class): not false
-            tally.proposals[proposal.cls] = tally.proposals.get(proposal.cls, 0) + 1
-            if p not in matched_proposals:
-                tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
+        score_boxes(frame.index, gt, ignored, boxes, per_class, tally, seconds / max(len(boxes), 1))
     result = report("fusion", getattr(dataset, "name", str(dataset)), frames, per_class)
     _add_detection_keys(result, per_class, tally)
     result["model"] = getattr(model, "name", "")

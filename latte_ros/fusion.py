@@ -18,7 +18,7 @@ import numpy as np
 from latte_ros.calibration import Calibration
 from latte_ros.boxfit import TYPICAL_SIZE
 from latte_ros.cluster import euclidean_clusters
-from latte_ros.geometry import Box3D
+from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.segmentation import Detection, ImageLabels
@@ -43,6 +43,7 @@ class FusionConfig:
     mask_depth_gap_m: float = 2.0    # mask points this far behind the instance's median depth are background
     max_size_ratio: float = 2.0      # a proposal larger than this times its class's typical size is dropped
     vote_floor: float = 0.02         # image evidence for a class no pixel voted for
+    proposal_overlap_iou: float = 0.1  # proposals overlapping more than this (BEV) are one object
     min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
 
@@ -186,7 +187,18 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             continue  # a pole or a wall the image model took for a person or a car
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
-    return out
+    return suppress_overlaps(out, config.proposal_overlap_iou)
+
+
+def suppress_overlaps(records: list[LabelRecord], iou: float) -> list[LabelRecord]:
+    """Of proposals overlapping in BEV (one object split into two instances), the one with
+    more points stays."""
+    order = sorted(range(len(records)), key=lambda k: -records[k].extra.get("num_points", 0))
+    kept: list[int] = []
+    for k in order:
+        if all(bev_iou(records[k].box, records[j].box) <= iou for j in kept):
+            kept.append(k)
+    return [records[k] for k in sorted(kept)]
 
 
 def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, float], floor: float) -> str:

@@ -12,6 +12,9 @@ Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distanc
 per-class gate. A person's correction is a high-certainty measurement and may name its
 track. Tracks coast through missed frames for ``max_coast_s`` and are then dropped.
 
+Output boxes have source "tracker" when measured at their stamp and "predicted" when the
+track coasts (or for the next frame).
+
 Frames: without poses everything is in the sensor frame (a parked car seen from a moving
 car moves); with ``T_world_from_sensor`` per step tracks live in the world frame and come
 back out in the sensor frame of the step.
@@ -65,8 +68,8 @@ class TrackerConfig:
     default_measurement_std_m: float = 0.3
     gate_m: dict[str, float] = field(default_factory=lambda: {"Car": 4.0, "Pedestrian": 1.5, "Cyclist": 2.5})
     default_gate_m: float = 3.0
-    max_coast_s: float = 1.0        # a track not measured this long is dropped
-    min_hits: int = 1               # measurements before a track is reported
+    max_coast_s: float = 1.0        # a track not measured (re-fits aside) this long is dropped
+    min_hits: int = 1               # measurements (re-fits aside) before a track is reported
     loop_reset_s: float = 1.0       # a stamp this far back means the source restarted: reset
     max_gap_s: float = 5.0          # a forward jump longer than this also resets
     default_period_s: float = 0.1   # frame period assumed until two stamps are seen
@@ -86,6 +89,8 @@ class Track:
     last_measured_ns: int
     hits: int = 1
     source: str = ""
+    confirmations: int = 1          # measurements that are not re-fits of the track's own prediction
+    last_confirmed_ns: int = 0
 
     @property
     def cls(self) -> str:
@@ -207,7 +212,7 @@ class BoxTracker:
                         noise.p0_acceleration_var, noise.p0_acceleration_var])
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
-                      record.box.yaw, stamp_ns, stamp_ns, source=record.source)
+                      record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns)
         self.next_id += 1
         return track
 
@@ -222,8 +227,9 @@ class BoxTracker:
                 track.stamp_ns = stamp_ns
 
     def _drop_stale(self, stamp_ns: int) -> None:
+        # a re-fit follows the track's own prediction, so it alone never keeps a track alive
         limit = self.config.max_coast_s * 1e9
-        self.tracks = [t for t in self.tracks if stamp_ns - t.last_measured_ns <= limit]
+        self.tracks = [t for t in self.tracks if stamp_ns - t.last_confirmed_ns <= limit]
 
     def _update(self, track: Track, record: LabelRecord, stamp_ns: int) -> None:
         box = record.box
@@ -242,6 +248,9 @@ class BoxTracker:
         track.last_measured_ns = stamp_ns
         track.hits += 1
         track.source = record.source
+        if record.source != "refit":
+            track.confirmations += 1
+            track.last_confirmed_ns = stamp_ns
 
     # ------------------------------------------------------------------ association
     def _gate(self, cls: str) -> float:
@@ -290,7 +299,7 @@ class BoxTracker:
 
     # ------------------------------------------------------------------ output
     def _reported(self) -> list[Track]:
-        return [t for t in self.tracks if t.hits >= self.config.min_hits]
+        return [t for t in self.tracks if t.confirmations >= self.config.min_hits]
 
     def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,
                 predicted: bool) -> LabelRecord:
@@ -298,7 +307,8 @@ class BoxTracker:
             box = box.transformed(np.linalg.inv(T_world_from_sensor))
         speed = float(np.hypot(*track.velocity_xy))
         return LabelRecord(frame=-1, cls=track.cls, box=box, track_id=track.track_id,
-                           score=float(min(1.0, track.hits / 3.0)), source="tracker", stamp_ns=stamp_ns,
+                           score=float(min(1.0, track.hits / 3.0)),
+                           source="predicted" if predicted else "tracker", stamp_ns=stamp_ns,
                            extra={"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3),
                                   "measured_by": track.source})
 

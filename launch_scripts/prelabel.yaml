@@ -25,6 +25,8 @@ nodes:
     parameters:
       step_topic: /latte/fusion/proposals   # one tracker step per frame, when its proposals arrive
       refit: true
+      min_hits: 2                  # a one-frame proposal is not a label (most false ones are)
+      max_coast_s: 0.5
   - name: label_recorder
     executable: latte-ros-label-recorder
     parameters:

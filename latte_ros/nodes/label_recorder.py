@@ -71,6 +71,8 @@ class LabelRecorderNode(Node):
         self.label_topic = declare("label_topic", TOPICS["tracker_boxes"]).value
         self.ack_requires = set(declare("ack_requires", [self.label_topic]).value)
         bag_topics = list(declare("bag_topics", DEFAULT_BAG_TOPICS).value)
+        # a coasting track's box has no points of this frame behind it: not a label by default
+        self.include_predicted = declare("include_predicted", False).value
         self.store = LabelStore(out_dir)
         self.store.source = declare("source", "").value or self.store.source
         self.bag = BagOut(self.store.bag_path()) if declare("write_bag", True).value else None
@@ -148,7 +150,9 @@ class LabelRecorderNode(Node):
             if self.count_publishers(TOPICS["player_frame"]):
                 return  # its index is on the way
             frame = self._frame(stamp) or self.store.next_frame
-        self.store.write_frame(frame, stamp, [r for r in self.labels.pop(stamp) if r.box is not None])
+        records = [r for r in self.labels.pop(stamp) if r.box is not None
+                   and (self.include_predicted or r.source != "predicted")]
+        self.store.write_frame(frame, stamp, records)
         self.seen.pop(stamp, None)
         self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
 

@@ -1,0 +1,139 @@
+"""``latte-ros prelabel SOURCE --out DIR``: the node graph over a bag or KITTI folder in lockstep.
+
+Runs ``launch_scripts/prelabel.yaml`` (or ``--config``) with the source, output folder and
+model filled in, shows progress (frames, frames/s, ETA) from the recorder's progress file,
+and ends with a summary. A rerun on the same folder resumes after the last completed frame
+(track ids continue above the ones written); a node that dies fails the run loudly, and no
+frame is ever half-written (see ``latte_ros.recording``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from latte_ros.datasets import DatasetError, open_dataset
+from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
+from latte_ros.recording import LabelStore
+
+
+@dataclass
+class PrelabelResult:
+    code: int
+    frames_total: int
+    frames_done: int
+    frames_this_run: int
+    seconds: float
+    summary: dict
+
+
+def source_length(source: str, synthetic_frames: int) -> int:
+    if source == "synthetic":
+        return synthetic_frames
+    return len(open_dataset(source))
+
+
+class Progress:
+    """One status line: frames done of total, frames/s over this run, ETA."""
+
+    def __init__(self, store_root: Path, total: int, done_before: int, stream=sys.stderr) -> None:
+        self.path, self.total, self.before, self.stream = store_root / "progress.json", total, done_before, stream
+        self.first: tuple[float, int] | None = None
+        self.shown = -1
+
+    def done(self) -> int:
+        try:
+            return len(json.loads(self.path.read_text()).get("frames", {}))
+        except (OSError, ValueError):
+            return self.before
+
+    def update(self, final: bool = False) -> None:
+        done = self.done()
+        if done == self.shown and not final:
+            return
+        self.shown = done
+        if self.first is None and done > self.before:
+            self.first = (time.monotonic(), done)  # rate from the first frame on: start-up is not throughput
+        elapsed = time.monotonic() - self.first[0] if self.first else 0.0
+        rate = (done - self.first[1]) / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        line = (f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} frames  {rate:5.2f} frames/s  "
+                f"ETA {eta:5.0f} s" if eta == eta else
+                f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} frames  starting...")
+        print(line, end="\n" if final else "", file=self.stream, flush=True)
+
+
+def _quiet_info(name: str, line: str) -> bool:
+    """Node log lines worth showing during a run: warnings, errors, and anything not a log."""
+    return "[INFO]" not in line
+
+
+def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
+                 max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
+                 extra: dict[str, dict] | None = None, verbose: bool = False, stream=sys.stderr) -> PrelabelResult:
+    out = Path(out).resolve()
+    source_key = source if source == "synthetic" else str(Path(source).resolve())
+    store = LabelStore(out)
+    if store.source and store.source != source_key:
+        raise DatasetError(f"{out} holds labels of {store.source}, not {source_key}: choose another --out")
+    total = source_length(source, synthetic_frames)
+    if max_frames >= 0:
+        total = min(total, max_frames)
+    start = store.next_frame
+    started = time.monotonic()
+    if start >= total:
+        print(f"prelabel: all {total} frames of {source} are already labelled in {out}", file=stream)
+        return PrelabelResult(0, total, len(store.done), 0, 0.0, store.summary())
+    if start:
+        print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
+    overrides = {
+        "player": {"source": source_key, "start": start, "max_frames": total - start,
+                   "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed},
+        "image_fusion": {"model_path": model},
+        "box_tracker": {"first_track_id": store.max_track_id + 1},
+        "label_recorder": {"out_dir": str(out), "source": source_key},
+    }
+    for node, params in (extra or {}).items():
+        overrides.setdefault(node, {}).update(params)
+    graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
+    run = GraphRun(graph, out=stream, log_filter=None if verbose else _quiet_info)
+    progress = Progress(out, total, len(store.done), stream)
+    run.start()
+    code = run.wait(on_poll=progress.update)
+    progress.update(final=True)
+    done_before = len(store.done)
+    store = LabelStore(out)
+    missing = [k for k in range(total) if k not in store.done]
+    if code == 0 and missing:
+        print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
+        code = 5
+    return PrelabelResult(code, total, len(store.done), len(store.done) - done_before, time.monotonic() - started,
+                          store.summary())
+
+
+def print_summary(result: PrelabelResult, out: Path, stream=sys.stdout) -> None:
+    s = result.summary
+    classes = ", ".join(f"{k} {v}" for k, v in s["boxes_per_class"].items()) or "none"
+    print(f"prelabel: {result.frames_done}/{result.frames_total} frames, {s['boxes']} boxes ({classes}), "
+          f"{s['tracks']} tracks, {result.seconds:.1f} s"
+          + (f" ({result.frames_this_run / result.seconds:.2f} frames/s this run, start-up included)"
+             if result.seconds > 0 else ""), file=stream)
+    print(f"prelabel: labels in {out / 'labels'}, bags in {out / 'bags'}", file=stream)
+
+
+def main_prelabel(options) -> int:
+    try:
+        result = run_prelabel(options.source, options.out, options.config, options.model or "",
+                              options.max_frames, verbose=options.verbose)
+    except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
+        print(f"latte-ros prelabel: {error}", file=sys.stderr)
+        return 2
+    print_summary(result, Path(options.out).resolve())
+    if result.code:
+        print(f"latte-ros prelabel: failed (code {result.code}); rerun the same command to resume", file=sys.stderr)
+    return result.code
