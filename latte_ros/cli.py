@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=_demo)
     evaluate = sub.add_parser("evaluate", help="simulated-annotator evaluation against ground truth")
     evaluate.add_argument("data", help="KITTI folder, bag with ground truth, or 'synthetic'")
-    evaluate.add_argument("--mode", choices=("oneclick", "tracking", "fusion"), default="oneclick")
+    evaluate.add_argument("--mode", choices=("oneclick", "tracking", "fusion", "table"), default="oneclick")
     evaluate.add_argument("--model", help="fusion: an ONNX image model (see README: YOLOX, YOLOv8, Mask R-CNN, "
                                           "semantic); 'synthetic' for the shipped synthetic-scene segmenter")
     evaluate.add_argument("--model-format", default="auto", help="fusion: override the recognised model format")

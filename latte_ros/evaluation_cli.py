@@ -69,7 +69,26 @@ def _fusion_report(options: argparse.Namespace) -> dict:
     return evaluate_fusion(dataset, model, max_frames=options.frames)
 
 
+def _table(options: argparse.Namespace) -> int:
+    from latte_ros.evaluation_table import evaluate_table, format_table_modes
+    from latte_ros.segmentation import open_model
+
+    try:
+        model = open_model(options.model, options.model_format, options.tiles, options.labels) if options.model else None
+        table = evaluate_table(open_dataset(options.data), model, max_frames=options.frames)
+    except (DatasetError, FileNotFoundError, ValueError) as error:
+        print(f"latte-ros evaluate: {error}", file=sys.stderr)
+        return 2
+    print(format_table_modes(table))
+    if options.json:
+        write_text_atomic(options.json, json.dumps(table, indent=2) + "\n")
+        print(f"wrote {options.json}")
+    return 0
+
+
 def run_evaluate(options: argparse.Namespace) -> int:
+    if options.mode == "table":
+        return _table(options)
     try:
         if options.mode == "tracking":
             report = _tracking_report(options)

@@ -75,7 +75,8 @@ def _quiet_info(name: str, line: str) -> bool:
 
 def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
-                 extra: dict[str, dict] | None = None, verbose: bool = False, stream=sys.stderr) -> PrelabelResult:
+                 extra: dict[str, dict] | None = None, verbose: bool = False, stream=sys.stderr,
+                 env: dict[str, str] | None = None) -> PrelabelResult:
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
     store = LabelStore(out)
@@ -101,7 +102,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     for node, params in (extra or {}).items():
         overrides.setdefault(node, {}).update(params)
     graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
-    run = GraphRun(graph, out=stream, log_filter=None if verbose else _quiet_info)
+    run = GraphRun(graph, out=stream, env=env, log_filter=None if verbose else _quiet_info)
     progress = Progress(out, total, len(store.done), stream)
     run.start()
     code = run.wait(on_poll=progress.update)

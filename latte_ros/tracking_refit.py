@@ -52,3 +52,20 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
                             prior_box=box if keep_size else None)
     return replace(prediction, box=fitted, source="refit",
                    extra={**prediction.extra, "refit_points": int(len(cluster))})
+
+
+def refit_uncovered(predictions: list[LabelRecord], nonground_xyz: np.ndarray, measured: list[LabelRecord],
+                    near_m: float = 2.0, config: RefitConfig = RefitConfig(), ground=None) -> list[LabelRecord]:
+    """Re-fits of the predicted boxes no measurement of the frame is within ``near_m`` of (a
+    proposal already measures those; two measurements of one object would make two tracks)."""
+    if nonground_xyz is None or not len(nonground_xyz):
+        return []
+    out = []
+    for prediction in predictions:
+        centre = np.array(prediction.box.center[:2])
+        if any(np.hypot(*(np.array(m.box.center[:2]) - centre)) < near_m for m in measured):
+            continue
+        fitted = refit(prediction, nonground_xyz, ground, config)
+        if fitted is not None:
+            out.append(fitted)
+    return out

@@ -32,7 +32,7 @@ from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud,
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
-from latte_ros.tracking_refit import RefitConfig, refit
+from latte_ros.tracking_refit import RefitConfig, refit_uncovered
 
 
 class BoxTrackerNode(Node):
@@ -108,19 +108,10 @@ class BoxTrackerNode(Node):
             self._step(stamp, self._refits(stamp, []), msg.header.frame_id)
 
     def _refits(self, stamp: int, measured) -> list:
-        """Re-fits of the predicted tracks no measurement of this stamp is near."""
-        xyz = self.clouds.get(stamp)
-        if xyz is None or not len(xyz) or not self.refit_enabled:
+        if not self.refit_enabled or stamp not in self.clouds:
             return []
-        out = []
-        for prediction in self.tracker.predict(stamp, self._pose_at(stamp)):
-            centre = np.array(prediction.box.center[:2])
-            if any(np.hypot(*(np.array(m.box.center[:2]) - centre)) < self.near_m for m in measured):
-                continue
-            fitted = refit(prediction, xyz, None, self.refit_config)
-            if fitted is not None:
-                out.append(fitted)
-        return out
+        predictions = self.tracker.predict(stamp, self._pose_at(stamp))
+        return refit_uncovered(predictions, self.clouds[stamp], measured, self.near_m, self.refit_config)
 
     def on_odometry(self, msg: Odometry) -> None:
         self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)

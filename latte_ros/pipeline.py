@@ -1,0 +1,63 @@
+"""The pre-labelling graph's per-frame work in one process, stage by stage.
+
+The nodes call these same core functions in the same order (ground_segmentation ->
+image_fusion -> box_tracker with ``step_topic`` = proposals -> label_recorder), so a run of
+``PrelabelPipeline`` gives the labels the separate-process graph writes; tests compare the
+two, and the throughput benchmark times each stage here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from latte_ros.datasets.base import Frame
+from latte_ros.fusion import FusionConfig, label_points, project, proposals
+from latte_ros.ground import GroundConfig, segment_ground
+from latte_ros.labels import LabelRecord
+from latte_ros.msgs_util.pointcloud2 import finite_xyz_mask, xyz_array
+from latte_ros.tracking import BoxTracker, TrackerConfig
+from latte_ros.tracking_refit import RefitConfig, refit_uncovered
+
+
+@dataclass
+class PipelineConfig:
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(min_hits=2, max_coast_s=0.5))
+    refit: RefitConfig = field(default_factory=RefitConfig)
+    refit_skip_near_m: float = 2.0
+    include_predicted: bool = False
+
+
+class PrelabelPipeline:
+    def __init__(self, model=None, config: PipelineConfig = PipelineConfig()) -> None:
+        self.model, self.config = model, config
+        self.tracker = BoxTracker(config.tracker)
+        self.seconds: dict[str, float] = {"ground_segmentation": 0.0, "image_fusion": 0.0, "box_tracker": 0.0}
+
+    def run_frame(self, frame: Frame) -> list[LabelRecord]:
+        """The labels the recorder writes for ``frame``."""
+        start = time.perf_counter()
+        points = frame.points[finite_xyz_mask(frame.points)] if len(frame.points) else frame.points
+        xyz = xyz_array(points).astype(np.float64)
+        ground = segment_ground(xyz, self.config.ground).ground if len(xyz) else np.zeros(0, dtype=bool)
+        nonground = xyz_array(points[~ground]).astype(np.float64)
+        t1 = time.perf_counter()
+        boxes: list[LabelRecord] = []
+        if self.model is not None and frame.image is not None and frame.calib is not None:
+            height, width = frame.image.shape[:2]
+            projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
+            point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
+            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion)
+        t2 = time.perf_counter()
+        predictions = self.tracker.predict(frame.stamp_ns)
+        measured = boxes + refit_uncovered(predictions, nonground, boxes, self.config.refit_skip_near_m,
+                                           self.config.refit)
+        step = self.tracker.step(frame.stamp_ns, measured)
+        t3 = time.perf_counter()
+        for key, value in zip(self.seconds, (t1 - start, t2 - t1, t3 - t2)):
+            self.seconds[key] += value
+        return [r for r in step.boxes if self.config.include_predicted or r.source != "predicted"]

@@ -1,0 +1,127 @@
+"""The pre-labelling product end to end: a synthetic sequence written as a bag, pre-labelled
+through the separate-process graph; the same labels as the in-process pipeline; a node
+killed mid-run fails the run loudly and a rerun resumes without losing or duplicating frames."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from latte_ros.datasets.bag import Bag
+from latte_ros.datasets.bag_writer import write_bag
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.evaluation_fusion import evaluate_boxes
+from latte_ros.labels import read_jsonl
+from latte_ros.pipeline import PrelabelPipeline
+from latte_ros.prelabel import run_prelabel
+from latte_ros.recording import LabelStore
+from latte_ros.segmentation import open_model
+
+CONFIG = SyntheticConfig(frames=6, seed=7)
+
+
+@pytest.fixture(scope="module")
+def synthetic_bag(tmp_path_factory) -> Path:
+    return write_bag(Synthetic(CONFIG), tmp_path_factory.mktemp("bag") / "synthetic.mcap", "mcap")
+
+
+def _env(domain_id: int) -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+
+
+def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_bag, domain_id):
+    out = tmp_path / "out"
+    log = io.StringIO()
+    result = run_prelabel(str(synthetic_bag), out, model="synthetic", stream=log, env=_env(domain_id))
+    assert result.code == 0, log.getvalue()
+    assert result.frames_done == CONFIG.frames and result.summary["boxes"] > 10
+    store = LabelStore(out)
+    graph_labels = {k: read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(CONFIG.frames)}
+    assert (out / "labels" / "kitti_object" / "label_2" / "000005.txt").is_file()
+    assert (out / "labels" / "kitti_tracking" / "label_02" / "0000.txt").is_file()
+    assert store.summary()["tracks"] >= 3
+
+    pipeline = PrelabelPipeline(open_model("synthetic"))
+    for frame in Bag(synthetic_bag):
+        ours = sorted(pipeline.run_frame(frame), key=lambda r: r.track_id)
+        theirs = sorted(graph_labels[frame.index], key=lambda r: r.track_id)
+        assert [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs], frame.index
+        for a, b in zip(ours, theirs):
+            np.testing.assert_allclose(a.box.center, b.box.center, atol=1e-4)
+            np.testing.assert_allclose(a.box.size, b.box.size, atol=1e-4)
+
+    report = evaluate_boxes(Synthetic(CONFIG), graph_labels, "prelabel")
+    assert report["overall"]["recall"] > 0.3 and report["overall"]["precision"] > 0.2   # see the closing notes
+
+    bags = sorted((out / "bags").glob("prelabel_*"))
+    with AnyReader(bags) as reader:
+        topics = {c.topic for c in reader.connections}
+        counts = {t: sum(1 for c in reader.connections if c.topic == t for _ in reader.messages([c]))
+                  for t in ("/latte/points/labeled", "/latte/tracker/boxes")}
+    assert {"/latte/points", "/latte/points/labeled", "/latte/tracker/boxes", "/latte/fusion/overlay"} <= topics
+    assert counts["/latte/points/labeled"] == CONFIG.frames
+
+
+def _pids_of(executable: str, domain_id: int) -> list[int]:
+    """Processes running ``executable`` with our ROS_DOMAIN_ID (no other test's)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+            environ = (proc / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(executable.encode() in part for part in cmdline[:2]) and f"ROS_DOMAIN_ID={domain_id}".encode() in environ:
+            pids.append(int(proc.name))
+    return pids
+
+
+def test_killed_node_fails_the_run_and_a_rerun_resumes(tmp_path, synthetic_bag, domain_id):
+    out = tmp_path / "out"
+    command = [str(Path(sys.executable).parent / "latte-ros"), "prelabel", str(synthetic_bag), "--out", str(out),
+               "--model", "synthetic"]
+    run = subprocess.Popen(command, env=_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    progress = out / "progress.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if progress.is_file() and len(json.loads(progress.read_text())["frames"]) >= 2:
+            break
+        time.sleep(0.1)
+    else:
+        run.kill()
+        pytest.fail("no progress: " + run.communicate()[0])
+    victims = _pids_of("latte-ros-box-tracker", domain_id)
+    assert victims, "box_tracker process not found"
+    for pid in victims:
+        os.kill(pid, signal.SIGKILL)
+    output, _ = run.communicate(timeout=120)
+    assert run.returncode != 0, output
+    assert "box_tracker" in output and "rerun the same command to resume" in output
+    done_before = set(json.loads(progress.read_text())["frames"])
+    assert 2 <= len(done_before) < CONFIG.frames, "the kill came too late to test resumption"
+    first_ids = {r.track_id for k in done_before for r in read_jsonl(out / "labels" / "jsonl" / f"{int(k):06d}.jsonl")}
+
+    log = io.StringIO()
+    result = run_prelabel(str(synthetic_bag), out, model="synthetic", stream=log, env=_env(domain_id))
+    assert result.code == 0, log.getvalue()
+    assert "resuming at frame" in log.getvalue()
+    frames = json.loads(progress.read_text())["frames"]
+    assert sorted(map(int, frames)) == list(range(CONFIG.frames))           # none lost
+    files = sorted((out / "labels" / "jsonl").glob("*.jsonl"))
+    assert [f.name for f in files] == [f"{k:06d}.jsonl" for k in range(CONFIG.frames)]  # none twice
+    later_ids = {r.track_id for k in range(len(done_before), CONFIG.frames)
+                 for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")}
+    assert not later_ids & first_ids or not first_ids  # ids of the resumed run do not collide
+    assert len(sorted((out / "bags").glob("prelabel_*"))) == 2
