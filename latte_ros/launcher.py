@@ -82,10 +82,18 @@ def load_graph(path: str | Path, overrides: dict[str, dict] | None = None) -> Gr
 
 
 def _parameter_text(value) -> str:
+    """A value as ``-p name:=value`` wants it (YAML): strings that would read as something else
+    (empty, "0042", "true") are quoted."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_parameter_text(v) if not isinstance(v, str) else f"'{v}'" for v in value) + "]"
+    if isinstance(value, str):
+        try:
+            reads_as_text = isinstance(yaml.safe_load(value), str)
+        except yaml.YAMLError:
+            reads_as_text = False
+        return value if reads_as_text else "'" + value.replace("'", "''") + "'"
     return str(value)
 
 
@@ -102,9 +110,9 @@ def command_line(spec: NodeSpec, bin_dir: Path) -> list[str]:
 class GraphRun:
     """The running processes of a graph."""
 
-    def __init__(self, graph: Graph, out: TextIO = sys.stdout, env: dict[str, str] | None = None,
+    def __init__(self, graph: Graph, out: TextIO | None = None, env: dict[str, str] | None = None,
                  stop_timeout_s: float = 10.0, log_filter: Callable[[str, str], bool] | None = None) -> None:
-        self.graph, self.out, self.stop_timeout_s = graph, out, stop_timeout_s
+        self.graph, self.out, self.stop_timeout_s = graph, out or sys.stdout, stop_timeout_s
         self.log_filter = log_filter or (lambda name, line: True)
         self.env = dict(os.environ if env is None else env)
         self.env.update(graph.environment)

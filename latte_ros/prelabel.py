@@ -39,10 +39,12 @@ def source_length(source: str, synthetic_frames: int) -> int:
 class Progress:
     """One status line: frames done of total, frames/s over this run, ETA."""
 
-    def __init__(self, store_root: Path, total: int, done_before: int, stream=sys.stderr) -> None:
+    def __init__(self, store_root: Path, total: int, done_before: int, stream=None) -> None:
+        stream = stream or sys.stderr
         self.path, self.total, self.before, self.stream = store_root / "progress.json", total, done_before, stream
         self.first: tuple[float, int] | None = None
         self.shown = -1
+        self.changed = time.monotonic()
 
     def done(self) -> int:
         try:
@@ -54,10 +56,12 @@ class Progress:
         done = self.done()
         if done == self.shown and not final:
             return
+        if done != self.shown:
+            self.changed = time.monotonic()  # rates are taken when a frame completes
         self.shown = done
         if self.first is None and done > self.before:
             self.first = (time.monotonic(), done)  # rate from the first frame on: start-up is not throughput
-        elapsed = time.monotonic() - self.first[0] if self.first else 0.0
+        elapsed = self.changed - self.first[0] if self.first else 0.0
         rate = (done - self.first[1]) / elapsed if elapsed > 0 else 0.0
         eta = (self.total - done) / rate if rate > 0 else float("nan")
         width = 30
@@ -75,8 +79,9 @@ def _quiet_info(name: str, line: str) -> bool:
 
 def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
-                 extra: dict[str, dict] | None = None, verbose: bool = False, stream=sys.stderr,
+                 extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
                  env: dict[str, str] | None = None) -> PrelabelResult:
+    stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
     store = LabelStore(out)
@@ -117,7 +122,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                           store.summary())
 
 
-def print_summary(result: PrelabelResult, out: Path, stream=sys.stdout) -> None:
+def print_summary(result: PrelabelResult, out: Path, stream=None) -> None:
+    stream = stream or sys.stdout
     s = result.summary
     classes = ", ".join(f"{k} {v}" for k, v in s["boxes_per_class"].items()) or "none"
     print(f"prelabel: {result.frames_done}/{result.frames_total} frames, {s['boxes']} boxes ({classes}), "

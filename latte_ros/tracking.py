@@ -163,7 +163,11 @@ class BoxTracker:
             elif dt_ns < 0:
                 warnings.append(f"stamp {stamp_ns} is {-dt_ns / 1e9:.3f} s older than the tracker's; "
                                 f"{len(measurements)} measurements ignored")
-                return self._report(self.stamp_ns, T_world_from_sensor, warnings, assigned)
+                # answered for the stamp asked (no boxes: the state has moved on), so a caller
+                # waiting for that stamp is not left waiting
+                return TrackerStep(stamp_ns, [], self.stamp_ns + self.period_ns,
+                                   self.predict(self.stamp_ns + self.period_ns, T_world_from_sensor), warnings,
+                                   assigned)
             elif dt_ns > 0:
                 self.period_ns = dt_ns
         usable: list[tuple[int, LabelRecord]] = []

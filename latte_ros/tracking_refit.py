@@ -65,7 +65,10 @@ def refit_uncovered(predictions: list[LabelRecord], nonground_xyz: np.ndarray, m
         centre = np.array(prediction.box.center[:2])
         if any(np.hypot(*(np.array(m.box.center[:2]) - centre)) < near_m for m in measured):
             continue
-        fitted = refit(prediction, nonground_xyz, ground, config)
+        # the re-fit keeps only points of the grown box, so it grows its region among those
+        # alone (one step of eps beyond): a wall the car touches is never walked
+        reach = prediction.box.contains(nonground_xyz, margin_m=config.search_margin_m + config.oneclick.cluster.eps_m)
+        fitted = refit(prediction, nonground_xyz[reach], ground, config)
         if fitted is not None:
             out.append(fitted)
     return out

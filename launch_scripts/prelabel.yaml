@@ -10,10 +10,12 @@ nodes:
       source: synthetic
       mode: lockstep
       lockstep_peers: 1            # the label_recorder acknowledges every frame
+      lockstep_window: 3           # frames in flight: each stage works while the next one does
       wait_timeout_s: 120.0
       # start only when every stage listens (frame 0 must reach all of them)
-      ready_topics: [/latte/points/nonground:2, /latte/fusion/proposals:1, /latte/tracker/boxes:1,
-                     /latte/points/labeled:1]
+      ready_topics: [/latte/points:ground_segmentation, /latte/points/nonground:image_fusion,
+                     /latte/points/nonground:box_tracker, /latte/fusion/proposals:box_tracker,
+                     /latte/tracker/boxes:label_recorder, /latte/points/labeled:label_recorder]
   - name: ground_segmentation
     executable: latte-ros-ground-segmentation
   - name: image_fusion

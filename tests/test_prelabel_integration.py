@@ -125,3 +125,14 @@ def test_killed_node_fails_the_run_and_a_rerun_resumes(tmp_path, synthetic_bag, 
                  for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")}
     assert not later_ids & first_ids or not first_ids  # ids of the resumed run do not collide
     assert len(sorted((out / "bags").glob("prelabel_*"))) == 2
+
+
+def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
+    """Real 120k-point scans and 1242x375 images through the default DDS profile."""
+    from conftest import shared_path
+
+    raw = shared_path("kitti_raw_2011_09_26")
+    log = io.StringIO()
+    result = run_prelabel(str(raw), tmp_path / "out", max_frames=3, stream=log, env=_env(domain_id))
+    assert result.code == 0 and result.frames_done == 3, log.getvalue()
+    assert (tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000002.txt").is_file()

@@ -145,9 +145,12 @@ def make_xyz_points(points_xyz: np.ndarray, **extra_fields: np.ndarray) -> np.nd
 
 def with_fields(points: np.ndarray, **columns: np.ndarray) -> np.ndarray:
     """``points`` (structured) with ``columns`` added as fields, replacing same-named ones."""
-    from numpy.lib import recfunctions
-
-    names = [n for n in columns if n in (points.dtype.names or ())]
-    base = recfunctions.drop_fields(points, names, usemask=False) if names else points
-    return recfunctions.append_fields(base, list(columns), [np.asarray(c) for c in columns.values()],
-                                      usemask=False)
+    keep = [n for n in (points.dtype.names or ()) if n not in columns]
+    descr = [(n, points.dtype.fields[n][0]) for n in keep]
+    descr += [(n, np.asarray(c).dtype) for n, c in columns.items()]
+    out = np.empty(len(points), dtype=descr)  # packed: one copy per field, no recfunctions
+    for name in keep:
+        out[name] = points[name]
+    for name, values in columns.items():
+        out[name] = values
+    return out

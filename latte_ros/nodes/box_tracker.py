@@ -45,6 +45,7 @@ class BoxTrackerNode(Node):
         self.step_topic = self.declare_parameter("step_topic", "").value
         self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pending: dict[int, tuple[list, str]] = {}
+        self.stepped: OrderedDict[int, TrackerStep] = OrderedDict()
         odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
         self.tracker = BoxTracker(declare_config(self, TrackerConfig))
@@ -80,7 +81,9 @@ class BoxTrackerNode(Node):
             for stamp in sorted(stamps):
                 frame_id = next((r.box.frame_id for r in records if r.box.frame_id), self.frame_id)
                 measured = [r for r in records if r.stamp_ns == stamp]
-                if topic != self.step_topic:
+                if topic == self.step_topic and stamp in self.stepped:
+                    self._publish(self.stepped[stamp])  # the frame came again (a lockstep resend)
+                elif topic != self.step_topic:
                     self._step(stamp, measured, frame_id)
                 elif self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]):
                     self.pending[stamp] = (measured, frame_id)  # its cloud is on the way: re-fit then
@@ -132,9 +135,15 @@ class BoxTrackerNode(Node):
         result = self.tracker.step(stamp, measurements, self._pose_at(stamp))
         for warning in result.warnings:
             self.get_logger().warn(warning)
+        self.stepped[stamp] = result
+        while len(self.stepped) > 20:
+            self.stepped.popitem(last=False)
+        self._publish(result)
+        return result
+
+    def _publish(self, result: TrackerStep) -> None:
         self.pub_boxes.publish(boxes_to_marker_array(result.boxes, result.stamp_ns, self.frame_id))
         self.pub_predictions.publish(boxes_to_marker_array(result.predictions, result.next_stamp_ns, self.frame_id))
-        return result
 
 
 def main(args: list[str] | None = None) -> int:

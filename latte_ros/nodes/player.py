@@ -2,12 +2,13 @@
 
 Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``rate`` or
 ``lockstep``), ``rate`` (real-time factor), ``loop``, ``start``, ``max_frames``,
-``lockstep_timeout_s`` (warn after this long without an ack, then keep waiting),
+``lockstep_timeout_s`` (send a frame again when its ack is this late: a stage that matched late lost it),
 ``wait_for_subscribers`` (rate mode: start once someone subscribes to the points),
 ``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
 ``image_topic_in``, ``camera_info_topic_in``, and ``synthetic_frames`` / ``synthetic_seed``.
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
-k's stamp, so no frame is lost however slow the consumers are.
+k's stamp (``lockstep_window`` > 1: frame k+1-window's), so no frame is lost however slow the
+consumers are; a window keeps every stage busy (the queues hold ``qos_depth`` frames).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections import deque
 
 import numpy as np
 import rclpy
@@ -37,10 +39,10 @@ class PlayerNode(Node):
         super().__init__("player", **kwargs)
         p = self.declare_parameters("", [
             ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
-            ("max_frames", -1), ("lockstep_timeout_s", 10.0), ("wait_timeout_s", 60.0),
+            ("max_frames", -1), ("lockstep_timeout_s", 5.0), ("wait_timeout_s", 60.0),
             ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
             ("camera_info_topic_in", ""), ("wait_for_subscribers", False), ("synthetic_frames", 30),
-            ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]),
+            ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]), ("lockstep_window", 1),
         ])
         self.params = {param.name: param.value for param in p}
         if self.params["mode"] not in ("rate", "lockstep"):
@@ -62,6 +64,7 @@ class PlayerNode(Node):
     def _on_ack(self, msg: Header) -> None:
         self.acked.add(stamp_to_ns(msg.stamp))
         self.ack_event.set()
+        self.ack_event.set()
 
     def open_source(self):
         source = self.params["source"]
@@ -82,7 +85,7 @@ class PlayerNode(Node):
             self.pub_extrinsic.publish(transform_stamped_msg(T, stamp, frame.camera_frame, frame.lidar_frame))
             self.sent_extrinsic = T
 
-    def publish_frame(self, frame: Frame) -> None:
+    def publish_frame(self, frame: Frame, count: bool = True) -> None:
         stamp = frame.stamp_ns
         self.pub_frame.publish(Header(stamp=Time(**stamp_fields(stamp)), frame_id=str(frame.index)))
         if frame.gt:
@@ -95,7 +98,7 @@ class PlayerNode(Node):
                 self.pub_info.publish(camera_info_msg(model, stamp, frame.camera_frame))
             self.pub_image.publish(image_msg(frame.image, "rgb8", stamp, frame.camera_frame))
         self.pub_points.publish(cloud_msg(frame.points, stamp, frame.lidar_frame))
-        self.published += 1
+        self.published += int(count)
 
     def wait_for_peers(self, ackers: int) -> bool:
         deadline = time.monotonic() + self.params["wait_timeout_s"]
@@ -107,28 +110,38 @@ class PlayerNode(Node):
         return False
 
     def _graph_ready(self) -> bool:
-        """Every ``ready_topics`` entry ("topic:count") has that many subscribers: the whole
-        graph is up, so frame 0 reaches every stage (volatile topics do not replay)."""
+        """Every ``ready_topics`` entry holds: "topic:node" (that node subscribes to the topic)
+        or "topic:count" (that many subscribers). Then the whole graph is up and frame 0
+        reaches every stage (volatile topics do not replay); naming the nodes keeps a viewer
+        that subscribes early from counting as a stage."""
         for entry in self.params["ready_topics"]:
             if not entry:
                 continue
-            topic, _, count = entry.rpartition(":")
-            if self.count_subscribers(topic) < int(count or 1):
+            topic, _, who = entry.rpartition(":")
+            if who.isdigit():
+                if self.count_subscribers(topic) < int(who):
+                    return False
+            elif who not in {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}:
                 return False
         return True
 
-    def wait_for_ack(self, stamp_ns: int) -> bool:
-        waited = 0.0
+    def wait_for_ack(self, frame: Frame) -> bool:
+        """Wait for ``frame``'s ack; after ``lockstep_timeout_s`` send the frame again (a
+        stage that matched its publisher late lost it; every stage treats a repeated stamp
+        as the same frame) until ``wait_timeout_s``."""
+        stamp_ns = frame.stamp_ns
         deadline = time.monotonic() + self.params["wait_timeout_s"]
+        resend_at = time.monotonic() + self.params["lockstep_timeout_s"]
         while stamp_ns not in self.acked:
             if not rclpy.ok(context=self.context) or time.monotonic() > deadline:
                 return False
             self.ack_event.wait(0.1)
             self.ack_event.clear()
-            waited += 0.1
-            if waited >= self.params["lockstep_timeout_s"]:
-                self.get_logger().warn(f"no ack for stamp {stamp_ns} after {waited:.0f} s; still waiting")
-                waited = 0.0
+            if time.monotonic() >= resend_at and stamp_ns not in self.acked:
+                self.get_logger().warn(f"no ack for frame {frame.index} after "
+                                       f"{self.params['lockstep_timeout_s']:.0f} s: sending it again")
+                self.publish_frame(frame, count=False)
+                resend_at = time.monotonic() + self.params["lockstep_timeout_s"]
         self.acked.discard(stamp_ns)
         return True
 
@@ -147,7 +160,7 @@ class PlayerNode(Node):
                                         (f" and acker on {TOPICS['ack']}" if lockstep else "") +
                                         f" within {self.params['wait_timeout_s']} s")
                 return 3
-            time.sleep(0.5)  # matched is not yet connected on every topic: let discovery settle
+            time.sleep(1.0)  # matched is not yet connected on every topic: let discovery settle
         while True:
             code = self._play_once(dataset, lockstep)
             if code or not self.params["loop"] or lockstep:
@@ -170,6 +183,7 @@ class PlayerNode(Node):
         start, limit = self.params["start"], self.params["max_frames"]
         wall_start = stamp_start = None
         sent = 0
+        in_flight: deque = deque()  # lockstep: frames sent, not yet acknowledged
         try:
             indexed = hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")
             frames = (dataset[k] for k in range(start, len(dataset))) if indexed and start > 0 else iter(dataset)
@@ -185,13 +199,26 @@ class PlayerNode(Node):
                     time.sleep(max(0.0, due - time.monotonic()))
                 self.publish_frame(frame)
                 sent += 1
-                if lockstep and not self.wait_for_ack(frame.stamp_ns):
-                    self.get_logger().error(f"lockstep: frame {frame.index} was never acknowledged")
-                    return 4
+                if lockstep:
+                    in_flight.append(frame)
+                    # the first frame goes alone: a stage that matched late lost it, and its resend
+                    # must not arrive behind later frames
+                    window = max(1, self.params["lockstep_window"]) if sent > 1 else 1
+                    if len(in_flight) >= window and not self._settle(in_flight, window - 1):
+                        return 4
         except DatasetError as error:
             self.get_logger().error(str(error))
             return 2
-        return 0
+        return 0 if not lockstep or self._settle(in_flight, 0) else 4
+
+    def _settle(self, in_flight: deque, keep: int) -> bool:
+        """Wait for acks, oldest first, until at most ``keep`` frames are unacknowledged."""
+        while len(in_flight) > keep:
+            frame = in_flight.popleft()
+            if not self.wait_for_ack(frame):
+                self.get_logger().error(f"lockstep: frame {frame.index} was never acknowledged")
+                return False
+        return True
 
 
 def main(args: list[str] | None = None) -> int:

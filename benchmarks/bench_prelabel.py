@@ -1,0 +1,64 @@
+"""Throughput of ``latte-ros prelabel`` on the real kitti_raw scans (20 frames, 120k points,
+1242x375 images), through the separate-process graph in lockstep, without a model and with
+YOLOX-nano (4 tiles); then the time per node, from the same core functions run in-process
+(latte_ros.pipeline), for the same frames.
+Run: .venv/bin/python benchmarks/bench_prelabel.py
+"""
+
+from __future__ import annotations
+
+import io
+import tempfile
+import time
+from pathlib import Path
+
+from latte_ros.datasets.kitti import KittiRaw
+from latte_ros.pipeline import PrelabelPipeline
+from latte_ros.prelabel import run_prelabel
+from latte_ros.segmentation import open_model
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+RAW = SHARED / "data" / "kitti_raw_2011_09_26"
+YOLOX = SHARED / "models" / "yolox_nano" / "yolox_nano.onnx"
+
+
+def graph_rate(model: str) -> None:
+    with tempfile.TemporaryDirectory() as out:
+        log = io.StringIO()
+        result = run_prelabel(str(RAW), Path(out) / "run", model=model, stream=log)
+        progress = log.getvalue().split("\r")[-1].strip()
+        label = Path(model).name if model else "no model"
+        print(f"graph, {label:<16} {result.frames_done} frames in {result.seconds:5.1f} s incl. start-up; "
+              f"steady state: {progress.split('frames  ')[1].split('ETA')[0].strip() if 'frames/s' in progress else '?'}"
+              f" (code {result.code})")
+
+
+def per_node(model) -> None:
+    frames = list(KittiRaw(RAW))
+    pipeline = PrelabelPipeline(model)
+    pipeline.run_frame(frames[0])
+    pipeline.seconds = dict.fromkeys(pipeline.seconds, 0.0)
+    start = time.perf_counter()
+    for frame in frames[1:]:
+        pipeline.run_frame(frame)
+    total = time.perf_counter() - start
+    cells = "  ".join(f"{k} {v / (len(frames) - 1) * 1e3:6.1f} ms" for k, v in pipeline.seconds.items())
+    label = getattr(model, "name", "no model")
+    print(f"in-process, {label:<16} {cells}  => {(len(frames) - 1) / total:5.1f} frames/s on one core")
+
+
+def main() -> None:
+    if not RAW.is_dir():
+        print(f"{RAW} not found: skipped")
+        return
+    graph_rate("")
+    per_node(None)
+    if YOLOX.is_file():
+        graph_rate(str(YOLOX))
+        per_node(open_model(str(YOLOX), threads=1))
+    else:
+        print(f"{YOLOX} not found: the model rows are skipped")
+
+
+if __name__ == "__main__":
+    main()

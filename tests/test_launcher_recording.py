@@ -1,0 +1,128 @@
+"""The launcher (graph YAML, log forwarding, stopping, failing loudly), the label store
+(atomic per-frame files, resumption), the table mode and the demo."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+
+import pytest
+
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.demo import run_demo
+from latte_ros.evaluation_table import evaluate_table, format_table_modes
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord, read_kitti_tracking_labels
+from latte_ros.launcher import GraphError, GraphRun, NodeSpec, command_line, load_graph
+from latte_ros.recording import LabelStore
+from latte_ros.segmentation import open_model
+
+
+def _script(path, body: str) -> str:
+    path.write_text("#!/bin/sh\n" + body + "\n")
+    path.chmod(0o755)
+    return str(path)
+
+
+def _graph(tmp_path, nodes: list[dict]) -> str:
+    import yaml
+
+    path = tmp_path / "graph.yaml"
+    path.write_text(yaml.safe_dump({"dds_profile": "", "nodes": nodes}))
+    return str(path)
+
+
+def test_graph_files_are_checked(tmp_path):
+    with pytest.raises(GraphError, match="non-empty 'nodes'"):
+        load_graph(_graph(tmp_path, []))
+    with pytest.raises(GraphError, match="unique"):
+        load_graph(_graph(tmp_path, [{"name": "a", "executable": "x"}, {"name": "a", "executable": "y"}]))
+    graph = load_graph(_graph(tmp_path, [{"name": "a", "executable": "x", "parameters": {"k": 1}}]),
+                       {"a": {"k": 2, "flag": True}})
+    assert graph.nodes[0].parameters == {"k": 2, "flag": True}
+    args = command_line(NodeSpec("p", "latte-ros-player", {"on": False, "topics": ["/a:1", "/b:2"], "rate": 0.5},
+                                 {"/latte/points": "/velodyne"}), tmp_path)
+    assert args[0] == str(tmp_path / "latte-ros-player")
+    assert args[1:] == ["--ros-args", "-r", "__node:=p", "-p", "on:=false", "-p", "topics:=['/a:1','/b:2']",
+                        "-p", "rate:=0.5", "-r", "/latte/points:=/velodyne"]
+
+
+def test_a_dying_node_ends_the_run_loudly(tmp_path):
+    sleeper = _script(tmp_path / "sleeper.sh", "echo waiting; exec sleep 60")
+    crasher = _script(tmp_path / "crasher.sh", "sleep 0.5; echo something broke; exit 3")
+    out = io.StringIO()
+    run = GraphRun(load_graph(_graph(tmp_path, [{"name": "sleeper", "executable": sleeper},
+                                                {"name": "crasher", "executable": crasher}])), out=out,
+                   stop_timeout_s=2)
+    run.start()
+    assert run.wait() == 3
+    text = out.getvalue()
+    assert "[crasher] something broke" in text and "[sleeper] waiting" in text
+    assert "node crasher exited with code 3" in text
+    assert all(p.poll() is not None for p in run.processes.values())
+
+
+def test_the_ending_node_stops_the_others(tmp_path):
+    sleeper = _script(tmp_path / "sleeper.sh", "exec sleep 60")
+    player = _script(tmp_path / "player.sh", "sleep 0.3; echo done")
+    run = GraphRun(load_graph(_graph(tmp_path, [{"name": "sleeper", "executable": sleeper},
+                                                {"name": "player", "executable": player, "ends_run": True}])),
+                   out=io.StringIO(), stop_timeout_s=2)
+    run.start()
+    assert run.wait() == 0
+    assert run.processes["sleeper"].poll() is not None
+
+
+def test_dds_profile_is_used_by_default(tmp_path, monkeypatch):
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    graph = load_graph(os.path.join(os.path.dirname(__file__), "..", "launch_scripts", "prelabel.yaml"))
+    run = GraphRun(graph)
+    assert run.env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("fastdds_large_clouds.xml")
+    assert os.path.isfile(run.env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+
+
+def test_label_store_writes_atomically_and_resumes(tmp_path):
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    store = LabelStore(tmp_path)
+    store.calib = calib
+    car = LabelRecord(-1, "Car", Box3D((10, 2, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
+    for k in range(3):
+        store.write_frame(k, k * 100, [car])
+    store.write_tracking()
+    assert not list(tmp_path.rglob("*.tmp"))
+    again = LabelStore(tmp_path)
+    assert again.next_frame == 3 and again.max_track_id == 7 and again.summary()["boxes"] == 3
+    tracking = read_kitti_tracking_labels(tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt", calib)
+    assert [r.frame for r in tracking] == [0, 1, 2] and {r.track_id for r in tracking} == {7}
+    (tmp_path / "labels" / "jsonl" / "000002.jsonl").unlink()  # as if the crash came first
+    assert LabelStore(tmp_path).next_frame == 2
+    (tmp_path / "progress.json").write_text("{not json")
+    with pytest.raises(ValueError, match="unreadable progress"):
+        LabelStore(tmp_path)
+
+
+def test_table_mode_on_synthetic():
+    table = evaluate_table(Synthetic(SyntheticConfig(frames=6, seed=7)), open_model("synthetic"))
+    ops = {mode: table[mode]["overall"]["ops_per_instance"] for mode in ("baseline", "fusion", "oneclick",
+                                                                          "tracking", "full")}
+    assert ops["baseline"] == 4.0
+    assert ops["full"] < ops["oneclick"] < ops["baseline"]     # measured over 30 frames: 0.99 < 2.17 < 4
+    assert ops["tracking"] < 2.0
+    assert table["baseline"]["overall"]["precision"] is None and table["fusion"]["overall"]["precision"] > 0
+    text = format_table_modes(table)
+    assert text.count("\n") == 6 and "full" in text
+    json.dumps(table)
+
+
+def test_demo_runs_the_graph(tmp_path, domain_id, monkeypatch, capsys):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    out = tmp_path / "demo"
+    assert run_demo(frames=4, out=out) == 0
+    printed = capsys.readouterr().out
+    assert "prelabel: 4/4 frames" in printed and "overall" in printed
+    assert len(list((out / "labels" / "jsonl").glob("*.jsonl"))) == 4
+    assert run_demo(frames=4, out=out) == 0  # a second demo replaces the first
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "precious.txt").write_text("x")
+    assert run_demo(frames=4, out=tmp_path / "mine") == 2 and (tmp_path / "mine" / "precious.txt").exists()
