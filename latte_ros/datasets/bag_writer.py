@@ -15,7 +15,7 @@ import numpy as np
 
 from latte_ros.datasets.base import DatasetError, Frame
 from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
-from latte_ros.msgs_util.factory import RosbagsFactory, header
+from latte_ros.msgs_util.factory import RosbagsFactory
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 
 FORMATS = ("mcap", "sqlite3", "ros1")

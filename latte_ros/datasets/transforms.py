@@ -21,22 +21,21 @@ def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
     ])
 
 
-def transform_matrix(transform: Any) -> np.ndarray:
-    """4x4 of a geometry_msgs/Transform."""
+def _rigid(q: Any, t: Any) -> np.ndarray:
     T = np.eye(4)
-    r, t = transform.rotation, transform.translation
-    T[:3, :3] = quaternion_matrix(r.x, r.y, r.z, r.w)
+    T[:3, :3] = quaternion_matrix(q.x, q.y, q.z, q.w)
     T[:3, 3] = (t.x, t.y, t.z)
     return T
 
 
+def transform_matrix(transform: Any) -> np.ndarray:
+    """4x4 of a geometry_msgs/Transform."""
+    return _rigid(transform.rotation, transform.translation)
+
+
 def pose_matrix(pose: Any) -> np.ndarray:
     """4x4 of a geometry_msgs/Pose (T_frame_from_body)."""
-    T = np.eye(4)
-    q, p = pose.orientation, pose.position
-    T[:3, :3] = quaternion_matrix(q.x, q.y, q.z, q.w)
-    T[:3, 3] = (p.x, p.y, p.z)
-    return T
+    return _rigid(pose.orientation, pose.position)
 
 
 class TransformTree:

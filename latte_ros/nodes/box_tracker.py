@@ -28,8 +28,7 @@ from visualization_msgs.msg import MarkerArray
 from latte_ros.datasets.transforms import pose_matrix
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
-from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, xyz_array
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
 from latte_ros.tracking_refit import RefitConfig, refit_uncovered
@@ -95,12 +94,10 @@ class BoxTrackerNode(Node):
         stamp = stamp_to_ns(msg.header.stamp)
         if not self.refit_enabled:
             return
-        try:
-            xyz = xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring malformed non-ground cloud at stamp {stamp}: {error}")
+        decoded = decode_points(self, msg, "non-ground cloud")
+        if decoded is None:
             return
-        self.clouds[stamp] = xyz
+        self.clouds[stamp] = decoded[1]
         while len(self.clouds) > 10:
             self.clouds.popitem(last=False)
         self.frame_id = msg.header.frame_id or self.frame_id

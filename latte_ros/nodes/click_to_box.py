@@ -25,8 +25,8 @@ from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.convert import cloud_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
-from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, make_xyz_points, xyz_array
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
+from latte_ros.msgs_util.pointcloud2 import make_xyz_points
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.oneclick import OneClickConfig, annotate_click
 
@@ -64,11 +64,8 @@ class ClickToBoxNode(Node):
             store.popitem(last=False)
 
     def _decode(self, msg: PointCloud2, what: str) -> np.ndarray | None:
-        try:
-            return xyz_array(decode_cloud(msg, skip_nans=True)).astype(np.float64)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring malformed {what} cloud: {error}")
-            return None
+        decoded = decode_points(self, msg, f"{what} cloud")
+        return None if decoded is None else decoded[1]
 
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")

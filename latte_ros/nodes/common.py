@@ -6,10 +6,14 @@ import sys
 import threading
 from typing import Callable
 
+import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, xyz_array
 
 TOPICS = {
     "points": "/latte/points", "image": "/latte/image", "camera_info": "/latte/camera_info",
@@ -21,6 +25,17 @@ TOPICS = {
     "corrections": "/latte/corrections", "clicked_point": "/clicked_point",
     "extrinsic": "/latte/camera/extrinsic", "player_frame": "/latte/player/frame",
 }
+
+
+def decode_points(node: Node, msg, what: str = "cloud") -> tuple[np.ndarray, np.ndarray] | None:
+    """(structured points, Nx3 float64 xyz) of a PointCloud2 without NaN points; a malformed
+    message is logged with its stamp and gives None (the node goes on)."""
+    try:
+        points = np.array(decode_cloud(msg, skip_nans=True))
+        return points, xyz_array(points).astype(np.float64)
+    except MalformedMessageError as error:
+        node.get_logger().error(f"ignoring malformed {what} at stamp {stamp_to_ns(msg.header.stamp)}: {error}")
+        return None
 
 
 def data_qos(depth: int = 5) -> QoSProfile:

@@ -15,8 +15,7 @@ from sensor_msgs.msg import PointCloud2
 from latte_ros.ground import GroundConfig, segment_ground
 from latte_ros.msgs_util.convert import cloud_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
-from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, xyz_array
-from latte_ros.nodes.common import TOPICS, data_qos, run_node
+from latte_ros.nodes.common import TOPICS, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
 
 
@@ -29,13 +28,11 @@ class GroundSegmentationNode(Node):
         self.create_subscription(PointCloud2, TOPICS["points"], self.on_cloud, data_qos())
 
     def on_cloud(self, msg: PointCloud2) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        try:
-            points = np.array(decode_cloud(msg, skip_nans=True))
-            xyz = xyz_array(points).astype(np.float64)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"dropping malformed cloud at stamp {stamp}: {error}")
+        decoded = decode_points(self, msg)
+        if decoded is None:
             return
+        points, xyz = decoded
+        stamp = stamp_to_ns(msg.header.stamp)
         ground = segment_ground(xyz, self.config).ground if len(xyz) else np.zeros(0, dtype=bool)
         frame_id = msg.header.frame_id
         self.pub_ground.publish(cloud_msg(points[ground], stamp, frame_id))

@@ -33,8 +33,8 @@ from latte_ros.msgs_util.convert import cloud_msg, decode_camera_info, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import decode_image, to_rgb
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
-from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud, with_fields, xyz_array
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, latched_qos, run_node
 from latte_ros.segmentation import ModelError, open_model
 
 
@@ -146,13 +146,11 @@ class ImageFusionNode(Node):
                            image_size=(width, height))
 
     def _fuse(self, msg: PointCloud2) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        try:
-            points = np.array(decode_cloud(msg, skip_nans=True))
-            xyz = xyz_array(points).astype(np.float64)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"dropping malformed cloud at stamp {stamp}: {error}")
+        decoded = decode_points(self, msg, "non-ground cloud")
+        if decoded is None:
             return
+        points, xyz = decoded
+        stamp = stamp_to_ns(msg.header.stamp)
         self._remember(self.clouds, stamp, (msg.header.frame_id, xyz))
         image = self._image_for(stamp)
         calib = self._calibration(image[1] if image else None)
