@@ -51,17 +51,18 @@ def propagated_result(frame: int, truth: LabelRecord, predicted: Box3D, baseline
                           center_error_m=error, baseline_error_m=baseline_error, track_key=track_key)
 
 
-def evaluate_sequence(frames: list[tuple[int, int, list[LabelRecord]]], sequence: str,
+def evaluate_sequence(frames: list[tuple[int, int, list[LabelRecord], np.ndarray | None]], sequence: str,
                       per_class: dict[str, ClassSummary], config: TrackerConfig = TrackerConfig(),
                       noise_std_m: float = 0.0, noise_yaw_rad: float = 0.0, seed: int = 0) -> GtHistory:
-    """Run one sequence: ``frames`` are (frame index, stamp_ns, GT records) in time order."""
+    """Run one sequence: ``frames`` are (frame index, stamp_ns, GT records, T_world_from_lidar or
+    None) in time order; with poses the tracker works in the world frame."""
     tracker = BoxTracker(config)
     history = GtHistory()
     rng = np.random.default_rng(seed)
-    for index, stamp, records in frames:
+    for index, stamp, records, pose in frames:
         gt = [r for r in records if r.box is not None and r.cls in EVALUATED_CLASSES and r.track_id >= 0]
         start = time.perf_counter()
-        predictions = {p.track_id: p.box for p in tracker.predict(stamp)}
+        predictions = {p.track_id: p.box for p in tracker.predict(stamp, pose)}
         seconds = (time.perf_counter() - start) / max(len(predictions), 1)
         for truth in gt:
             track = history.track_of.get(truth.track_id)
@@ -71,7 +72,7 @@ def evaluate_sequence(frames: list[tuple[int, int, list[LabelRecord]]], sequence
                     (sequence, truth.track_id)))
         measured = [noisy(LabelRecord(index, r.cls, r.box, source="gt", stamp_ns=stamp), noise_std_m,
                           noise_yaw_rad, rng) for r in gt]
-        step = tracker.step(stamp, measured)
+        step = tracker.step(stamp, measured, pose)
         for truth, track in zip(gt, step.assigned):
             previous = history.track_of.get(truth.track_id)
             if previous is not None and previous != track:
@@ -83,13 +84,14 @@ def evaluate_sequence(frames: list[tuple[int, int, list[LabelRecord]]], sequence
 
 def evaluate_tracking(sequences: dict[str, object], config: TrackerConfig = TrackerConfig(),
                       noise_std_m: float = 0.0, noise_yaw_rad: float = 0.0, max_frames: int = -1,
-                      name: str = "") -> dict:
+                      name: str = "", use_poses: bool = True) -> dict:
     """``sequences``: name -> dataset (frames with GT and stamps). Labels alone suffice."""
     per_class: dict[str, ClassSummary] = {}
     frames_total = switches = 0
     for seq_name, dataset in sequences.items():
         count = len(dataset) if max_frames < 0 else min(len(dataset), max_frames)
-        frames = [(k, f.stamp_ns, f.gt) for k, f in ((k, _labels_only(dataset, k)) for k in range(count))]
+        frames = [(k, f.stamp_ns, f.gt, f.extra.get("T_world_from_lidar") if use_poses else None)
+                  for k, f in ((k, _labels_only(dataset, k)) for k in range(count))]
         frames_total += len(frames)
         switches += evaluate_sequence(frames, seq_name, per_class, config, noise_std_m, noise_yaw_rad,
                                       seed=len(per_class)).switches
@@ -143,7 +145,7 @@ def evaluate_full_loop(dataset, config: TrackerConfig = TrackerConfig(), refit_c
                 baseline_accepted += operations_to_fix(baseline.box, truth.box) == 0
                 if operations_to_fix(proposal.box, truth.box) == 0:
                     accepted += 1
-                    label = replace(proposal, source="refit", stamp_ns=frame.stamp_ns)
+                    label = replace(proposal, source="accepted", stamp_ns=frame.stamp_ns)
                 else:
                     label = replace(label, track_id=prediction.track_id)
             measurements.append(label)

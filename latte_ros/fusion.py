@@ -31,6 +31,8 @@ SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.3
 # Any view of a vehicle shows at least about its width: a longest visible side below this is
 # unlikely for the class (m).
 MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
+KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
+        "Cyclist": "person"}
 
 
 @dataclass(frozen=True)
@@ -208,7 +210,10 @@ def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, 
     (an 8 m "car" is a truck); a semantic model's spread votes let the size decide."""
     length, width = sorted(visible_lwh[:2], reverse=True)
     best, best_score = max(votes, key=votes.get), -np.inf
-    for cls in set(votes) | {c for c in SIZE_STD if c in TYPICAL_SIZE}:
+    # one confident class (a detector's) may only move within its kind: a vehicle's size, not a
+    # person's stray points, decides between car, van and truck
+    kinds = [KIND.get(best)] if len(votes) == 1 else list(set(KIND.values()))
+    for cls in set(votes) | {c for c in SIZE_STD if c in TYPICAL_SIZE and KIND.get(c) in kinds}:
         if cls not in TYPICAL_SIZE:
             continue
         (tl, tw, th), (sl, sw, sh) = TYPICAL_SIZE[cls], SIZE_STD[cls]

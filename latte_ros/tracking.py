@@ -57,7 +57,8 @@ DEFAULT_NOISE: dict[str, MotionNoise] = {
 }
 NOISE_CLASS = {"Van": "Car", "Truck": "Car", "Tram": "Car", "Person_sitting": "Pedestrian"}
 
-DEFAULT_MEASUREMENT_STD_M = {"correction": 0.02, "gt": 0.05, "click": 0.15, "refit": 0.25,
+# a person's correction; a label; a box a person accepted as proposed; a click's fit; ...
+DEFAULT_MEASUREMENT_STD_M = {"correction": 0.02, "gt": 0.05, "accepted": 0.1, "click": 0.15, "refit": 0.25,
                              "proposal": 0.3}
 
 

@@ -206,3 +206,33 @@ def test_full_loop_on_synthetic_points_beats_refit_at_old_position():
     assert report["accepted_share"] > 0.75                      # measured 0.90 over 30 frames
     assert report["accepted_share"] > report["baseline_accepted_share"] + 0.1
     assert math.isfinite(report["overall"]["pred_center_error_m"])
+
+
+def test_oxts_poses_put_the_tracker_in_the_world_frame(tmp_path):
+    from latte_ros.datasets.oxts import EARTH_RADIUS_M, oxts_poses
+
+    lat, lon = 49.0, 8.4
+    step_deg = np.rad2deg(1.0 / (EARTH_RADIUS_M * np.cos(np.deg2rad(lat))))  # 1 m east per frame
+    records = np.array([[lat, lon + k * step_deg, 110.0, 0.0, 0.0, 0.0] for k in range(4)])
+    poses = oxts_poses(records)
+    np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
+    np.testing.assert_allclose(poses[3][:3, 3], [3.0, 0.0, 0.0], atol=1e-6)
+    turned = oxts_poses(np.array([[lat, lon, 110, 0, 0, 0], [lat, lon, 110, 0, 0, np.pi / 2]]))[1]
+    np.testing.assert_allclose(turned[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-9)
+    # a KITTI tracking folder with oxts: frames carry T_world_from_lidar, the evaluation uses it
+    root = shared_path("kitti_tracking")
+    work = tmp_path / "training"
+    for sub in ("label_02", "calib"):
+        (work / sub).mkdir(parents=True)
+        (work / sub / "0001.txt").write_text((root / "training" / sub / "0001.txt").read_text())
+    dataset = KittiTracking(tmp_path, "0001")
+    (work / "oxts").mkdir()
+    (work / "oxts" / "0001.txt").write_text("".join(
+        f"{lat} {lon + k * step_deg} 110 0 0 0\n" for k in range(len(dataset))))
+    dataset = KittiTracking(tmp_path, "0001")
+    T = dataset.frame_labels(5).extra["T_world_from_lidar"]
+    assert T.shape == (4, 4) and np.linalg.norm(T[:3, 3]) > 4.0  # the IMU drove 5 m, the LiDAR with it
+    with_poses = evaluate_tracking({"0001": dataset})["classes"]["Car"]
+    without = evaluate_tracking({"0001": dataset}, use_poses=False)["classes"]["Car"]
+    assert with_poses["predictions"] == without["predictions"] > 100
+    assert np.isfinite(with_poses["pred_center_error_m"])

@@ -15,6 +15,22 @@ from latte_ros.labels import LabelRecord, read_kitti_object_labels, read_kitti_t
 KITTI_PERIOD_NS = 100_000_000  # 10 Hz
 
 
+def _poses(oxts: Path, imu_calib: Path) -> list[np.ndarray] | None:
+    """T_world_from_lidar per frame when the OXTS records and the IMU extrinsic are there."""
+    from latte_ros.datasets.oxts import lidar_poses, read_imu_to_velo, read_oxts
+
+    if not oxts.exists():
+        return None
+    T_velo_from_imu = read_imu_to_velo(imu_calib)
+    if T_velo_from_imu is None:
+        raise DatasetError(f"{oxts} has poses but {imu_calib} no Tr_imu_to_velo to bring them to the LiDAR")
+    return lidar_poses(read_oxts(oxts), T_velo_from_imu)
+
+
+def _pose_extra(poses: list[np.ndarray] | None, index: int) -> dict:
+    return {"T_world_from_lidar": poses[index]} if poses is not None and index < len(poses) else {}
+
+
 def _load_calib(path: Path) -> Calibration:
     try:
         return read_kitti_calib(path)
@@ -88,6 +104,9 @@ class KittiRaw:
             [i * KITTI_PERIOD_NS for i in range(len(self.scans))]
         self.name = f"kitti_raw:{self.root}"
         self.has_gt = False
+        imu_calib = next((f / "calib_imu_to_velo.txt" for f in (self.root, self.root.parent)
+                          if (f / "calib_imu_to_velo.txt").is_file()), self.root / "calib" / "calib.txt")
+        self.poses = _poses(self.root / "oxts" / "data", imu_calib)
 
     def _find_calib(self) -> Calibration:
         if (self.root / "calib" / "calib.txt").is_file():
@@ -109,7 +128,7 @@ class KittiRaw:
         scan = self.scans[index]
         image = read_rgb(self.root / "image_02" / "data" / f"{scan.stem}.png")
         return Frame(index=index, stamp_ns=self.stamps[index], points=read_velodyne_bin(scan), image=image,
-                     calib=_with_image_size(self.calib, image))
+                     calib=_with_image_size(self.calib, image), extra=_pose_extra(self.poses, index))
 
     def __iter__(self) -> Iterator[Frame]:
         return (self[i] for i in range(len(self)))
@@ -136,6 +155,7 @@ class KittiTracking:
             self.by_frame.setdefault(record.frame, []).append(record)
         self.name = f"kitti_tracking:{self.root}:{self.sequence}"
         self.has_gt = bool(self.labels)
+        self.poses = _poses(self.root / "oxts" / f"{self.sequence}.txt", self.root / "calib" / f"{self.sequence}.txt")
         self.has_points = bool(self.scans)
 
     @staticmethod
@@ -152,12 +172,14 @@ class KittiTracking:
         points = read_velodyne_bin(scan) if scan.is_file() else np.zeros(0, dtype=POINT_DTYPE)
         image = read_rgb(self.root / "image_02" / self.sequence / f"{index:06d}.png")
         return Frame(index=index, stamp_ns=index * KITTI_PERIOD_NS, points=points, image=image,
-                     calib=_with_image_size(self.calib, image), gt=list(self.by_frame.get(index, [])))
+                     calib=_with_image_size(self.calib, image), gt=list(self.by_frame.get(index, [])),
+                     extra=_pose_extra(self.poses, index))
 
     def frame_labels(self, index: int) -> Frame:
         """Frame ``index`` with its labels and stamp only (no cloud or image read)."""
         return Frame(index=index, stamp_ns=index * KITTI_PERIOD_NS, points=np.zeros(0, dtype=POINT_DTYPE),
-                     image=None, calib=self.calib, gt=list(self.by_frame.get(index, [])))
+                     image=None, calib=self.calib, gt=list(self.by_frame.get(index, [])),
+                     extra=_pose_extra(self.poses, index))
 
     def __iter__(self) -> Iterator[Frame]:
         return (self[i] for i in range(len(self)))
