@@ -56,10 +56,12 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
             np.stack([nonground[n] for n in "xyz"], 1).astype(float))]
         # the ground node publishes first; give click_to_box a moment to have stored the frame too
         response = None
-        for _ in range(40):
+        for attempt in range(40):
             response = _call(node, client, inside[0], frame.stamp_ns)
             if response.success or "no cloud" not in response.message:
                 break
+            if attempt % 8 == 7:  # click_to_box matched the ground node late and lost it: send again
+                pub.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))
             wait_until(lambda: False, 0.25)
         assert response.success, response.message
         record = marker_to_record(response.box)
