@@ -136,3 +136,18 @@ def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
     result = run_prelabel(str(raw), tmp_path / "out", max_frames=3, stream=log, env=_env(domain_id))
     assert result.code == 0 and result.frames_done == 3, log.getvalue()
     assert (tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000002.txt").is_file()
+
+
+def test_pipeline_goes_on_through_empty_and_nan_clouds():
+    from dataclasses import replace
+
+    dataset = Synthetic(SyntheticConfig(frames=4, seed=7))
+    pipeline = PrelabelPipeline(open_model("synthetic"))
+    pipeline.run_frame(dataset[0])
+    first = dataset[1]
+    assert pipeline.run_frame(replace(first, points=first.points[:0])) == []  # an empty sweep
+    broken = dataset[2].points.copy()
+    broken["x"][::3] = np.nan                                                # a third of it NaN
+    assert len(pipeline.run_frame(replace(dataset[2], points=broken))) > 3
+    labels = pipeline.run_frame(replace(dataset[3], image=None))             # the camera dropped out
+    assert all(r.box is not None and np.all(np.isfinite(r.box.center)) for r in labels)
