@@ -58,11 +58,16 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
             probe.send_frame(frame, nonground)
             if wait_until(lambda: probe.overlay, 5):
                 break
-        assert wait_until(lambda: probe.labeled and probe.proposals and probe.overlay, 20), log.read_text()
-        labeled = decode_cloud(probe.labeled[-1])
+        # a frame that beat the camera info or the extrinsic to the node went out unlabelled
+        # (logged); the one after them is fused
+        def labelled_points(msg) -> int:
+            return int((decode_cloud(msg)["label"] > 0).sum())
+
+        assert wait_until(lambda: any(labelled_points(m) > 100 for m in list(probe.labeled)), 20), log.read_text()
+        assert wait_until(lambda: any(marker_array_to_boxes(m) for m in list(probe.proposals)), 10)
+        labeled = decode_cloud(max(probe.labeled, key=labelled_points))
         assert {"label", "instance", "score"} <= set(labeled.dtype.names) and len(labeled) == len(nonground)
-        assert (labeled["label"] > 0).sum() > 100
-        boxes = marker_array_to_boxes(probe.proposals[-1])
+        boxes = max((marker_array_to_boxes(m) for m in probe.proposals), key=len)
         assert boxes and all(b.source == "proposal" for b in boxes)
         overlay = probe.overlay[-1]
         assert (overlay.width, overlay.height) == (frame.image.shape[1], frame.image.shape[0])
