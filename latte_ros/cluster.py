@@ -10,6 +10,7 @@ region further only if it has at least ``min_neighbors`` neighbours (DBSCAN's co
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -53,14 +54,14 @@ def grow_region(points_xyz: np.ndarray, seed_index: int, eps_m: float, min_neigh
     frontier = np.array([seed_index])
     while len(frontier):
         neighbours = tree.query_ball_point(points_xyz[frontier], eps_m)
+        counts = np.fromiter((len(found) for found in neighbours), dtype=np.int64, count=len(frontier))
         # the seed always expands (a click on a sparse object must still give a cluster); it is
         # in the first frontier only, since members never re-enter
-        grow = [found for point, found in zip(frontier, neighbours)
-                if len(found) - 1 >= min_neighbors or point == seed_index]
-        if not grow:
+        grows = (counts - 1 >= min_neighbors) | (frontier == seed_index)
+        if not grows.any():
             break
-        candidates = np.unique(np.concatenate([np.asarray(g, dtype=np.int64) for g in grow]))
-        frontier = candidates[~member[candidates]]
+        reached = np.fromiter(chain.from_iterable(neighbours[grows]), dtype=np.int64)
+        frontier = np.unique(reached[~member[reached]])
         member[frontier] = True
     return np.flatnonzero(member)
 
