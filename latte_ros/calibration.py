@@ -83,6 +83,13 @@ class Calibration:
         return ((depth > min_depth_m) & (uv[:, 0] >= 0) & (uv[:, 0] < width)
                 & (uv[:, 1] >= 0) & (uv[:, 1] < height))
 
+    @classmethod
+    def from_camera(cls, P: np.ndarray, T_cam_from_lidar: np.ndarray,
+                    image_size: tuple[int, int] | None = None) -> "Calibration":
+        """A CameraInfo's rectified P plus a LiDAR -> camera extrinsic (R0_rect is identity)."""
+        return cls(P=np.asarray(P), R0_rect=np.eye(3), Tr_velo_to_cam=np.asarray(T_cam_from_lidar)[:3, :],
+                   image_size=image_size)
+
     def with_image_size(self, width: int, height: int) -> "Calibration":
         return Calibration(self.P, self.R0_rect, self.Tr_velo_to_cam, (int(width), int(height)))
 

@@ -15,8 +15,7 @@ import sys
 from pathlib import Path
 
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
-from latte_ros.evaluation import format_table
-from latte_ros.evaluation_cli import fusion_summary
+from latte_ros.evaluation import format_table, fusion_summary
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.prelabel import print_summary, run_prelabel
 from latte_ros.recording import LabelStore

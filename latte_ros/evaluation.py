@@ -153,3 +153,22 @@ def format_table(report: dict) -> str:
                          else f"{value:>{width}.3f}")
         lines.append(f"{name:<12}" + "".join(cells))
     return "\n".join(lines)
+
+
+def fusion_summary(report: dict) -> str:
+    rows = [f"{cls:<12} precision {_fmt(v.get('precision'))} recall {_fmt(v.get('recall'))} "
+            f"mean matched BEV IoU {_fmt(v.get('mean_matched_bev_iou'))} false proposals {v.get('false_proposals', 0)}"
+            for cls, v in [*report["classes"].items(), ("overall", report["overall"])]]
+    points = report.get("point_label_accuracy", {})
+    if points.get("points_inside"):
+        rows.append(f"point labels: inside GT {_fmt(points['inside_gt'])} ({points['points_inside']} points), "
+                    f"outside GT {_fmt(points['outside_gt'])} ({points['points_outside']} points)")
+    timing = report.get("seconds_per_frame")
+    if timing:
+        rows.append(f"per frame: model {timing['model_s'] * 1e3:.1f} ms, projection + labels + proposals "
+                    f"{timing['fusion_s'] * 1e3:.1f} ms ({report['model']})")
+    return "\n".join(rows)
+
+
+def _fmt(value) -> str:
+    return "  n/a" if value is None else f"{value:.3f}"

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from latte_ros.datasets import DatasetError, open_dataset
-from latte_ros.evaluation import evaluate_oneclick, format_table
+from latte_ros.evaluation import evaluate_oneclick, format_table, fusion_summary
 from latte_ros.io_util import write_text_atomic
 
 
@@ -37,25 +37,6 @@ def _tracking_report(options: argparse.Namespace) -> dict:
         name, dataset = next(iter(with_points.items()))
         report["full_loop"] = evaluate_full_loop(dataset, max_frames=options.frames)
     return report
-
-
-def fusion_summary(report: dict) -> str:
-    rows = [f"{cls:<12} precision {_fmt(v.get('precision'))} recall {_fmt(v.get('recall'))} "
-            f"mean matched BEV IoU {_fmt(v.get('mean_matched_bev_iou'))} false proposals {v.get('false_proposals', 0)}"
-            for cls, v in [*report["classes"].items(), ("overall", report["overall"])]]
-    points = report.get("point_label_accuracy", {})
-    if points.get("points_inside"):
-        rows.append(f"point labels: inside GT {_fmt(points['inside_gt'])} ({points['points_inside']} points), "
-                    f"outside GT {_fmt(points['outside_gt'])} ({points['points_outside']} points)")
-    timing = report.get("seconds_per_frame")
-    if timing:
-        rows.append(f"per frame: model {timing['model_s'] * 1e3:.1f} ms, projection + labels + proposals "
-                    f"{timing['fusion_s'] * 1e3:.1f} ms ({report['model']})")
-    return "\n".join(rows)
-
-
-def _fmt(value) -> str:
-    return "  n/a" if value is None else f"{value:.3f}"
 
 
 def _fusion_report(options: argparse.Namespace) -> dict:

@@ -12,6 +12,7 @@ GT boxes (grown by 0.2 m) with the right class, points outside with background.
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -20,6 +21,7 @@ from latte_ros.evaluation import (BASELINE_OPERATIONS, EVALUATED_CLASSES, ClassS
                                   operations_to_fix, report)
 from latte_ros.fusion import LABEL_CLASSES, FusionConfig, label_points, project, proposals
 from latte_ros.geometry import bev_iou, iou_3d
+from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
 
@@ -47,7 +49,6 @@ class FusionTally:
     """Counts across frames for precision/recall and point-label accuracy."""
 
     def __init__(self) -> None:
-        self.proposals: dict[str, int] = {}
         self.false: dict[str, int] = {}
         self.inside_right = self.inside_total = self.outside_right = self.outside_total = 0
 
@@ -80,9 +81,11 @@ def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m:
 
 
 def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_class: dict[str, ClassSummary],
-                tally: FusionTally, seconds_per_box: float = 0.0) -> None:
-    """Match one frame's machine boxes to its GT and add the results (misses cost a manual
-    box, false boxes a delete; boxes on ignored GT count neither way)."""
+                tally: FusionTally, seconds_per_box: float = 0.0,
+                miss_ops: Callable[[LabelRecord], int] = lambda truth: BASELINE_OPERATIONS) -> None:
+    """Match one frame's machine boxes to its GT and add the results (a miss costs
+    ``miss_ops``, by default a manual box; a false box a delete; boxes on ignored GT count
+    neither way)."""
     pairs = match(gt, boxes)
     matched_gt = {g: (p, iou) for g, p, iou in pairs}
     matched_boxes = {p for _, p, _ in pairs}
@@ -93,14 +96,12 @@ def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_clas
             summary.results.append(InstanceResult(frame_index, record.cls, matched_gt[g][1], iou_3d(box, record.box),
                                                   operations_to_fix(box, record.box), seconds_per_box, True))
         else:
-            summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS,
+            summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, miss_ops(record),
                                                   seconds_per_box, False))
     for p, proposal in enumerate(boxes):
-        if p not in matched_boxes and any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
-            continue  # an object GT has but does not count (too few points, other class): not false
-        tally.proposals[proposal.cls] = tally.proposals.get(proposal.cls, 0) + 1
-        if p not in matched_boxes:
-            tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
+        if p in matched_boxes or any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
+            continue  # matched, or on an object GT has but does not count: not false
+        tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
 
 
 def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_points: int = 10) -> dict:

@@ -19,11 +19,10 @@ import time
 
 import numpy as np
 
-from latte_ros.evaluation import (BASELINE_OPERATIONS, ClassSummary, InstanceResult, evaluate_click,
-                                  operations_to_fix, report)
-from latte_ros.evaluation_fusion import FusionTally, _add_detection_keys, counted_gt, match, score_boxes
+from latte_ros.evaluation import BASELINE_OPERATIONS, ClassSummary, InstanceResult, evaluate_click, report
+from latte_ros.evaluation_fusion import FusionTally, _add_detection_keys, counted_gt, score_boxes
 from latte_ros.fusion import label_points, project, proposals
-from latte_ros.geometry import bev_iou, iou_3d
+from latte_ros.geometry import bev_iou
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
@@ -52,25 +51,6 @@ def _carried(tracker: BoxTracker, stamp: int, nonground: np.ndarray, ground) -> 
         fitted = refit(prediction, nonground, ground)
         carried.append(fitted or prediction)
     return carried
-
-
-def _score_full(frame, gt, ignored, boxes, prepared, tally: ModeTally, seconds: float) -> None:
-    """Machine boxes first; an object none of them matches gets a click."""
-    pairs = {g: (p, iou) for g, p, iou in match(gt, boxes)}
-    matched_boxes = {p for p, _ in pairs.values()}
-    for g, truth in enumerate(gt):
-        summary = tally.per_class.setdefault(truth.cls, ClassSummary())
-        if g in pairs:
-            box = boxes[pairs[g][0]].box
-            summary.results.append(InstanceResult(frame.index, truth.cls, pairs[g][1], iou_3d(box, truth.box),
-                                                  operations_to_fix(box, truth.box), seconds, True))
-        else:
-            clicked = evaluate_click(truth, frame.index, prepared.nonground_xyz, prepared.ground)
-            summary.results.append(InstanceResult(frame.index, truth.cls, 0.0, 0.0, clicked.ops, seconds, False))
-    for p, box in enumerate(boxes):
-        if p in matched_boxes or any(bev_iou(box.box, r.box) > 0.1 for r in ignored):
-            continue
-        tally.tally.false[box.cls] = tally.tally.false.get(box.cls, 0) + 1
 
 
 def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 10) -> dict:
@@ -106,10 +86,11 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             if mode == "full":  # proposals fill in where no carried box is
                 carried = carried + [p for p in fused if all(bev_iou(p.box, c.box) <= 0.1 for c in carried)]
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
-            if mode == "tracking":
-                score_boxes(frame.index, gt, ignored, carried, tallies[mode].per_class, tallies[mode].tally, seconds)
-            else:
-                _score_full(frame, gt, ignored, carried, prepared, tallies[mode], seconds)
+            # full mode: an object no machine box covers gets a click, not a hand-drawn box
+            miss_ops = (lambda truth: BASELINE_OPERATIONS) if mode == "tracking" else (
+                lambda truth: evaluate_click(truth, frame.index, nonground, prepared.ground).ops)
+            score_boxes(frame.index, gt, ignored, carried, tallies[mode].per_class, tallies[mode].tally, seconds,
+                        miss_ops)
             tracker.step(frame.stamp_ns, [LabelRecord(frame.index, r.cls, r.box, source="correction",
                                                       stamp_ns=frame.stamp_ns) for r in gt])
     name = getattr(dataset, "name", str(dataset))

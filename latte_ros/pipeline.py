@@ -19,7 +19,7 @@ from latte_ros.ground import GroundConfig, segment_ground
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import finite_xyz_mask, xyz_array
 from latte_ros.tracking import BoxTracker, TrackerConfig
-from latte_ros.tracking_refit import RefitConfig, refit_uncovered
+from latte_ros.tracking_refit import RefitConfig, step_with_refits
 
 
 @dataclass
@@ -53,10 +53,8 @@ class PrelabelPipeline:
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
             boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion)
         t2 = time.perf_counter()
-        predictions = self.tracker.predict(frame.stamp_ns)
-        measured = boxes + refit_uncovered(predictions, nonground, boxes, self.config.refit_skip_near_m,
-                                           self.config.refit)
-        step = self.tracker.step(frame.stamp_ns, measured)
+        step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,
+                                self.config.refit)
         t3 = time.perf_counter()
         for key, value in zip(self.seconds, (t1 - start, t2 - t1, t3 - t2)):
             self.seconds[key] += value

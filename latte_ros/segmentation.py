@@ -162,6 +162,7 @@ class RawDetections:
     scores: np.ndarray                    # (N,)
     class_ids: np.ndarray                 # (N,) into the label list
     masks: list[np.ndarray] | None = None  # per box, boolean (crop h, crop w)
+    mask_coefficients: np.ndarray | None = None  # YOLOv8-seg: (N, 32) weights of the prototypes
 
 
 TWO_WHEELER = "@two_wheeler"  # class-map target: a bicycle or motorbike, a Cyclist with a rider
@@ -249,7 +250,7 @@ class ImageModel:
         classes = len(self.labels) if self.format == "yolov8-seg" else table.shape[1] - 4
         centre, size = table[:, :2], table[:, 2:4]
         boxes = (np.hstack([centre - size / 2, centre + size / 2]) - [dx, dy, dx, dy]) / scale
-        raw = self._select(boxes, table[:, 4:4 + classes], extra=table[:, 4 + classes:])
+        raw = self._select(boxes, table[:, 4:4 + classes], coefficients=table[:, 4 + classes:])
         if self.format == "yolov8-seg":
             raw.masks = self._yolov8_masks(raw, outputs[1][0], scale, (dx, dy), crop_rgb.shape[:2])
         return raw
@@ -258,7 +259,7 @@ class ImageModel:
                       crop_hw: tuple[int, int]) -> list[np.ndarray]:
         h, w = self.input_hw
         count, mh, mw = protos.shape
-        logits = raw.extra @ protos.reshape(count, -1)
+        logits = raw.mask_coefficients @ protos.reshape(count, -1)
         masks = []
         for box, logit in zip(raw.boxes, logits):
             full = cv2.resize((1 / (1 + np.exp(-logit))).reshape(mh, mw).astype(np.float32), (w, h))
@@ -289,13 +290,13 @@ class ImageModel:
             pasted.append(full)
         return RawDetections(boxes.astype(np.float32), scores.astype(np.float32), labels, pasted)
 
-    def _select(self, boxes: np.ndarray, class_scores: np.ndarray, extra: np.ndarray | None = None) -> RawDetections:
+    def _select(self, boxes: np.ndarray, class_scores: np.ndarray,
+                coefficients: np.ndarray | None = None) -> RawDetections:
         class_ids = np.argmax(class_scores, axis=1)
         scores = class_scores[np.arange(len(class_scores)), class_ids]
         keep = scores >= self.config.score_threshold
-        raw = RawDetections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), class_ids[keep])
-        raw.extra = extra[keep] if extra is not None and extra.size else np.zeros((int(keep.sum()), 0))
-        return raw
+        return RawDetections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), class_ids[keep],
+                             mask_coefficients=coefficients[keep] if coefficients is not None else None)
 
     # ----------------------------------------------------------------- merging
     def _merge(self, parts: list[RawDetections]) -> list[Detection]:

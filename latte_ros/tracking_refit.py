@@ -20,6 +20,7 @@ from latte_ros.cluster import ClickError, cluster_from_click
 from latte_ros.ground import GroundResult
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
+from latte_ros.tracking import BoxTracker, TrackerStep
 
 
 @dataclass(frozen=True)
@@ -72,3 +73,13 @@ def refit_uncovered(predictions: list[LabelRecord], nonground_xyz: np.ndarray, m
         if fitted is not None:
             out.append(fitted)
     return out
+
+
+def step_with_refits(tracker: BoxTracker, stamp_ns: int, measured: list[LabelRecord],
+                     nonground_xyz: np.ndarray | None, near_m: float = 2.0, config: RefitConfig = RefitConfig(),
+                     T_world_from_sensor: np.ndarray | None = None) -> TrackerStep:
+    """One pre-labelling step: the frame's boxes plus the re-fits of the tracks they leave
+    uncovered (no cloud: the boxes alone)."""
+    predictions = tracker.predict(stamp_ns, T_world_from_sensor)
+    refits = refit_uncovered(predictions, nonground_xyz, measured, near_m, config)
+    return tracker.step(stamp_ns, measured + refits, T_world_from_sensor)

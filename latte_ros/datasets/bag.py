@@ -107,8 +107,7 @@ class Bag:
             T = self.tree.lookup(self.camera_frame, lidar_frame)
         if T is None:
             return None
-        return Calibration(P=self.camera_model.P, R0_rect=np.eye(3), Tr_velo_to_cam=np.asarray(T)[:3, :],
-                           image_size=(self.camera_model.width, self.camera_model.height))
+        return Calibration.from_camera(self.camera_model.P, T, (self.camera_model.width, self.camera_model.height))
 
     def _paired_image_index(self, cloud_time: int) -> int | None:
         if not self.image_times:

@@ -31,7 +31,7 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_b
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
-from latte_ros.tracking_refit import RefitConfig, refit_uncovered
+from latte_ros.tracking_refit import RefitConfig, step_with_refits
 
 
 class BoxTrackerNode(Node):
@@ -70,25 +70,33 @@ class BoxTrackerNode(Node):
                 self.get_logger().warn(f"{topic}: skipping {error}")
             if is_correction:
                 records = [replace(r, source="correction") for r in records]
-            stamps = {r.stamp_ns for r in records}
-            if not stamps and topic != self.step_topic:
+            is_step = topic == self.step_topic
+            if not records and not is_step:
                 return
+            # an empty step-topic array still stands for its frame: its DELETEALL carries the stamp
+            stamps = {r.stamp_ns for r in records} or {stamp_to_ns(m.header.stamp) for m in msg.markers[:1]}
             if len(stamps) > 1:
                 self.get_logger().warn(f"{topic}: one MarkerArray with {len(stamps)} stamps; using each")
-            if topic == self.step_topic and not records:
-                stamps = {stamp_to_ns(msg.markers[0].header.stamp)} if msg.markers else set()
             for stamp in sorted(stamps):
                 frame_id = next((r.box.frame_id for r in records if r.box.frame_id), self.frame_id)
                 measured = [r for r in records if r.stamp_ns == stamp]
-                if topic == self.step_topic and stamp in self.stepped:
-                    self._publish(self.stepped[stamp])  # the frame came again (a lockstep resend)
-                elif topic != self.step_topic:
-                    self._step(stamp, measured, frame_id)
-                elif self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]):
-                    self.pending[stamp] = (measured, frame_id)  # its cloud is on the way: re-fit then
+                if is_step:
+                    self._step_frame(stamp, measured, frame_id)
                 else:
-                    self._step(stamp, measured + self._refits(stamp, measured), frame_id)
+                    self._step(stamp, measured, frame_id)
         return on_markers
+
+    def _step_frame(self, stamp: int, measured, frame_id: str) -> None:
+        """One step per frame (pre-labelling): its step-topic boxes plus the re-fits of the
+        tracks they leave uncovered, once its cloud is here."""
+        if stamp in self.stepped:
+            self._publish(self.stepped[stamp])  # the frame came again (a lockstep resend)
+        elif self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]):
+            self.pending[stamp] = (measured, frame_id)  # its cloud is on the way: re-fit then
+        else:
+            cloud = self.clouds.get(stamp) if self.refit_enabled else None
+            self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
+                                                                 self.refit_config, self._pose_at(stamp)))
 
     def on_nonground(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -102,16 +110,9 @@ class BoxTrackerNode(Node):
             self.clouds.popitem(last=False)
         self.frame_id = msg.header.frame_id or self.frame_id
         if stamp in self.pending:
-            measured, frame_id = self.pending.pop(stamp)
-            self._step(stamp, measured + self._refits(stamp, measured), frame_id)
+            self._step_frame(stamp, *self.pending.pop(stamp))
         elif not self.step_topic:  # otherwise the frame is stepped when its step_topic message comes
-            self._step(stamp, self._refits(stamp, []), msg.header.frame_id)
-
-    def _refits(self, stamp: int, measured) -> list:
-        if not self.refit_enabled or stamp not in self.clouds:
-            return []
-        predictions = self.tracker.predict(stamp, self._pose_at(stamp))
-        return refit_uncovered(predictions, self.clouds[stamp], measured, self.near_m, self.refit_config)
+            self._step_frame(stamp, [], msg.header.frame_id)
 
     def on_odometry(self, msg: Odometry) -> None:
         self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)
@@ -128,8 +129,10 @@ class BoxTrackerNode(Node):
         return self.poses[best]
 
     def _step(self, stamp: int, measurements, frame_id: str) -> TrackerStep:
+        return self._publish_step(stamp, frame_id, self.tracker.step(stamp, measurements, self._pose_at(stamp)))
+
+    def _publish_step(self, stamp: int, frame_id: str, result: TrackerStep) -> TrackerStep:
         self.frame_id = frame_id or self.frame_id
-        result = self.tracker.step(stamp, measurements, self._pose_at(stamp))
         for warning in result.warnings:
             self.get_logger().warn(warning)
         self.stepped[stamp] = result

@@ -21,20 +21,19 @@ import sys
 from collections import OrderedDict
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.calibration import Calibration
-from latte_ros.datasets.transforms import transform_matrix
 from latte_ros.fusion import FusionConfig, crop_for_box, label_points, overlay, project, proposals
-from latte_ros.msgs_util.convert import cloud_msg, decode_camera_info, image_msg
+from latte_ros.msgs_util.convert import cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import decode_image, to_rgb
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, latched_qos, run_node
+from latte_ros.nodes.camera_input import CameraInput
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.segmentation import ModelError, open_model
 
 
@@ -47,7 +46,6 @@ class ImageFusionNode(Node):
         extrinsic = list(declare("T_cam_from_lidar", [0.0]).value)
         self.crop_margin = declare("crop_margin", 0.15).value
         self.history = declare("history_size", 10).value
-        self.T_cam_from_lidar = np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None
         self.config = FusionConfig()
         self.model = None
         if model_path:
@@ -60,7 +58,7 @@ class ImageFusionNode(Node):
                 self.get_logger().error(f"fusion is off: {error}")
         else:
             self.get_logger().info("fusion is off: no model_path configured (proposals stay empty)")
-        self.camera = None
+        self.camera = CameraInput(self, np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None)
         self.images: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
@@ -70,23 +68,9 @@ class ImageFusionNode(Node):
         self.pub_crop = self.create_publisher(Image, TOPICS["crop"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_cloud, data_qos())
         self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos())
-        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
-        self.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
         self.create_subscription(MarkerArray, TOPICS["click_boxes"], self.on_click_boxes, control_qos())
 
     # ----------------------------------------------------------------- inputs
-    def on_camera_info(self, msg: CameraInfo) -> None:
-        try:
-            self.camera = decode_camera_info(msg)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring camera info: {error}")
-
-    def on_extrinsic(self, msg: TransformStamped) -> None:
-        try:
-            self.T_cam_from_lidar = transform_matrix(msg.transform)
-        except ValueError as error:
-            self.get_logger().error(f"ignoring extrinsic: {error}")
-
     def on_image(self, msg: Image) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         try:
@@ -138,12 +122,7 @@ class ImageFusionNode(Node):
         return self.images[best] if abs(best - stamp) <= self.tolerance_ns else None
 
     def _calibration(self, image: np.ndarray | None) -> Calibration | None:
-        if self.camera is None or self.T_cam_from_lidar is None:
-            return None
-        width, height = (image.shape[1], image.shape[0]) if image is not None else (self.camera.width,
-                                                                                   self.camera.height)
-        return Calibration(P=self.camera.P, R0_rect=np.eye(3), Tr_velo_to_cam=self.T_cam_from_lidar[:3, :],
-                           image_size=(width, height))
+        return self.camera.calibration((image.shape[1], image.shape[0]) if image is not None else None)
 
     def _fuse(self, msg: PointCloud2) -> None:
         decoded = decode_points(self, msg, "non-ground cloud")

@@ -14,21 +14,16 @@ from __future__ import annotations
 import sys
 from collections import OrderedDict
 
-import numpy as np
-from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import Image, PointCloud2
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.calibration import Calibration
-from latte_ros.datasets.transforms import transform_matrix
-from latte_ros.msgs_util.convert import decode_camera_info
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import marker_array_to_boxes
-from latte_ros.msgs_util.pointcloud2 import MalformedMessageError
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
+from latte_ros.nodes.camera_input import CameraInput
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
 from latte_ros.recording import LabelStore
 
 MSG_TYPES = {"sensor_msgs/msg/PointCloud2": PointCloud2, "sensor_msgs/msg/Image": Image,
@@ -79,12 +74,9 @@ class LabelRecorderNode(Node):
         self.frame_of: OrderedDict[int, int] = OrderedDict()
         self.seen: OrderedDict[int, set[str]] = OrderedDict()
         self.labels: dict[int, list] = {}
-        self.camera = None
-        self.T_cam_from_lidar = None
+        self.camera = CameraInput(self)
         self.pub_ack = self.create_publisher(Header, TOPICS["ack"], control_qos())
         self.create_subscription(Header, TOPICS["player_frame"], self.on_frame, control_qos())
-        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
-        self.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
         subscribed = set()
         for entry in bag_topics + [f"{self.label_topic}:visualization_msgs/msg/MarkerArray"]:
             topic, _, msgtype = entry.rpartition(":")
@@ -103,22 +95,6 @@ class LabelRecorderNode(Node):
         while len(self.frame_of) > 1000:
             self.frame_of.popitem(last=False)
         self._maybe_complete(stamp)
-
-    def on_camera_info(self, msg: CameraInfo) -> None:
-        try:
-            self.camera = decode_camera_info(msg)
-        except MalformedMessageError as error:
-            self.get_logger().error(f"ignoring camera info: {error}")
-        self._update_calibration()
-
-    def on_extrinsic(self, msg: TransformStamped) -> None:
-        self.T_cam_from_lidar = transform_matrix(msg.transform)
-        self._update_calibration()
-
-    def _update_calibration(self) -> None:
-        if self.camera is not None and self.T_cam_from_lidar is not None and self.store.calib is None:
-            self.store.calib = Calibration(self.camera.P, np.eye(3), self.T_cam_from_lidar[:3, :],
-                                           (self.camera.width, self.camera.height))
 
     def _callback(self, topic: str, msgtype: str):
         def on_message(msg) -> None:
@@ -152,6 +128,7 @@ class LabelRecorderNode(Node):
             frame = self._frame(stamp) or self.store.next_frame
         records = [r for r in self.labels.pop(stamp) if r.box is not None
                    and (self.include_predicted or r.source != "predicted")]
+        self.store.calib = self.store.calib or self.camera.calibration()  # KITTI files need a camera
         self.store.write_frame(frame, stamp, records)
         self.seen.pop(stamp, None)
         self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))

@@ -1,0 +1,50 @@
+"""The camera model and LiDAR-to-camera extrinsic a node needs to project points.
+
+CameraInfo comes on ``/latte/camera_info``; the extrinsic from a ``T_cam_from_lidar``
+parameter (16 numbers, row-major) or the latched geometry_msgs/TransformStamped on
+``/latte/camera/extrinsic`` (the player sends the dataset's; there is no tf2 in a pip
+install). Bad messages are logged and ignored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo
+
+from latte_ros.calibration import Calibration
+from latte_ros.datasets.transforms import transform_matrix
+from latte_ros.msgs_util.convert import CameraModel, decode_camera_info
+from latte_ros.msgs_util.pointcloud2 import MalformedMessageError
+from latte_ros.nodes.common import TOPICS, data_qos, latched_qos
+
+
+class CameraInput:
+    def __init__(self, node: Node, T_cam_from_lidar: np.ndarray | None = None) -> None:
+        self.node = node
+        self.camera: CameraModel | None = None
+        self.T_cam_from_lidar = T_cam_from_lidar
+        node.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
+        if T_cam_from_lidar is None:
+            node.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = decode_camera_info(msg)
+        except MalformedMessageError as error:
+            self.node.get_logger().error(f"ignoring camera info: {error}")
+
+    def on_extrinsic(self, msg: TransformStamped) -> None:
+        try:
+            self.T_cam_from_lidar = transform_matrix(msg.transform)
+        except ValueError as error:
+            self.node.get_logger().error(f"ignoring extrinsic: {error}")
+
+    def calibration(self, image_size: tuple[int, int] | None = None) -> Calibration | None:
+        """The projection for images of ``image_size`` (width, height; default the camera's),
+        or None until both the camera info and the extrinsic are known."""
+        if self.camera is None or self.T_cam_from_lidar is None:
+            return None
+        return Calibration.from_camera(self.camera.P, self.T_cam_from_lidar,
+                                       image_size or (self.camera.width, self.camera.height))
