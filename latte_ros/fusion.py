@@ -47,6 +47,11 @@ class FusionConfig:
     vote_floor: float = 0.02         # image evidence for a class no pixel voted for
     proposal_overlap_iou: float = 0.1  # proposals overlapping more than this (BEV) are one object
     min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs
+    # A semantic instance holding less than this share of its LiDAR object's points is a patch
+    # the model painted on a wall, a pole or a hedge; one holding more becomes the whole object
+    # (a model paints half a truck).
+    min_component_share: float = 0.3
+    adopt_component: bool = True
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
 
 
@@ -146,7 +151,10 @@ def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:
 def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
                     labels: PointLabels, config: FusionConfig) -> None:
     """Instances are the 3D clusters of the points on any object class; each is named by
-    its points' score-weighted vote (a pixel model confuses classes within one object)."""
+    its points' score-weighted vote (a pixel model confuses classes within one object).
+    Each is checked against its LiDAR object (its eps-connected component among all visible
+    points): a small share of it is a painted patch and dropped, a large share is completed
+    to the whole object unless another instance lies on it too."""
     visible = np.flatnonzero(projection.visible)
     height, width = image_labels.class_map.shape
     u = np.clip(projection.uv[visible, 0].astype(int), 0, width - 1)
@@ -154,15 +162,33 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     pixel_class, pixel_score = image_labels.class_map[v, u], image_labels.score_map[v, u]
     on_object = pixel_class >= 0
     members_all, classes, scores = visible[on_object], pixel_class[on_object], pixel_score[on_object]
-    for cluster in euclidean_clusters(points_xyz[members_all], eps_m=config.cluster_eps_m,
-                                      min_points=config.min_instance_points):
+    clusters = euclidean_clusters(points_xyz[members_all], eps_m=config.cluster_eps_m,
+                                  min_points=config.min_instance_points)
+    component_of, component_size = _components(points_xyz, visible, config.cluster_eps_m)
+    component = [int(np.bincount(component_of[members_all[c]]).argmax()) for c in clusters]
+    instances_on = np.bincount(component, minlength=len(component_size))
+    for cluster, comp in zip(clusters, component):
+        if len(cluster) < config.min_component_share * component_size[comp]:
+            continue
         votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
         confidence = float(np.mean(scores[cluster]))
         if confidence < config.min_semantic_confidence:
             continue  # a patch of wall or hedge the model was unsure about
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         winner = int(np.argmax(votes))
-        _claim(labels, members_all[cluster], image_labels.classes[winner], confidence, shares)
+        whole = config.adopt_component and instances_on[comp] == 1
+        members = np.flatnonzero(component_of == comp) if whole else members_all[cluster]
+        _claim(labels, members, image_labels.classes[winner], confidence, shares)
+
+
+def _components(points_xyz: np.ndarray, visible: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(component id per point, -1 outside the view; point count per component) of the
+    visible points' eps-connected components: the LiDAR objects, whatever the image says."""
+    component_of = np.full(len(points_xyz), -1, dtype=np.int64)
+    groups = euclidean_clusters(points_xyz[visible], eps_m=eps_m, min_points=1)
+    for index, group in enumerate(groups):
+        component_of[visible[group]] = index
+    return component_of, np.array([len(g) for g in groups], dtype=np.int64)
 
 
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,

@@ -182,6 +182,41 @@ def test_box_frustum_picks_the_object_not_the_wall_or_the_pole():
     assert bev_iou(boxes[0].box, Box3D((17.0, 0.0, -0.7), (4.0, 1.8, 1.4), 0.0)) > 0.5
 
 
+def test_semantic_patch_on_a_wall_is_dropped_and_half_a_car_becomes_the_car():
+    """A pixel model paints a 1 m patch of a 12 m wall as Car, and only the rear half of a car
+    15 m ahead: the wall patch is a small share of its LiDAR object (dropped), the half car most
+    of its own (completed to all the car's points)."""
+    from latte_ros.fusion import FusionConfig
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    rear = np.array([(15.0, y, z) for y in np.arange(-0.8, 0.8, 0.05) for z in np.arange(-1.5, -0.1, 0.05)])
+    side = np.array([(x, -0.8, z) for x in np.arange(15.05, 19.0, 0.05) for z in np.arange(-1.5, -0.1, 0.05)])
+    wall = np.array([(x, 6.0, z) for x in np.arange(12.0, 24.0, 0.05) for z in np.arange(-1.6, 1.5, 0.05)])
+    points = np.vstack([rear, side, wall])
+    car = np.arange(len(rear) + len(side))
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    painted_car = car[points[car, 0] < 16.5]
+    patch = len(car) + np.flatnonzero((wall[:, 0] > 17.0) & (wall[:, 0] < 18.0) & (wall[:, 2] < 0.0))
+    class_map = np.full((height, width), -1, dtype=np.int64)
+    painted_uv = projection.uv[np.concatenate([painted_car, patch])].astype(int)
+    class_map[painted_uv[:, 1], painted_uv[:, 0]] = 0
+    image_labels = ImageLabels(class_map=class_map, score_map=np.ones((height, width), np.float32),
+                               classes=("Car",))
+    labels = label_points(points, image_labels, projection)
+    assert len(labels.instances) == 1
+    assert set(labels.instances[0].members.tolist()) == set(car.tolist())
+    assert not labels.label[len(car):].any()
+    boxes = proposals(points, labels)
+    assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((17.0, 0.0, -0.8), (4.0, 1.6, 1.4), 0.0)) > 0.8
+    # without the check the patch is a car and the box holds only the painted part
+    unchecked = FusionConfig(min_component_share=0.0, adopt_component=False)
+    labels = label_points(points, image_labels, projection, unchecked)
+    assert len(labels.instances) == 2 and labels.label[len(car):].any()
+
+
 def test_crop_of_a_box():
     frame = KittiObject(shared_path("kitti_object"))[0]
     pedestrian = next(r for r in frame.gt if r.cls == "Pedestrian")
