@@ -106,7 +106,7 @@ def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
     if len(region) < config.fragment_points and 0 < config.grazing_radial_scale < 1:
         # A face seen at a grazing angle is sampled in columns far apart along the ray (one
         # azimuth step spans r*dphi/sin(angle)), while side-by-side objects are apart across it.
-        regrown = _grow(_shrink_along_ray(local, click, config.grazing_radial_scale), seed, config)
+        regrown = _grow(shrink_along_ray(local, click, config.grazing_radial_scale), seed, config)
         region = regrown if len(regrown) > len(region) else region
     return near[region]
 
@@ -122,9 +122,9 @@ def _grow(local: np.ndarray, seed: int, config: ClusterConfig) -> np.ndarray:
     return np.flatnonzero(in_region[voxel_of])
 
 
-def _shrink_along_ray(local: np.ndarray, click: np.ndarray, scale: float) -> np.ndarray:
-    """``local`` with its component along the sensor-to-click ray (BEV) scaled by ``scale``."""
-    ray = click[:2] / max(float(np.hypot(click[0], click[1])), 1e-6)
+def shrink_along_ray(local: np.ndarray, toward: np.ndarray, scale: float) -> np.ndarray:
+    """``local`` with its component along the sensor-to-``toward`` ray (BEV) scaled by ``scale``."""
+    ray = toward[:2] / max(float(np.hypot(toward[0], toward[1])), 1e-6)
     along = local[:, :2] @ ray
     shrunk = local.copy()
     shrunk[:, :2] -= (1.0 - scale) * along[:, None] * ray[None, :]

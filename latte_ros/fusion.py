@@ -13,11 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from latte_ros.calibration import Calibration
 from latte_ros.boxfit import TYPICAL_SIZE
-from latte_ros.cluster import euclidean_clusters
+from latte_ros.cluster import euclidean_clusters, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
@@ -31,6 +32,9 @@ SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.3
 # Any view of a vehicle shows at least about its width: a longest visible side below this is
 # unlikely for the class (m).
 MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
+# The tallest pedestrian in KITTI tracking 0000-0010 is 1.96 m, the tallest cyclist 1.86 m;
+# the margin covers the box bottom's ground estimate.
+MAX_PERSON_HEIGHT_M = 2.2
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
 
@@ -40,6 +44,7 @@ class FusionConfig:
     min_depth_m: float = 0.5
     box_shrink: float = 0.1          # per side, of a 2D box before its frustum is taken (edges bleed)
     cluster_eps_m: float = 0.6
+    blob_radial_scale: float = 0.3   # semantic: gaps along the ray within one image blob count this much
     min_instance_points: int = 10
     cover_share: float = 0.95         # clusters covering at least this share of the best one compete on depth
     mask_depth_gap_m: float = 2.0    # mask points this far behind the instance's median depth are background
@@ -150,25 +155,40 @@ def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:
 
 def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
                     labels: PointLabels, config: FusionConfig) -> None:
-    """Instances are the 3D clusters of the points on any object class; each is named by
-    its points' score-weighted vote (a pixel model confuses classes within one object).
-    Each is checked against its LiDAR object (its eps-connected component among all visible
-    points): a small share of it is a painted patch and dropped, a large share is completed
-    to the whole object unless another instance lies on it too."""
+    """An instance is the points of one connected blob of object pixels that are also close
+    in 3D (``blob_eps_m``: a blob over two cars one behind the other is two instances; a
+    truck's side seen at a grazing angle, whose beam columns lie metres apart, is one). It
+    is named by its points' score-weighted vote (a pixel model confuses classes within one
+    object), then checked against its LiDAR object (the eps-connected components of all
+    points in the image's columns it touches): a small share of them is a painted patch of a wall or a pole
+    and is dropped; a large share is completed to the whole object, unless another instance
+    lies on it too."""
     visible = np.flatnonzero(projection.visible)
     height, width = image_labels.class_map.shape
     u = np.clip(projection.uv[visible, 0].astype(int), 0, width - 1)
     v = np.clip(projection.uv[visible, 1].astype(int), 0, height - 1)
     pixel_class, pixel_score = image_labels.class_map[v, u], image_labels.score_map[v, u]
+    _, blob_map = cv2.connectedComponents((image_labels.class_map >= 0).astype(np.uint8), connectivity=8)
     on_object = pixel_class >= 0
     members_all, classes, scores = visible[on_object], pixel_class[on_object], pixel_score[on_object]
-    clusters = euclidean_clusters(points_xyz[members_all], eps_m=config.cluster_eps_m,
-                                  min_points=config.min_instance_points)
-    component_of, component_size = _components(points_xyz, visible, config.cluster_eps_m)
-    component = [int(np.bincount(component_of[members_all[c]]).argmax()) for c in clusters]
-    instances_on = np.bincount(component, minlength=len(component_size))
-    for cluster, comp in zip(clusters, component):
-        if len(cluster) < config.min_component_share * component_size[comp]:
+    blob = blob_map[v[on_object], u[on_object]]
+    # an object's LiDAR extent includes what is above or below the image (a pole's top)
+    in_columns = np.flatnonzero((projection.depth > config.min_depth_m) & (projection.uv[:, 0] >= 0)
+                                & (projection.uv[:, 0] < width))
+    component_of, component_size = _components(points_xyz, in_columns, config.cluster_eps_m)
+    instances = []  # (members, components)
+    for blob_id in np.unique(blob):
+        in_blob = np.flatnonzero(blob == blob_id)
+        blob_xyz = points_xyz[members_all[in_blob], :3]
+        ray = blob_xyz.mean(axis=0)
+        for cluster in euclidean_clusters(shrink_along_ray(blob_xyz, ray, config.blob_radial_scale),
+                                          eps_m=config.cluster_eps_m, min_points=config.min_instance_points):
+            cluster = in_blob[cluster]
+            instances.append((cluster, np.unique(component_of[members_all[cluster]])))
+    claims = np.bincount(np.concatenate([c for _, c in instances]).astype(np.int64),
+                         minlength=len(component_size)) if instances else np.zeros(0, np.int64)
+    for cluster, components in instances:
+        if len(cluster) < config.min_component_share * component_size[components].sum():
             continue
         votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
         confidence = float(np.mean(scores[cluster]))
@@ -176,18 +196,19 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             continue  # a patch of wall or hedge the model was unsure about
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         winner = int(np.argmax(votes))
-        whole = config.adopt_component and instances_on[comp] == 1
-        members = np.flatnonzero(component_of == comp) if whole else members_all[cluster]
+        whole = config.adopt_component and np.all(claims[components] == 1)
+        members = np.flatnonzero(np.isin(component_of, components)) if whole else members_all[cluster]
         _claim(labels, members, image_labels.classes[winner], confidence, shares)
 
 
-def _components(points_xyz: np.ndarray, visible: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """(component id per point, -1 outside the view; point count per component) of the
-    visible points' eps-connected components: the LiDAR objects, whatever the image says."""
+def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(component id per point, -1 for points not ``among``; point count per component) of
+    the eps-connected components of the points ``among``: the LiDAR objects, whatever the
+    image says."""
     component_of = np.full(len(points_xyz), -1, dtype=np.int64)
-    groups = euclidean_clusters(points_xyz[visible], eps_m=eps_m, min_points=1)
+    groups = euclidean_clusters(points_xyz[among], eps_m=eps_m, min_points=1)
     for index, group in enumerate(groups):
-        component_of[visible[group]] = index
+        component_of[among[group]] = index
     return component_of, np.array([len(g) for g in groups], dtype=np.int64)
 
 
@@ -252,8 +273,11 @@ def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, 
 
 
 def plausible(box: Box3D, cls: str, max_ratio: float) -> bool:
-    """No dimension more than ``max_ratio`` times the class's typical one."""
+    """No dimension more than ``max_ratio`` times the class's typical one, and no person
+    taller than ``MAX_PERSON_HEIGHT_M`` (a pole or a sign painted as one)."""
     typical = TYPICAL_SIZE.get(cls)
+    if KIND.get(cls) == "person" and box.size[2] > MAX_PERSON_HEIGHT_M:
+        return False
     return typical is None or all(s <= max_ratio * max(t, 1.0) for s, t in zip(box.size, typical))
 
 

@@ -9,7 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 VENV_BIN = Path(sys.executable).parent

@@ -4,6 +4,7 @@ proposals and crops."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import onnx
 import pytest
@@ -203,6 +204,7 @@ def test_semantic_patch_on_a_wall_is_dropped_and_half_a_car_becomes_the_car():
     class_map = np.full((height, width), -1, dtype=np.int64)
     painted_uv = projection.uv[np.concatenate([painted_car, patch])].astype(int)
     class_map[painted_uv[:, 1], painted_uv[:, 0]] = 0
+    class_map = np.where(cv2.dilate((class_map == 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0, 0, -1)
     image_labels = ImageLabels(class_map=class_map, score_map=np.ones((height, width), np.float32),
                                classes=("Car",))
     labels = label_points(points, image_labels, projection)
@@ -215,6 +217,44 @@ def test_semantic_patch_on_a_wall_is_dropped_and_half_a_car_becomes_the_car():
     unchecked = FusionConfig(min_component_share=0.0, adopt_component=False)
     labels = label_points(points, image_labels, projection, unchecked)
     assert len(labels.instances) == 2 and labels.label[len(car):].any()
+
+
+def _painted_hull(projection, members, shape) -> np.ndarray:
+    """A class map with the convex hull of the members' pixels painted class 0 (a model
+    paints regions, not the pixels the beams happen to hit)."""
+    class_map = np.zeros(shape, dtype=np.uint8)
+    hull = cv2.convexHull(projection.uv[members].astype(np.int32))
+    cv2.fillConvexPoly(class_map, hull, 1)
+    return np.where(class_map > 0, 0, -1)
+
+
+def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
+    """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
+    ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
+    the image as one blob: two instances."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    zs = np.arange(-1.6, 1.2, 0.1)
+    truck = np.array([(x, -3.0, z) for x in np.arange(12.0, 22.0, 1.2) for z in zs])
+    projection = project(truck, calib, width, height)
+    labels = label_points(truck, ImageLabels(class_map=_painted_hull(projection, np.arange(len(truck)),
+                                                                     (height, width)),
+                                             score_map=np.ones((height, width), np.float32), classes=("Truck",)),
+                          projection)
+    assert len(labels.instances) == 1 and len(labels.instances[0].members) == len(truck)
+
+    def car_rear(x: float) -> np.ndarray:
+        return np.array([(x, y, z) for y in np.arange(-0.8, 0.8, 0.1) for z in np.arange(-1.6, -0.2, 0.1)])
+
+    cars = np.vstack([car_rear(15.0), car_rear(21.0) + (0.0, 0.5, 0.3)])
+    projection = project(cars, calib, width, height)
+    labels = label_points(cars, ImageLabels(class_map=_painted_hull(projection, np.arange(len(cars)),
+                                                                    (height, width)),
+                                            score_map=np.ones((height, width), np.float32), classes=("Car",)),
+                          projection)
+    assert sorted(len(i.members) for i in labels.instances) == [len(cars) // 2, len(cars) // 2]
 
 
 def test_crop_of_a_box():
@@ -255,9 +295,12 @@ def test_shipped_synthetic_model_runs_fusion_on_synthetic_frames():
     model = open_model("synthetic")
     assert model.format == "semantic" and model.config.tiles == 0
     report = evaluate_fusion(dataset, model)
-    assert report["overall"]["recall"] > 0.35         # measured 0.46 here, 0.73 over the 10-frame scene
-    assert report["point_label_accuracy"]["inside_gt"] > 0.8    # measured 0.90
-    assert report["point_label_accuracy"]["outside_gt"] > 0.9   # measured 0.955
+    assert report["overall"]["recall"] > 0.6          # measured 0.71
+    assert report["overall"]["precision"] > 0.6       # measured 0.71
+    # the class comes from the image: a cyclist's 1.8 x 0.6 m footprint alone could be a car's rear
+    assert report["classes"]["Cyclist"]["recall"] >= 0.5 and report["classes"]["Truck"]["recall"] >= 0.5
+    assert report["point_label_accuracy"]["inside_gt"] > 0.9    # measured 0.97
+    assert report["point_label_accuracy"]["outside_gt"] > 0.97  # measured 0.994
     frame = dataset[0]
     prepared = prepare(xyz_array(frame.points, np.float64))
     projection = project(prepared.nonground_xyz, frame.calib, frame.image.shape[1], frame.image.shape[0])

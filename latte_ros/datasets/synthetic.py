@@ -102,7 +102,7 @@ class SceneSampler:
         return things
 
     def actors(self) -> list[Actor]:
-        c, g, rng = self.config, self.ground, self.rng
+        c, g = self.config, self.ground
         half = g.road_half_width_m
         plan = ([("Car", "moving")] * c.moving_cars + [("Van", "moving")] * c.vans
                 + [("Truck", "moving")] * c.trucks + [("Car", "parked")] * c.parked_cars

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from latte_ros.datasets.raycast import (
-    BoxPrimitive, CylinderPrimitive, ray_box, ray_cylinder, ray_height_plane, ray_vertical_plane_y,
+    BoxPrimitive, ray_box, ray_cylinder, ray_height_plane, ray_vertical_plane_y,
     sphere_candidates,
 )
 
