@@ -22,6 +22,10 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
     "Pedestrian": (0.8, 0.6, 1.75), "Cyclist": (1.76, 0.6, 1.74),
 }
 RIGID_CLASSES = ("Car", "Van", "Truck")
+# a person-class's growth beyond its points along the ray, over the even split (0: even,
+# 0.5: all of it beyond); measured on the synthetic one-click set: cyclists 0.816 -> 0.847
+# mean BEV IoU at 0.5, pedestrians best at 0 (0.653; 0.517 at 0.5)
+FAR_SHARE_ALONG_RAY = {"Cyclist": 0.5}
 RIGID_MIN_HEIGHT_SHARE = 0.9  # of the typical height: the lowest a rigid class's box is made
 
 
@@ -100,31 +104,39 @@ def _upper_share(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, max
     return float(np.ptp(along)) / full
 
 
-def _complete(axes, mins, maxs, target_lw, sensor_xy, symmetric: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Grow each extent to its target away from the sensor (the unseen far side of a rigid
-    body), or evenly on both sides (people: their points sit inside the box, not on its faces)."""
+def _complete(axes, mins, maxs, cls: str, sensor_xy) -> tuple[np.ndarray, np.ndarray]:
+    """Grow each extent to the class's typical one on the side the sensor cannot see.
+
+    A rigid body shows its near faces, so all that is missing lies beyond them. A
+    pedestrian's box holds the swing of arms and legs around the points, so it grows evenly.
+    A bicycle is seen on its near side: along the ray most of what is missing lies beyond
+    (``FAR_SHARE_ALONG_RAY``), across it the growth is even."""
+    target_lw = TYPICAL_SIZE[cls][:2]
+    rigid = cls in RIGID_CLASSES
     mins, maxs = mins.copy(), maxs.copy()
     sensor = axes @ np.asarray(sensor_xy)
     extent = maxs - mins
     order = np.argsort(-extent)  # longer axis gets the length target
-    if not symmetric and extent[order[0]] <= 1.25 * target_lw[1]:
+    if rigid and extent[order[0]] <= 1.25 * target_lw[1]:
         # no side longer than a width: the side nearer the typical width is the width (the rear
         # or front), the other a glimpse of the length
         if abs(extent[order[0]] - target_lw[1]) < abs(extent[order[1]] - target_lw[1]):
             order = order[::-1]
+    ray = 0.5 * (mins + maxs) - sensor
+    along_ray = np.abs(ray) / max(float(np.linalg.norm(ray)), 1e-9)
     for axis, target in zip(order, target_lw):
-        mins[axis], maxs[axis] = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], symmetric)
+        far_share = 1.0 if rigid else 0.5 + FAR_SHARE_ALONG_RAY.get(cls, 0.0) * float(along_ray[axis])
+        mins[axis], maxs[axis] = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], far_share)
     return mins, maxs
 
 
-def _grow_extent(low: float, high: float, target: float, sensor: float, symmetric: bool) -> tuple[float, float]:
-    """[low, high] grown to ``target``: away from the sensor, or evenly if ``symmetric``."""
+def _grow_extent(low: float, high: float, target: float, sensor: float, far_share: float) -> tuple[float, float]:
+    """[low, high] grown to ``target``, ``far_share`` of the growth on the side away from the sensor."""
     missing = target - (high - low)
     if missing <= 0:
         return low, high
-    if symmetric:
-        return low - 0.5 * missing, high + 0.5 * missing
-    return (low, high + missing) if sensor < 0.5 * (low + high) else (low - missing, high)
+    far, near = far_share * missing, (1.0 - far_share) * missing
+    return (low - near, high + far) if sensor < 0.5 * (low + high) else (low - far, high + near)
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
@@ -202,8 +214,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
-        mins, maxs = _complete(axes, mins, maxs, TYPICAL_SIZE[label][:2], sensor_xy,
-                               symmetric=label not in RIGID_CLASSES)
+        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
     centre_xy = axes.T @ (0.5 * (mins + maxs))
     # length along the longer side
