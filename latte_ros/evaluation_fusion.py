@@ -1,7 +1,9 @@
 """Fusion mode of ``latte-ros evaluate``: the image model's proposals against GT.
 
 GT objects count when at least ``min_points`` of their LiDAR points are in the camera view;
-a proposal on a GT object that does not count (fewer points, another class) is ignored.
+a proposal on a GT object that does not count (fewer points, another class) is ignored, and
+so is one whose image box lies mostly in a KITTI DontCare region (unlabelled objects, as
+KITTI's own evaluation treats them).
 A proposal matches a GT object at BEV IoU >= 0.5 (Hungarian, one to one) when their classes
 are compatible (COCO has no van: a Car proposal may be a Van). Per class: precision,
 recall, mean IoU of matches; operations a person still needs (a matched proposal's fixes, a
@@ -21,13 +23,14 @@ from latte_ros.evaluation import (BASELINE_OPERATIONS, EVALUATED_CLASSES, ClassS
                                   operations_to_fix, report)
 from latte_ros.fusion import LABEL_CLASSES, FusionConfig, label_points, project, proposals
 from latte_ros.geometry import bev_iou, iou_3d
-from latte_ros.labels import LabelRecord
+from latte_ros.labels import LabelRecord, image_box
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
 
 COMPATIBLE = {"Van": {"Van", "Car", "Truck"}, "Truck": {"Truck", "Van"}}
 MATCH_IOU = 0.5
 IGNORE_IOU = 0.1
+IGNORE_IMAGE_SHARE = 0.5  # of a proposal's image box inside a DontCare region
 POINT_MARGIN_M = 0.2
 
 
@@ -68,7 +71,8 @@ class FusionTally:
 
 def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m: float = 0.5):
     """(GT records that count: evaluated class, >= min_points points in the camera view when
-    there is a camera, else in the cloud; the other GT boxes, whose proposals are ignored)."""
+    there is a camera, else in the cloud; the other GT records, whose proposals are ignored:
+    boxes that do not count, and DontCare image regions)."""
     if frame.image is not None and frame.calib is not None:
         height, width = frame.image.shape[:2]
         seen = project(points_xyz, frame.calib, width, height, min_depth_m).visible
@@ -77,15 +81,31 @@ def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m:
     counts = [r.box is not None and r.cls in EVALUATED_CLASSES
               and (r.box.contains(points_xyz) & seen).sum() >= min_points for r in frame.gt]
     return ([r for r, keep in zip(frame.gt, counts) if keep],
-            [r for r, keep in zip(frame.gt, counts) if not keep and r.box is not None])
+            [r for r, keep in zip(frame.gt, counts) if not keep and (r.box is not None or r.bbox_2d is not None)])
+
+
+def _ignored(proposal: LabelRecord, ignored: list, calib) -> bool:
+    """On a GT box that does not count, or mostly inside a DontCare image region."""
+    if any(r.box is not None and bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
+        return True
+    regions = [r.bbox_2d for r in ignored if r.box is None and r.bbox_2d is not None]
+    seen = image_box(proposal.box, calib) if regions and calib is not None else None
+    if seen is None:
+        return False
+    area = max(seen[2] - seen[0], 0.0) * max(seen[3] - seen[1], 0.0)
+    return area > 0 and any(_overlap_area(seen, region) >= IGNORE_IMAGE_SHARE * area for region in regions)
+
+
+def _overlap_area(a, b) -> float:
+    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
 
 
 def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_class: dict[str, ClassSummary],
                 tally: FusionTally, seconds_per_box: float = 0.0,
-                miss_ops: Callable[[LabelRecord], int] = lambda truth: BASELINE_OPERATIONS) -> None:
+                miss_ops: Callable[[LabelRecord], int] = lambda truth: BASELINE_OPERATIONS, calib=None) -> None:
     """Match one frame's machine boxes to its GT and add the results (a miss costs
     ``miss_ops``, by default a manual box; a false box a delete; boxes on ignored GT count
-    neither way)."""
+    neither way; ``calib`` places boxes in the image for DontCare regions)."""
     pairs = match(gt, boxes)
     matched_gt = {g: (p, iou) for g, p, iou in pairs}
     matched_boxes = {p for _, p, _ in pairs}
@@ -99,7 +119,7 @@ def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_clas
             summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, miss_ops(record),
                                                   seconds_per_box, False))
     for p, proposal in enumerate(boxes):
-        if p in matched_boxes or any(bev_iou(proposal.box, r.box) > IGNORE_IOU for r in ignored):
+        if p in matched_boxes or _ignored(proposal, ignored, calib):
             continue  # matched, or on an object GT has but does not count: not false
         tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
 
@@ -115,7 +135,7 @@ def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_poin
         points = xyz_array(frame.points, np.float64)
         points = points[np.all(np.isfinite(points), axis=1)]
         gt, ignored = counted_gt(frame, points, min_points)
-        score_boxes(index, gt, ignored, boxes_by_frame[index], per_class, tally)
+        score_boxes(index, gt, ignored, boxes_by_frame[index], per_class, tally, calib=frame.calib)
     result = report(mode, getattr(dataset, "name", str(dataset)), frames, per_class)
     _add_detection_keys(result, per_class, tally)
     return result
@@ -147,7 +167,7 @@ def evaluate_fusion(dataset, model, config: FusionConfig = FusionConfig(), max_f
         timings["fusion_s"] += seconds
         gt, ignored = counted_gt(frame, prepared.points_xyz, min_points, config.min_depth_m)
         tally.add_points(point_labels.label, projection.visible, gt, nonground)
-        score_boxes(frame.index, gt, ignored, boxes, per_class, tally, seconds / max(len(boxes), 1))
+        score_boxes(frame.index, gt, ignored, boxes, per_class, tally, seconds / max(len(boxes), 1), calib=frame.calib)
     result = report("fusion", getattr(dataset, "name", str(dataset)), frames, per_class)
     _add_detection_keys(result, per_class, tally)
     result["model"] = getattr(model, "name", "")

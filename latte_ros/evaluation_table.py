@@ -79,7 +79,8 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             fused = proposals(nonground, label_points(nonground, model(frame.image), projection), prepared.ground,
                               frame.stamp_ns)
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
-            score_boxes(frame.index, gt, ignored, fused, tallies["fusion"].per_class, tallies["fusion"].tally, seconds)
+            score_boxes(frame.index, gt, ignored, fused, tallies["fusion"].per_class, tallies["fusion"].tally, seconds,
+                        calib=frame.calib)
         for mode, tracker in trackers.items():
             start = time.perf_counter()
             carried = _carried(tracker, frame.stamp_ns, nonground, prepared.ground)
@@ -90,7 +91,7 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             miss_ops = (lambda truth: BASELINE_OPERATIONS) if mode == "tracking" else (
                 lambda truth: evaluate_click(truth, frame.index, nonground, prepared.ground).ops)
             score_boxes(frame.index, gt, ignored, carried, tallies[mode].per_class, tallies[mode].tally, seconds,
-                        miss_ops)
+                        miss_ops, calib=frame.calib)
             tracker.step(frame.stamp_ns, [LabelRecord(frame.index, r.cls, r.box, source="correction",
                                                       stamp_ns=frame.stamp_ns) for r in gt])
     name = getattr(dataset, "name", str(dataset))

@@ -257,6 +257,27 @@ def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     assert sorted(len(i.members) for i in labels.instances) == [len(cars) // 2, len(cars) // 2]
 
 
+def test_proposals_in_kittis_dontcare_regions_are_not_false():
+    """KITTI marks regions of unlabelled objects DontCare (2D only); as in KITTI's own
+    evaluation, a proposal there is neither right nor false. Frame 007347 has four."""
+    from latte_ros.evaluation_fusion import FusionTally, counted_gt, score_boxes
+    from latte_ros.labels import LabelRecord
+
+    frame = KittiObject(shared_path("kitti_object"))[2]
+    regions = [r.bbox_2d for r in frame.gt if r.cls == "DontCare"]
+    assert len(regions) == 4
+    gt, ignored = counted_gt(frame, xyz_array(frame.points).astype(float))
+    in_region = Box3D((42.1, 10.6, -0.6), (0.8, 0.6, 1.75), 0.0)   # projects into DontCare (407, 172, 440, 207)
+    nowhere = Box3D((20.0, -8.0, -0.8), (0.8, 0.6, 1.75), 0.0)     # on no GT object, in no region
+    tally = FusionTally()
+    boxes = [LabelRecord(2, "Pedestrian", b) for b in (in_region, nowhere)]
+    score_boxes(2, gt, ignored, boxes, {}, tally, calib=frame.calib)
+    assert tally.false == {"Pedestrian": 1}
+    tally = FusionTally()
+    score_boxes(2, gt, ignored, boxes, {}, tally)  # without a camera DontCare cannot apply
+    assert tally.false == {"Pedestrian": 2}
+
+
 def test_crop_of_a_box():
     frame = KittiObject(shared_path("kitti_object"))[0]
     pedestrian = next(r for r in frame.gt if r.cls == "Pedestrian")
