@@ -9,14 +9,15 @@ P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
 
 Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw.
 Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
-per-class gate. A person's correction is a high-certainty measurement and may name its
+per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
+position where that is wider (a new track does not know its velocity). A person's correction is a high-certainty measurement and may name its
 track. Tracks coast through missed frames for ``max_coast_s`` and are then dropped.
 
 Output boxes have source "tracker" when measured at their stamp and "predicted" when the
 track coasts (or for the next frame).
 
 Frames: without poses everything is in the sensor frame (a parked car seen from a moving
-car moves); with ``T_world_from_sensor`` per step tracks live in the world frame and come
+car moves, so a new track's velocity prior also holds ``ego_speed_std_mps``); with ``T_world_from_sensor`` per step tracks live in the world frame and come
 back out in the sensor frame of the step.
 """
 
@@ -69,6 +70,13 @@ class TrackerConfig:
     default_measurement_std_m: float = 0.3
     gate_m: dict[str, float] = field(default_factory=lambda: {"Car": 4.0, "Pedestrian": 1.5, "Cyclist": 2.5})
     default_gate_m: float = 3.0
+    # a pair also passes within this many standard deviations of the track's predicted
+    # position (its covariance plus the measurement's): a new track, whose velocity is
+    # unknown, reaches as far as that velocity may carry it
+    gate_sigma: float = 3.0
+    # Without ego poses the tracker works in the moving sensor frame, where a parked car moves
+    # at the ego's speed: a new track's velocity prior widens by this (m/s).
+    ego_speed_std_mps: float = 10.0
     max_coast_s: float = 1.0        # a track not measured (re-fits aside) this long is dropped
     min_hits: int = 1               # measurements (re-fits aside) before a track is reported
     loop_reset_s: float = 1.0       # a stamp this far back means the source restarted: reset
@@ -181,7 +189,7 @@ class BoxTracker:
                                record.with_box(record.box.transformed(T_world_from_sensor))))
         self._predict_to(stamp_ns)
         self._drop_stale(stamp_ns)
-        for index, track_id in self._associate_and_update(usable, stamp_ns, warnings):
+        for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, T_world_from_sensor is None):
             assigned[index] = track_id
         self.stamp_ns = stamp_ns
         return self._report(stamp_ns, T_world_from_sensor, warnings, assigned)
@@ -207,14 +215,14 @@ class BoxTracker:
     def _measurement_std(self, source: str) -> float:
         return self.config.measurement_std_m.get(source, self.config.default_measurement_std_m)
 
-    def _new_track(self, record: LabelRecord, stamp_ns: int) -> Track:
+    def _new_track(self, record: LabelRecord, stamp_ns: int, in_sensor_frame: bool) -> Track:
         noise = self._noise(record.cls)
         kf = KalmanFilter(dim_x=6, dim_z=2)
         kf.x = np.array([[record.box.center[0]], [record.box.center[1]], [0.0], [0.0], [0.0], [0.0]])
         kf.H = np.hstack([np.eye(2), np.zeros((2, 4))])
         r = self._measurement_std(record.source) ** 2
-        kf.P = np.diag([r, r, noise.p0_velocity_var, noise.p0_velocity_var,
-                        noise.p0_acceleration_var, noise.p0_acceleration_var])
+        velocity_var = noise.p0_velocity_var + (self.config.ego_speed_std_mps ** 2 if in_sensor_frame else 0.0)
+        kf.P = np.diag([r, r, velocity_var, velocity_var, noise.p0_acceleration_var, noise.p0_acceleration_var])
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns)
@@ -263,7 +271,7 @@ class BoxTracker:
         return gates.get(cls) or gates.get(NOISE_CLASS.get(cls, ""), self.config.default_gate_m)
 
     def _associate_and_update(self, records: list[tuple[int, LabelRecord]], stamp_ns: int,
-                              warnings: list[str]) -> list[tuple[int, int]]:
+                              warnings: list[str], in_sensor_frame: bool) -> list[tuple[int, int]]:
         """Update or create a track per (input index, record); returns (input index, track id)."""
         by_id = {t.track_id: t for t in self.tracks}
         claimed: set[int] = set()
@@ -284,7 +292,8 @@ class BoxTracker:
         matched: set[int] = set()
         if candidates and free:
             cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
-            gates = np.array([[max(self._gate(t.cls), self._gate(r.cls)) for _, r in free] for t in candidates])
+            gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
+                               for _, r in free] for t in candidates])
             rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
             for row, col in zip(rows, cols):
                 if cost[row, col] <= gates[row, col]:
@@ -293,10 +302,15 @@ class BoxTracker:
                     done.append((free[col][0], candidates[row].track_id))
         for position, (index, record) in enumerate(free):
             if position not in matched:
-                track = self._new_track(record, stamp_ns)
+                track = self._new_track(record, stamp_ns, in_sensor_frame)
                 self.tracks.append(track)
                 done.append((index, track.track_id))
         return done
+
+    def _uncertainty_gate(self, track: Track, record: LabelRecord) -> float:
+        """``gate_sigma`` standard deviations of the predicted position minus the measurement."""
+        variance = 0.5 * float(np.trace(track.kf.P[:2, :2])) + self._measurement_std(record.source) ** 2
+        return self.config.gate_sigma * float(np.sqrt(variance))
 
     @staticmethod
     def _distance(track: Track, record: LabelRecord) -> float:

@@ -152,6 +152,27 @@ def test_world_frame_tracking_with_ego_poses():
     assert b.predictions[0].box.center[0] == pytest.approx(10.0, abs=0.1)
 
 
+def test_sensor_frame_gate_follows_pedestrians_past_a_fast_ego():
+    """No ego poses, the ego at 16 m/s: two pedestrians standing 1.2 m apart move 1.6 m a frame
+    in the sensor frame, beyond the 1.5 m pedestrian gate. A new track's velocity prior holds
+    the ego's speed, so each keeps one id, and they never swap; with the fixed gate alone
+    every frame makes two new tracks."""
+    def person(x, y):
+        return car(x, y, cls="Pedestrian", size=(0.8, 0.6, 1.7))
+
+    fixed_only = TrackerConfig(gate_sigma=0.0, ego_speed_std_mps=0.0)
+    for config, expect_ids in ((TrackerConfig(), 2), (fixed_only, 2 * 12)):
+        tracker = BoxTracker(config)
+        ids = set()
+        for k in range(12):
+            step = tracker.step(k * NS // 10, [person(30.0 - 1.6 * k, 4.0), person(30.0 - 1.6 * k, 5.2)])
+            ids |= set(step.assigned)
+            if config is not fixed_only and k:
+                assert step.assigned == first, f"frame {k}: {step.assigned} (first {first})"
+            first = step.assigned if k == 0 else first
+        assert len(ids) == expect_ids
+
+
 def test_fit_box_to_prior_keeps_an_occluded_prediction():
     prior = Box3D((-31.4, -1.8, -1.0), (4.3, 1.6, 1.4), 0.0)
     # only the cabin's rear face and roof edge are visible, 1 m inside the car's far half
