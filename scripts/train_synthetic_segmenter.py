@@ -147,7 +147,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "latte_ros" / "models"
                                              / "synthetic_segmenter.onnx"))
-    parser.add_argument("--epochs", type=int, default=50)
+    parser.add_argument("--epochs", type=int, default=80)
     parser.add_argument("--cache", default="", help="an .npz to keep the rendered training set in")
     options = parser.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))

@@ -316,12 +316,12 @@ def test_shipped_synthetic_model_runs_fusion_on_synthetic_frames():
     model = open_model("synthetic")
     assert model.format == "semantic" and model.config.tiles == 0
     report = evaluate_fusion(dataset, model)
-    assert report["overall"]["recall"] > 0.6          # measured 0.71
-    assert report["overall"]["precision"] > 0.6       # measured 0.71
+    assert report["overall"]["recall"] > 0.6          # measured 0.79
+    assert report["overall"]["precision"] > 0.6       # measured 0.73
     # the class comes from the image: a cyclist's 1.8 x 0.6 m footprint alone could be a car's rear
     assert report["classes"]["Cyclist"]["recall"] >= 0.5 and report["classes"]["Truck"]["recall"] >= 0.5
-    assert report["point_label_accuracy"]["inside_gt"] > 0.9    # measured 0.97
-    assert report["point_label_accuracy"]["outside_gt"] > 0.97  # measured 0.994
+    assert report["point_label_accuracy"]["inside_gt"] > 0.9    # measured 0.98
+    assert report["point_label_accuracy"]["outside_gt"] > 0.97  # measured 0.995
     frame = dataset[0]
     prepared = prepare(xyz_array(frame.points, np.float64))
     projection = project(prepared.nonground_xyz, frame.calib, frame.image.shape[1], frame.image.shape[0])
