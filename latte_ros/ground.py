@@ -95,7 +95,9 @@ def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()
     segment[~finite] = 0
 
     # Seeds: per segment, points within seed_height of the mean of its lowest seed_count points.
-    order = np.lexsort((points[:, 2], segment))
+    # by segment, then height: one stable sort on a combined key gives lexsort's order at
+    # about half its cost (heights span far less than the 1000 m a segment step adds)
+    order = np.argsort(segment * 1000.0 + np.clip(points[:, 2], -400.0, 400.0), kind="stable")
     sorted_segment = segment[order]
     starts = np.searchsorted(sorted_segment, np.arange(count))
     rank = np.arange(len(order)) - starts[sorted_segment]
