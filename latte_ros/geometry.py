@@ -71,9 +71,17 @@ class Box3D:
 
     def contains(self, points_xyz: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
         """Boolean mask of points inside the box grown by ``margin_m`` on every side."""
-        local = self.to_local(points_xyz)
+        points = np.asarray(points_xyz)
         half = 0.5 * np.asarray(self.size) + margin_m
-        return np.all(np.abs(local) <= half, axis=1)
+        # most points of a scan are far from a box: an axis-aligned bound rejects them with two
+        # comparisons each, and only the rest are rotated into the box frame
+        c, s = abs(np.cos(self.yaw)), abs(np.sin(self.yaw))
+        reach = np.array([c * half[0] + s * half[1], s * half[0] + c * half[1], half[2]]) + 1e-9
+        mask = np.abs(points[:, 0] - self.center[0]) <= reach[0]
+        mask &= np.abs(points[:, 1] - self.center[1]) <= reach[1]
+        candidates = np.flatnonzero(mask)
+        mask[candidates] = np.all(np.abs(self.to_local(points[candidates])) <= half, axis=1)
+        return mask
 
     def volume(self) -> float:
         return float(np.prod(self.size))

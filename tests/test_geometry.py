@@ -55,3 +55,18 @@ def test_transform_and_points_in_boxes():
     assert np.allclose(moved.center, (0, 1, 2)) and moved.yaw == pytest.approx(np.pi / 2)
     owner = points_in_boxes(np.array([[1, 0, 0], [5, 5, 5.0]]), [box])
     assert owner.tolist() == [0, -1]
+
+
+def test_containment_cull_never_changes_the_answer():
+    """``contains`` rejects far points by an axis-aligned bound first; on random boxes, random
+    scans and points exactly on the faces it answers as the plain box-frame test does."""
+    rng = np.random.default_rng(3)
+    scan = np.column_stack([rng.uniform(-40, 40, (20000, 2)), rng.uniform(-2, 2, 20000)])
+    for _ in range(200):
+        box = Box3D((*rng.uniform(-30, 30, 2), rng.uniform(-1, 1)), tuple(rng.uniform(0.3, 12, 3)),
+                    float(rng.uniform(-4, 4)))
+        faces = box.corners()[rng.integers(0, 8, 50)] * 0.5 + box.corners()[rng.integers(0, 8, 50)] * 0.5
+        for points in (scan, scan.astype(np.float32), faces, box.corners()):
+            for margin in (0.0, 0.7):
+                plain = np.all(np.abs(box.to_local(points)) <= 0.5 * np.asarray(box.size) + margin, axis=1)
+                np.testing.assert_array_equal(box.contains(points, margin), plain)
