@@ -103,3 +103,21 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
         process.terminate()
         process.wait(timeout=20)
         spinner.close()
+
+
+def test_image_fusion_takes_fusion_config_parameters(ros_context):
+    """Every FusionConfig field is a node parameter of the same name."""
+    from rclpy.parameter import Parameter
+
+    from latte_ros.fusion import FusionConfig
+    from latte_ros.nodes.image_fusion import ImageFusionNode
+
+    node = ImageFusionNode(context=ros_context, parameter_overrides=[
+        Parameter("min_component_share", Parameter.Type.DOUBLE, 0.55),
+        Parameter("adopt_component", Parameter.Type.BOOL, False)])
+    try:
+        assert node.config.min_component_share == 0.55 and node.config.adopt_component is False
+        assert node.config.max_size_ratio == FusionConfig().max_size_ratio
+        assert node.has_parameter("min_semantic_confidence")
+    finally:
+        node.destroy_node()

@@ -34,6 +34,7 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_b
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
+from latte_ros.nodes.params import declare_config
 from latte_ros.segmentation import ModelError, open_model
 
 
@@ -46,7 +47,7 @@ class ImageFusionNode(Node):
         extrinsic = list(declare("T_cam_from_lidar", [0.0]).value)
         self.crop_margin = declare("crop_margin", 0.15).value
         self.history = declare("history_size", 10).value
-        self.config = FusionConfig()
+        self.config = declare_config(self, FusionConfig)  # min_component_share, max_size_ratio, ...
         self.model = None
         if model_path:
             try:
