@@ -83,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     prelabel.add_argument("--config", help="graph YAML (default launch_scripts/prelabel.yaml)")
     prelabel.add_argument("--model", help="ONNX image model for fusion ('synthetic': the shipped one); none: off")
     prelabel.add_argument("--max-frames", type=int, default=-1)
+    prelabel.add_argument("--points-topic", default="", help="a bag's PointCloud2 topic (default: the one whose "
+                                                             "messages hold the most points)")
+    prelabel.add_argument("--image-topic", default="", help="a bag's camera Image topic")
+    prelabel.add_argument("--camera-info-topic", default="", help="a bag's CameraInfo topic")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
     prelabel.set_defaults(run=_prelabel)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")

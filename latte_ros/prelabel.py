@@ -30,10 +30,14 @@ class PrelabelResult:
     summary: dict
 
 
-def source_length(source: str, synthetic_frames: int) -> int:
+BAG_TOPICS = {"points_topic": "points_topic_in", "image_topic": "image_topic_in",
+              "camera_info_topic": "camera_info_topic_in"}  # open_dataset option -> player parameter
+
+
+def source_length(source: str, synthetic_frames: int, topics: dict[str, str] | None = None) -> int:
     if source == "synthetic":
         return synthetic_frames
-    return len(open_dataset(source))
+    return len(open_dataset(source, **{k: v for k, v in (topics or {}).items() if v}))
 
 
 class Progress:
@@ -80,14 +84,20 @@ def _quiet_info(name: str, line: str) -> bool:
 def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
                  extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
-                 env: dict[str, str] | None = None) -> PrelabelResult:
+                 env: dict[str, str] | None = None, topics: dict[str, str] | None = None) -> PrelabelResult:
+    """``topics``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
+    largest PointCloud2, its Image and CameraInfo)."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
     store = LabelStore(out)
     if store.source and store.source != source_key:
         raise DatasetError(f"{out} holds labels of {store.source}, not {source_key}: choose another --out")
-    total = source_length(source, synthetic_frames)
+    topics = {k: v for k, v in (topics or {}).items() if v}
+    unknown = set(topics) - set(BAG_TOPICS)
+    if unknown:
+        raise ValueError(f"unknown topic options {sorted(unknown)} (known: {sorted(BAG_TOPICS)})")
+    total = source_length(source, synthetic_frames, topics)
     if max_frames >= 0:
         total = min(total, max_frames)
     start = store.next_frame
@@ -99,7 +109,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
         print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
-                   "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed},
+                   "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
+                   **{BAG_TOPICS[k]: v for k, v in topics.items()}},
         "image_fusion": {"model_path": model},
         "box_tracker": {"first_track_id": store.max_track_id + 1},
         "label_recorder": {"out_dir": str(out), "source": source_key},
@@ -136,7 +147,9 @@ def print_summary(result: PrelabelResult, out: Path, stream=None) -> None:
 def main_prelabel(options) -> int:
     try:
         result = run_prelabel(options.source, options.out, options.config, options.model or "",
-                              options.max_frames, verbose=options.verbose)
+                              options.max_frames, verbose=options.verbose,
+                              topics={"points_topic": options.points_topic, "image_topic": options.image_topic,
+                                      "camera_info_topic": options.camera_info_topic})
     except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2

@@ -155,6 +155,13 @@ def test_truncated_bag_gets_a_clear_error(tmp_path, small_synthetic):
         Bag(path, points_topic="/nope")
 
 
+def test_real_ros1_bag_default_cloud_topic_is_the_lidar():
+    """The SICK bag has three PointCloud2 topics; the radar's has the most messages (139 of 8
+    points), the LiDAR's the most points (89 of 541): the default is the LiDAR."""
+    bag = Bag(shared_path("bags", "sick_lms1xx_rms1xxx_ros1.bag"))
+    assert bag.cloud_conn.topic == "/cloud" and len(bag) == 89 and "/cloud" in bag.name
+
+
 def test_real_ros1_bag_clouds_decode():
     bag = Bag(shared_path("bags", "sick_lms1xx_rms1xxx_ros1.bag"), points_topic="/cloud")
     frames = list(bag)

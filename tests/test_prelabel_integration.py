@@ -151,3 +151,22 @@ def test_pipeline_goes_on_through_empty_and_nan_clouds():
     assert len(pipeline.run_frame(replace(dataset[2], points=broken))) > 3
     labels = pipeline.run_frame(replace(dataset[3], image=None))             # the camera dropped out
     assert all(r.box is not None and np.all(np.isfinite(r.box.center)) for r in labels)
+
+
+def test_prelabel_labels_every_frame_of_a_topic_that_repeats_stamps(tmp_path, domain_id):
+    """A driver that stamps several clouds alike (the real SICK bag's radar: 139 clouds under
+    18 stamps): every stage keys frames by stamp, so the player sends a repeat 1 ns later and
+    every frame is labelled under its own stamp (before, a third of them were lost)."""
+    from dataclasses import replace as replace_frame
+
+    frames = list(Synthetic(SyntheticConfig(frames=4, seed=7)))
+    repeated = [replace_frame(f, stamp_ns=frames[k // 2 * 2].stamp_ns, points=f.points[:50], image=None, calib=None,
+                              gt=[]) for k, f in enumerate(frames)]
+    bag_path = write_bag(repeated, tmp_path / "repeated.mcap", "mcap")
+    log = io.StringIO()
+    result = run_prelabel(str(bag_path), tmp_path / "out", stream=log, env=_env(domain_id),
+                          topics={"points_topic": "/points"})
+    assert result.code == 0 and result.frames_done == 4, log.getvalue()
+    stamps = json.loads((tmp_path / "out" / "progress.json").read_text())["frames"]
+    assert sorted(stamps.values()) == [frames[0].stamp_ns, frames[0].stamp_ns + 1,
+                                       frames[2].stamp_ns, frames[2].stamp_ns + 1]

@@ -54,6 +54,21 @@ def _pick(connections: list, topic: str | None, msgtype: str, path: Path, requir
     return candidates[0] if candidates else None
 
 
+def _pick_lidar(reader, connections: list, path: Path) -> Any:
+    """The PointCloud2 topic whose first message holds the most points: a LiDAR beside
+    radars or detections publishing more, smaller clouds (ties: the one with more messages)."""
+    candidates = [c for c in connections if c.msgtype == CLOUD]
+    if len(candidates) <= 1:
+        return _pick(connections, None, CLOUD, path, required=True)
+    first_points: dict[int, int] = {}
+    for connection in candidates:
+        for _, _, raw in reader.messages(connections=[connection]):
+            cloud = reader.deserialize(raw, connection.msgtype)
+            first_points[id(connection)] = int(cloud.width) * int(cloud.height)
+            break
+    return max(candidates, key=lambda c: (first_points.get(id(c), 0), c.msgcount))
+
+
 class Bag:
     def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
                  camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
@@ -64,7 +79,8 @@ class Bag:
         reader = _open_reader(self.path)
         try:
             connections = list(reader.connections)
-            self.cloud_conn = _pick(connections, points_topic, CLOUD, self.path, required=True)
+            self.cloud_conn = _pick(connections, points_topic, CLOUD, self.path, required=True) if points_topic \
+                else _pick_lidar(reader, connections, self.path)
             self.image_conn = _pick(connections, image_topic, IMAGE, self.path, required=False)
             self.info_conn = _pick(connections, camera_info_topic, INFO, self.path, required=False)
             gt_default = next((c.topic for c in connections if c.msgtype == MARKERS and "gt" in c.topic), None)
@@ -77,7 +93,7 @@ class Bag:
             raise DatasetError(f"{self.path}: cannot index bag ({type(error).__name__}: {error})") from None
         finally:
             reader.close()
-        self.name = f"bag:{self.path}"
+        self.name = f"bag:{self.path} ({self.cloud_conn.topic})"
         self.has_gt = self.gt_conn is not None
 
     def _index(self, reader, connections: list, T_cam_from_lidar: np.ndarray | None) -> None:

@@ -9,10 +9,14 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
 k's stamp (``lockstep_window`` > 1: frame k+1-window's), so no frame is lost however slow the
 consumers are; a window keeps every stage busy (the queues hold ``qos_depth`` frames).
+Every stage keys a frame by its stamp, so a frame whose stamp an earlier frame of the run
+already had (a sensor driver that stamps several clouds alike) goes out 1 ns later, with a
+warning, instead of being taken for that frame.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
@@ -60,6 +64,22 @@ class PlayerNode(Node):
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
         self.published = 0
+        self.sent_stamps: set[int] = set()
+        self.restamped = 0
+
+    def unique_stamp(self, frame: Frame) -> Frame:
+        """``frame``, its stamp moved past any stamp an earlier frame of this pass was sent with."""
+        stamp = frame.stamp_ns
+        while stamp in self.sent_stamps:
+            stamp += 1
+        self.sent_stamps.add(stamp)
+        if stamp == frame.stamp_ns:
+            return frame
+        self.restamped += 1
+        if self.restamped == 1:
+            self.get_logger().warn(f"frame {frame.index} has the stamp {frame.stamp_ns} of an earlier frame: sent "
+                                   f"at {stamp} (every repeat is moved the same way; counted at the end)")
+        return dataclasses.replace(frame, stamp_ns=stamp)
 
     def _on_ack(self, msg: Header) -> None:
         self.acked.add(stamp_to_ns(msg.stamp))
@@ -166,7 +186,8 @@ class PlayerNode(Node):
             if code or not self.params["loop"] or lockstep:
                 break
         self.pub_done.publish(UInt32(data=self.published))
-        self.get_logger().info(f"done: {self.published} frames published")
+        self.get_logger().info(f"done: {self.published} frames published" +
+                               (f", {self.restamped} moved off a repeated stamp" if self.restamped else ""))
         self.drain()
         return code
 
@@ -184,6 +205,7 @@ class PlayerNode(Node):
         wall_start = stamp_start = None
         sent = 0
         in_flight: deque = deque()  # lockstep: frames sent, not yet acknowledged
+        self.sent_stamps = set()  # a loop replays the same stamps on purpose
         try:
             indexed = hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")
             frames = (dataset[k] for k in range(start, len(dataset))) if indexed and start > 0 else iter(dataset)
@@ -197,6 +219,7 @@ class PlayerNode(Node):
                         wall_start, stamp_start = time.monotonic(), frame.stamp_ns
                     due = wall_start + (frame.stamp_ns - stamp_start) * 1e-9 / max(self.params["rate"], 1e-6)
                     time.sleep(max(0.0, due - time.monotonic()))
+                frame = self.unique_stamp(frame)
                 self.publish_frame(frame)
                 sent += 1
                 if lockstep:
