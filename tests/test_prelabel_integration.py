@@ -48,7 +48,7 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
     store = LabelStore(out)
     graph_labels = {k: read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(CONFIG.frames)}
     assert (out / "labels" / "kitti_object" / "label_2" / "000005.txt").is_file()
-    assert (out / "labels" / "kitti_tracking" / "label_02" / "0000.txt").is_file()
+    assert (out / "labels" / "kitti_tracking" / "label_02" / "0000.txt").is_file(), log.getvalue()
     assert store.summary()["tracks"] >= 3
 
     pipeline = PrelabelPipeline(open_model("synthetic"))

@@ -17,13 +17,13 @@ from collections import OrderedDict
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
-from std_msgs.msg import Header
+from std_msgs.msg import Header, UInt32
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import marker_array_to_boxes
 from latte_ros.nodes.camera_input import CameraInput
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
 from latte_ros.recording import LabelStore
 
 MSG_TYPES = {"sensor_msgs/msg/PointCloud2": PointCloud2, "sensor_msgs/msg/Image": Image,
@@ -77,6 +77,9 @@ class LabelRecorderNode(Node):
         self.camera = CameraInput(self)
         self.pub_ack = self.create_publisher(Header, TOPICS["ack"], control_qos())
         self.create_subscription(Header, TOPICS["player_frame"], self.on_frame, control_qos())
+        # the player is done once every frame is acknowledged: the run's files are complete
+        # before the graph is stopped, whatever happens to this process then
+        self.create_subscription(UInt32, TOPICS["player_done"], self.on_player_done, latched_qos())
         subscribed = set()
         for entry in bag_topics + [f"{self.label_topic}:visualization_msgs/msg/MarkerArray"]:
             topic, _, msgtype = entry.rpartition(":")
@@ -88,6 +91,10 @@ class LabelRecorderNode(Node):
             qos = data_qos() if msgtype != "visualization_msgs/msg/MarkerArray" else control_qos()
             self.create_subscription(MSG_TYPES[msgtype], topic, self._callback(topic, msgtype), qos)
         self.get_logger().info(f"recording to {out_dir} ({len(self.store.done)} frames already done)")
+
+    def on_player_done(self, msg: UInt32) -> None:
+        self.store.write_tracking()
+        self.get_logger().info(f"player done after {msg.data} frames: KITTI tracking labels written")
 
     def on_frame(self, msg: Header) -> None:
         stamp = stamp_to_ns(msg.stamp)
