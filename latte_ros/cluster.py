@@ -131,19 +131,27 @@ def shrink_along_ray(local: np.ndarray, toward: np.ndarray, scale: float) -> np.
     return shrunk
 
 
-def euclidean_clusters(points_xyz: np.ndarray, eps_m: float = 0.6, min_points: int = 10,
-                       voxel_m: float = 0.15, z_scale: float = 0.5) -> list[np.ndarray]:
-    """Connected components of the eps-neighbourhood graph; clusters of >= min_points points."""
+def euclidean_labels(points_xyz: np.ndarray, eps_m: float = 0.6, voxel_m: float = 0.15,
+                     z_scale: float = 0.5) -> np.ndarray:
+    """Component id per point of the eps-neighbourhood graph (vertical gaps count ``z_scale``)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3] * np.array([1.0, 1.0, z_scale])
     if len(points) == 0:
-        return []
+        return np.zeros(0, dtype=np.int64)
     representatives, voxel_of = voxel_representatives(points, voxel_m) if voxel_m > 0 else (
         np.arange(len(points)), np.arange(len(points)))
     reps = points[representatives]
     pairs = cKDTree(reps).query_pairs(eps_m, output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(reps), len(reps)))
     _, label_of_rep = connected_components(graph, directed=False)
-    labels = label_of_rep[voxel_of]  # voxel v's representative is row v of reps
+    return label_of_rep[voxel_of].astype(np.int64)  # voxel v's representative is row v of reps
+
+
+def euclidean_clusters(points_xyz: np.ndarray, eps_m: float = 0.6, min_points: int = 10,
+                       voxel_m: float = 0.15, z_scale: float = 0.5) -> list[np.ndarray]:
+    """Connected components of the eps-neighbourhood graph; clusters of >= min_points points."""
+    labels = euclidean_labels(points_xyz, eps_m, voxel_m, z_scale)
+    if len(labels) == 0:
+        return []
     order = np.argsort(labels, kind="stable")
     bounds = np.flatnonzero(np.diff(labels[order])) + 1
     return [group for group in np.split(order, bounds) if len(group) >= min_points]

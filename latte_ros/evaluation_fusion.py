@@ -22,7 +22,7 @@ from scipy.optimize import linear_sum_assignment
 from latte_ros.evaluation import (BASELINE_OPERATIONS, EVALUATED_CLASSES, ClassSummary, InstanceResult,
                                   operations_to_fix, report)
 from latte_ros.fusion import LABEL_CLASSES, FusionConfig, label_points, project, proposals
-from latte_ros.geometry import bev_iou, iou_3d
+from latte_ros.geometry import bev_iou, image_box_area, image_box_intersection, iou_3d
 from latte_ros.labels import LabelRecord, image_box
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
@@ -92,12 +92,8 @@ def _ignored(proposal: LabelRecord, ignored: list, calib) -> bool:
     seen = image_box(proposal.box, calib) if regions and calib is not None else None
     if seen is None:
         return False
-    area = max(seen[2] - seen[0], 0.0) * max(seen[3] - seen[1], 0.0)
-    return area > 0 and any(_overlap_area(seen, region) >= IGNORE_IMAGE_SHARE * area for region in regions)
-
-
-def _overlap_area(a, b) -> float:
-    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    area = image_box_area(seen)
+    return area > 0 and any(image_box_intersection(seen, region) >= IGNORE_IMAGE_SHARE * area for region in regions)
 
 
 def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_class: dict[str, ClassSummary],

@@ -18,8 +18,8 @@ import numpy as np
 
 from latte_ros.calibration import Calibration
 from latte_ros.boxfit import TYPICAL_SIZE
-from latte_ros.cluster import euclidean_clusters, shrink_along_ray
-from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
+from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.segmentation import Detection, ImageLabels
@@ -147,22 +147,22 @@ def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: 
 
 def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:
     """IoU of the points' pixel bounding box with the detection box."""
-    lo, hi = uv.min(axis=0), uv.max(axis=0)
-    inter = max(0.0, min(hi[0], box[2]) - max(lo[0], box[0])) * max(0.0, min(hi[1], box[3]) - max(lo[1], box[1]))
-    union = (hi[0] - lo[0]) * (hi[1] - lo[1]) + (box[2] - box[0]) * (box[3] - box[1]) - inter
+    seen = (*uv.min(axis=0), *uv.max(axis=0))
+    inter = image_box_intersection(seen, box)
+    union = image_box_area(seen) + image_box_area(box) - inter
     return inter / union if union > 0 else 0.0
 
 
 def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
                     labels: PointLabels, config: FusionConfig) -> None:
     """An instance is the points of one connected blob of object pixels that are also close
-    in 3D (``blob_eps_m``: a blob over two cars one behind the other is two instances; a
-    truck's side seen at a grazing angle, whose beam columns lie metres apart, is one). It
-    is named by its points' score-weighted vote (a pixel model confuses classes within one
-    object), then checked against its LiDAR object (the eps-connected components of all
-    points in the image's columns it touches): a small share of them is a painted patch of a wall or a pole
-    and is dropped; a large share is completed to the whole object, unless another instance
-    lies on it too."""
+    in 3D, gaps along the ray counting ``blob_radial_scale`` (a blob over two cars one behind
+    the other is two instances; a truck's side seen at a grazing angle, whose beam columns
+    lie metres apart, is one). It is named by its points' score-weighted vote (a pixel model
+    confuses classes within one object), then checked against its LiDAR object (the
+    eps-connected components it touches among all points in the image's columns): a small
+    share of them is a painted patch of a wall or a pole and is dropped; a large share is
+    completed to the whole object, unless another instance lies on it too."""
     visible = np.flatnonzero(projection.visible)
     height, width = image_labels.class_map.shape
     u = np.clip(projection.uv[visible, 0].astype(int), 0, width - 1)
@@ -206,10 +206,8 @@ def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tupl
     the eps-connected components of the points ``among``: the LiDAR objects, whatever the
     image says."""
     component_of = np.full(len(points_xyz), -1, dtype=np.int64)
-    groups = euclidean_clusters(points_xyz[among], eps_m=eps_m, min_points=1)
-    for index, group in enumerate(groups):
-        component_of[among[group]] = index
-    return component_of, np.array([len(g) for g in groups], dtype=np.int64)
+    component_of[among] = euclidean_labels(points_xyz[among], eps_m=eps_m)
+    return component_of, np.bincount(component_of[among])
 
 
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,

@@ -160,3 +160,13 @@ def points_in_boxes(points_xyz: np.ndarray, boxes: list[Box3D]) -> np.ndarray:
         inside = box.contains(points_xyz) & (owner < 0)
         owner[inside] = index
     return owner
+
+
+def image_box_area(box_xyxy) -> float:
+    """Area of an image rectangle (left, top, right, bottom), 0 when empty."""
+    return float(max(box_xyxy[2] - box_xyxy[0], 0) * max(box_xyxy[3] - box_xyxy[1], 0))
+
+
+def image_box_intersection(a, b) -> float:
+    """Area two image rectangles (left, top, right, bottom) share."""
+    return image_box_area((max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])))

@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from latte_ros.datasets import DatasetError, open_dataset
+from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, open_dataset
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.recording import LabelStore
 
@@ -30,14 +30,10 @@ class PrelabelResult:
     summary: dict
 
 
-BAG_TOPICS = {"points_topic": "points_topic_in", "image_topic": "image_topic_in",
-              "camera_info_topic": "camera_info_topic_in"}  # open_dataset option -> player parameter
-
-
 def source_length(source: str, synthetic_frames: int, topics: dict[str, str] | None = None) -> int:
     if source == "synthetic":
         return synthetic_frames
-    return len(open_dataset(source, **{k: v for k, v in (topics or {}).items() if v}))
+    return len(open_dataset(source, **(topics or {})))
 
 
 class Progress:
@@ -94,9 +90,9 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     if store.source and store.source != source_key:
         raise DatasetError(f"{out} holds labels of {store.source}, not {source_key}: choose another --out")
     topics = {k: v for k, v in (topics or {}).items() if v}
-    unknown = set(topics) - set(BAG_TOPICS)
+    unknown = set(topics) - set(BAG_TOPIC_OPTIONS)
     if unknown:
-        raise ValueError(f"unknown topic options {sorted(unknown)} (known: {sorted(BAG_TOPICS)})")
+        raise ValueError(f"unknown topic options {sorted(unknown)} (known: {', '.join(BAG_TOPIC_OPTIONS)})")
     total = source_length(source, synthetic_frames, topics)
     if max_frames >= 0:
         total = min(total, max_frames)
@@ -110,7 +106,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
-                   **{BAG_TOPICS[k]: v for k, v in topics.items()}},
+                   **{f"{k}_in": v for k, v in topics.items()}},
         "image_fusion": {"model_path": model},
         "box_tracker": {"first_track_id": store.max_track_id + 1},
         "label_recorder": {"out_dir": str(out), "source": source_key},

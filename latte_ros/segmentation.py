@@ -23,6 +23,8 @@ import cv2
 import numpy as np
 import yaml
 
+from latte_ros.geometry import image_box_area, image_box_intersection
+
 FORMATS = ("yolox", "yolov8", "yolov8-seg", "maskrcnn", "semantic")
 CAFFE_MEANS_BGR = np.array([102.9801, 115.9465, 122.7717], dtype=np.float32)
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -365,7 +367,8 @@ def riders_to_cyclists(detections: list[Detection], min_overlap: float = 0.3) ->
     for person in [d for d in out if d.cls == "Pedestrian"]:
         best, best_overlap = None, min_overlap
         for k, wheel in enumerate(wheels):
-            overlap = _intersection(person.box_xyxy, wheel.box_xyxy) / max(_area(wheel.box_xyxy), 1e-6)
+            overlap = (image_box_intersection(person.box_xyxy, wheel.box_xyxy)
+                       / max(image_box_area(wheel.box_xyxy), 1e-6))
             if k not in used and overlap >= best_overlap:
                 best, best_overlap = k, overlap
         if best is None:
@@ -379,11 +382,3 @@ def riders_to_cyclists(detections: list[Detection], min_overlap: float = 0.3) ->
             person.mask = person.mask | wheel.mask
         person.score = max(person.score, wheel.score)
     return out
-
-
-def _area(box: np.ndarray) -> float:
-    return float(max(box[2] - box[0], 0) * max(box[3] - box[1], 0))
-
-
-def _intersection(a: np.ndarray, b: np.ndarray) -> float:
-    return _area(np.concatenate([np.maximum(a[:2], b[:2]), np.minimum(a[2:], b[2:])]))

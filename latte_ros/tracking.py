@@ -10,15 +10,17 @@ P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
 Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw.
 Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
-position where that is wider (a new track does not know its velocity). A person's correction is a high-certainty measurement and may name its
-track. Tracks coast through missed frames for ``max_coast_s`` and are then dropped.
+position where that is wider (a new track does not know its velocity). A person's
+correction is a high-certainty measurement and may name its track. Tracks coast through
+missed frames for ``max_coast_s`` and are then dropped.
 
 Output boxes have source "tracker" when measured at their stamp and "predicted" when the
 track coasts (or for the next frame).
 
 Frames: without poses everything is in the sensor frame (a parked car seen from a moving
-car moves, so a new track's velocity prior also holds ``ego_speed_std_mps``); with ``T_world_from_sensor`` per step tracks live in the world frame and come
-back out in the sensor frame of the step.
+car moves, so a new track's velocity prior also holds ``ego_speed_std_mps``); with
+``T_world_from_sensor`` per step tracks live in the world frame and come back out in the
+sensor frame of the step.
 """
 
 from __future__ import annotations

@@ -160,17 +160,15 @@ def test_sensor_frame_gate_follows_pedestrians_past_a_fast_ego():
     def person(x, y):
         return car(x, y, cls="Pedestrian", size=(0.8, 0.6, 1.7))
 
-    fixed_only = TrackerConfig(gate_sigma=0.0, ego_speed_std_mps=0.0)
-    for config, expect_ids in ((TrackerConfig(), 2), (fixed_only, 2 * 12)):
+    def assigned_ids(config: TrackerConfig) -> list[list[int]]:
         tracker = BoxTracker(config)
-        ids = set()
-        for k in range(12):
-            step = tracker.step(k * NS // 10, [person(30.0 - 1.6 * k, 4.0), person(30.0 - 1.6 * k, 5.2)])
-            ids |= set(step.assigned)
-            if config is not fixed_only and k:
-                assert step.assigned == first, f"frame {k}: {step.assigned} (first {first})"
-            first = step.assigned if k == 0 else first
-        assert len(ids) == expect_ids
+        return [tracker.step(k * NS // 10, [person(30.0 - 1.6 * k, 4.0), person(30.0 - 1.6 * k, 5.2)]).assigned
+                for k in range(12)]
+
+    per_frame = assigned_ids(TrackerConfig())
+    assert all(ids == per_frame[0] for ids in per_frame), per_frame
+    fixed_only = assigned_ids(TrackerConfig(gate_sigma=0.0, ego_speed_std_mps=0.0))
+    assert len({i for ids in fixed_only for i in ids}) == 2 * 12
 
 
 def test_fit_box_to_prior_keeps_an_occluded_prediction():

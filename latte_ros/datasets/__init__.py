@@ -6,6 +6,10 @@ from pathlib import Path
 
 from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
 
+# a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
+# are these names with ``_in``
+BAG_TOPIC_OPTIONS = ("points_topic", "image_topic", "camera_info_topic")
+
 
 def open_dataset(source: str | Path, **options):
     """A dataset from a path: a bag (file or ROS 2 folder), a KITTI object split, raw drive or

@@ -60,13 +60,14 @@ def _pick_lidar(reader, connections: list, path: Path) -> Any:
     candidates = [c for c in connections if c.msgtype == CLOUD]
     if len(candidates) <= 1:
         return _pick(connections, None, CLOUD, path, required=True)
-    first_points: dict[int, int] = {}
-    for connection in candidates:
+
+    def first_cloud_points(connection) -> int:
         for _, _, raw in reader.messages(connections=[connection]):
             cloud = reader.deserialize(raw, connection.msgtype)
-            first_points[id(connection)] = int(cloud.width) * int(cloud.height)
-            break
-    return max(candidates, key=lambda c: (first_points.get(id(c), 0), c.msgcount))
+            return int(cloud.width) * int(cloud.height)
+        return 0
+
+    return max(candidates, key=lambda c: (first_cloud_points(c), c.msgcount))
 
 
 class Bag:

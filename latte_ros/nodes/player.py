@@ -31,7 +31,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, UInt32
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.datasets import DatasetError, Frame, open_dataset
+from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, Frame, open_dataset
 from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array
@@ -92,10 +92,8 @@ class PlayerNode(Node):
         if source == "synthetic":
             options = {"frames": self.params["synthetic_frames"], "seed": self.params["synthetic_seed"]}
         else:
-            for key, option in (("points_topic_in", "points_topic"), ("image_topic_in", "image_topic"),
-                                ("camera_info_topic_in", "camera_info_topic")):
-                if self.params[key]:
-                    options[option] = self.params[key]
+            options = {option: self.params[f"{option}_in"] for option in BAG_TOPIC_OPTIONS
+                       if self.params[f"{option}_in"]}
         return open_dataset(source, **options)
 
     def _send_extrinsic(self, frame: Frame, stamp: int) -> None:
