@@ -31,6 +31,9 @@ class ClusterConfig:
     grazing_radial_scale: float = 0.3  # ...so it is regrown with gaps along the ray shrunk by this
 
 
+FLAT_RING_SLOPE = 0.25  # height over width below which a fragment is one ring of a roof
+
+
 class ClickError(ValueError):
     """A click that does not land on an object (empty space, ground, NaN)."""
 
@@ -103,12 +106,25 @@ def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
                          f"(tolerance {config.snap_tolerance_m} m): empty space or ground")
     seed = _core_seed(local, cost, nearest, config)
     region = _grow(local, seed, config)
-    if len(region) < config.fragment_points and 0 < config.grazing_radial_scale < 1:
+    if (len(region) < config.fragment_points and 0 < config.grazing_radial_scale < 1
+            and _grazing(points[near[region]], click)):
         # A face seen at a grazing angle is sampled in columns far apart along the ray (one
         # azimuth step spans r*dphi/sin(angle)), while side-by-side objects are apart across it.
         regrown = _grow(shrink_along_ray(local, click, config.grazing_radial_scale), seed, config)
         region = regrown if len(regrown) > len(region) else region
     return near[region]
+
+
+def _grazing(fragment_xyz: np.ndarray, toward: np.ndarray) -> bool:
+    """Whether a fragment may be a piece of a surface seen at a grazing angle, whose next
+    beam column or ring lies a gap further along the ray: a side face (no wider across the
+    ray than deep along it; one column is a point in BEV) or a roof or bonnet (one flat
+    ring). A face seen head-on over several rings, a person or a car's rear, is whole:
+    what lies a gap behind it is another object."""
+    ray = toward[:2] / max(float(np.hypot(toward[0], toward[1])), 1e-6)
+    across = float(np.ptp(fragment_xyz[:, :2] @ np.array([-ray[1], ray[0]])))
+    along = float(np.ptp(fragment_xyz[:, :2] @ ray))
+    return across <= along or float(np.ptp(fragment_xyz[:, 2])) <= FLAT_RING_SLOPE * across
 
 
 def _grow(local: np.ndarray, seed: int, config: ClusterConfig) -> np.ndarray:

@@ -8,7 +8,7 @@ from latte_ros.boxfit import BoxFitConfig, fit_box, guess_class, lshape_heading
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click, euclidean_clusters
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
-from latte_ros.evaluation import evaluate_oneclick, operations_to_fix
+from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_to_fix
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
 from latte_ros.ground import segment_ground
 from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -168,6 +168,35 @@ def test_click_on_a_grazing_face_column_regrows_along_the_ray():
     assert not set(range(len(side) + len(rear), len(cloud))) & set(members.tolist())
     isotropic = cluster_from_click(cloud, side[0], ClusterConfig(grazing_radial_scale=1.0))
     assert len(isotropic) < 20  # without the regrowth the click gets one column
+
+
+def test_a_person_seen_head_on_is_not_regrown_into_what_stands_behind():
+    """A pedestrian 40 m away (three columns, eight rings: fewer points than a fragment)
+    1.1 m in front of a hedge: the gap along the ray is an occlusion, not a grazing face."""
+    person = np.array([(40.0 + 0.05 * abs(k), 0.07 * k, z) for k in (-1, 0, 1)
+                       for z in np.arange(-1.6, 0.1, 0.22)])
+    hedge = np.array([(41.1 + 0.02 * k, 0.07 * k, z) for k in range(-40, 40) if abs(k) > 1
+                      for z in np.arange(-1.6, -0.4, 0.22)])
+    cloud = np.vstack([person, hedge])
+    members = cluster_from_click(cloud, person[4])
+    assert sorted(members.tolist()) == list(range(len(person)))
+    # a roof's single ring still regrows into the rest of the car
+    side, rear = _grazing_side_and_rear()
+    roof_ring = np.array([(-23.4, y, -0.05) for y in np.arange(1.0, 2.6, 0.08)])
+    car = np.vstack([roof_ring, side, rear])
+    assert len(cluster_from_click(car, roof_ring[10])) == len(car)
+
+
+def test_far_persons_on_real_kitti_are_not_merged_with_their_neighbours():
+    frame = KittiObject(shared_path("kitti_object"))[2]  # 007347: a cyclist with a walker 1 m behind
+    prepared = prepare(xyz_array(frame.points).astype(float))
+    for record in frame.gt:
+        if record.cls not in ("Cyclist", "Pedestrian") or record.box.contains(prepared.nonground_xyz).sum() < 10:
+            continue
+        result = annotate_click(prepared.nonground_xyz, click_point_for(record.box, prepared.nonground_xyz),
+                                prepared.ground)
+        assert record.box.contains(result.cluster_xyz).mean() > 0.85, record  # 16/18 and 11/11; 16/21, 11/16 merged
+        assert bev_iou(result.box, record.box) > 0.3, record  # measured 0.52 and 0.44 (0.10, 0.05 merged)
 
 
 def test_class_guess_uses_shape_not_only_footprint():

@@ -102,6 +102,10 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
+        # a second Ctrl-C or SIGTERM during teardown must not cut short a node's close (the
+        # recorder writes its files there); a stuck teardown is still ended by SIGKILL
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         executor.shutdown()
         if node is not None:
             node.destroy_node()
