@@ -143,6 +143,45 @@ def test_bags_round_trip(tmp_path, small_synthetic, storage, name):
         write_bag(small_synthetic, path, storage)
 
 
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+def test_bags_with_compressed_images(tmp_path, small_synthetic, codec):
+    """image_transport's CompressedImage (what most recorded camera topics are) is decoded."""
+    bag = open_dataset(write_bag(small_synthetic, tmp_path / f"seq_{codec}", "mcap", image_codec=codec))
+    assert bag.image_conn.topic == "/camera/image/compressed"
+    for read, source in zip(bag, small_synthetic):
+        assert read.image.shape == source.image.shape and read.image.dtype == np.uint8
+        error = np.abs(read.image.astype(int) - source.image.astype(int))
+        if codec == "png":
+            assert error.max() == 0
+        else:
+            assert error.mean() < 8.0  # JPEG at quality 95 errs 4.2 on this noisy scene; swapped RGB 25
+        assert read.calib is not None
+
+
+def test_a_corrupt_compressed_image_loses_no_frame(tmp_path, small_synthetic, caplog):
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    source = write_bag(small_synthetic, tmp_path / "good", "mcap", image_codec="jpeg")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    broken = tmp_path / "broken"
+    with Reader(source) as reader, Writer(broken, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        images = 0
+        for connection, stamp, raw in reader.messages():
+            if connection.msgtype == "sensor_msgs/msg/CompressedImage":
+                images += 1
+                if images == 2:  # the second frame's image: JPEG bytes cut short
+                    msg = store.deserialize_cdr(raw, connection.msgtype)
+                    msg.data = msg.data[:200]
+                    raw = store.serialize_cdr(msg, connection.msgtype)
+            writer.write(out[connection.id], stamp, raw)
+    frames = list(Bag(broken))
+    assert [f.index for f in frames] == [0, 1, 2, 3]
+    assert [f.image is None for f in frames] == [False, True, False, False]
+    assert "image 1 skipped" in caplog.text
+
+
 def test_truncated_bag_gets_a_clear_error(tmp_path, small_synthetic):
     path = write_bag(small_synthetic, tmp_path / "full.bag", "ros1")
     truncated = tmp_path / "cut.bag"

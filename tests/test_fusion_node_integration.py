@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+import pytest
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
+from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, compressed_image_msg, image_msg,
+                                        transform_stamped_msg)
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import decode_cloud
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos
@@ -26,22 +28,28 @@ class _Probe:
         node.create_subscription(Image, TOPICS["overlay"], self.overlay.append, data_qos())
         node.create_subscription(Image, TOPICS["crop"], self.crops.append, control_qos())
         self.image = node.create_publisher(Image, TOPICS["image"], data_qos())
+        self.compressed = node.create_publisher(CompressedImage, f"{TOPICS['image']}/compressed", data_qos())
         self.info = node.create_publisher(CameraInfo, TOPICS["camera_info"], data_qos())
         self.extrinsic = node.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
         self.cloud = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
         self.clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
 
-    def send_frame(self, frame, nonground_points) -> None:
+    def send_frame(self, frame, nonground_points, codec: str = "") -> None:
         height, width = frame.image.shape[:2]
         self.extrinsic.publish(transform_stamped_msg(frame.calib.T_cam_from_lidar, frame.stamp_ns, "camera",
                                                      "velodyne"))
         self.info.publish(camera_info_msg(CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5)),
                                           frame.stamp_ns, "camera"))
-        self.image.publish(image_msg(frame.image, "rgb8", frame.stamp_ns, "camera"))
+        if codec:
+            self.compressed.publish(compressed_image_msg(frame.image, frame.stamp_ns, "camera", codec=codec))
+        else:
+            self.image.publish(image_msg(frame.image, "rgb8", frame.stamp_ns, "camera"))
         self.cloud.publish(cloud_msg(nonground_points, frame.stamp_ns, "velodyne"))
 
 
-def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, domain_id):
+@pytest.mark.parametrize("codec", ["", "png"])
+def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, domain_id, codec):
+    """Raw images, and image_transport's compressed stream (after a corrupt one, logged)."""
     frame = small_synthetic[1]
     prepared = prepare(xyz_array(frame.points, np.float64))
     keep = np.isfinite(xyz_array(frame.points)).all(axis=1)
@@ -52,10 +60,16 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
     log = tmp_path / "fusion.log"
     process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", "model_path:=synthetic"], domain_id, log)
     try:
+        images = probe.compressed if codec else probe.image
         assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1
-                          and probe.image.get_subscription_count() >= 1, 30), log.read_text()
+                          and images.get_subscription_count() >= 1, 30), log.read_text()
+        if codec:
+            corrupt = compressed_image_msg(frame.image, frame.stamp_ns, "camera", codec=codec)
+            corrupt.data = corrupt.data[: len(corrupt.data) // 3]
+            probe.compressed.publish(corrupt)
+            assert wait_until(lambda: "ignoring image" in log.read_text(), 10), log.read_text()
         for _ in range(3):  # the latched extrinsic and camera info may reach the node after the first frame
-            probe.send_frame(frame, nonground)
+            probe.send_frame(frame, nonground, codec)
             if wait_until(lambda: probe.overlay, 5):
                 break
         # a frame that beat the camera info or the extrinsic to the node went out unlabelled

@@ -1,12 +1,14 @@
 """Bags (ROS 1 ``.bag``, ROS 2 sqlite3 or mcap) as a dataset, through rosbags' AnyReader.
 
-The cloud topic drives the frames; an image is paired to each cloud by nearest log time
+The cloud topic drives the frames; an image (Image, or CompressedImage as image_transport
+records it) is paired to each cloud by nearest log time
 within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
 extrinsic from ``/tf_static`` (or the ``T_cam_from_lidar`` argument).
 """
 
 from __future__ import annotations
 
+import logging
 from bisect import bisect_left
 from dataclasses import replace
 from pathlib import Path
@@ -19,11 +21,13 @@ from latte_ros.datasets.base import DatasetError, Frame
 from latte_ros.datasets.transforms import TransformTree
 from latte_ros.msgs_util.convert import decode_camera_info
 from latte_ros.msgs_util.factory import stamp_to_ns
-from latte_ros.msgs_util.image import decode_image, to_rgb
+from latte_ros.msgs_util.image import rgb_from_msg
 from latte_ros.msgs_util.markers import marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud
 
-CLOUD, IMAGE, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"
+CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
+IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
+LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
 
 
@@ -40,17 +44,22 @@ def _open_reader(path: Path):
     return reader
 
 
-def _pick(connections: list, topic: str | None, msgtype: str, path: Path, required: bool) -> Any:
+def _pick(connections: list, topic: str | None, msgtype: str | tuple[str, ...], path: Path, required: bool) -> Any:
+    """The connection of ``topic``, or else of the busiest topic of ``msgtype`` (of a tuple of
+    types, an earlier type wins a tie)."""
+    msgtypes = (msgtype,) if isinstance(msgtype, str) else msgtype
     if topic:
         matches = [c for c in connections if c.topic == topic]
         if not matches:
             raise DatasetError(f"{path}: no topic {topic!r} (topics: {sorted({c.topic for c in connections})})")
-        if matches[0].msgtype != msgtype:
-            raise DatasetError(f"{path}: topic {topic!r} is {matches[0].msgtype}, expected {msgtype}")
+        if matches[0].msgtype not in msgtypes:
+            raise DatasetError(f"{path}: topic {topic!r} is {matches[0].msgtype}, expected {' or '.join(msgtypes)}")
         return matches[0]
-    candidates = sorted((c for c in connections if c.msgtype == msgtype), key=lambda c: -c.msgcount)
+    candidates = sorted((c for c in connections if c.msgtype in msgtypes),
+                        key=lambda c: (-c.msgcount, msgtypes.index(c.msgtype)))
     if not candidates and required:
-        raise DatasetError(f"{path}: no {msgtype} topic (topics: {sorted({c.topic for c in connections})})")
+        raise DatasetError(f"{path}: no {' or '.join(msgtypes)} topic "
+                           f"(topics: {sorted({c.topic for c in connections})})")
     return candidates[0] if candidates else None
 
 
@@ -82,7 +91,7 @@ class Bag:
             connections = list(reader.connections)
             self.cloud_conn = _pick(connections, points_topic, CLOUD, self.path, required=True) if points_topic \
                 else _pick_lidar(reader, connections, self.path)
-            self.image_conn = _pick(connections, image_topic, IMAGE, self.path, required=False)
+            self.image_conn = _pick(connections, image_topic, IMAGES, self.path, required=False)
             self.info_conn = _pick(connections, camera_info_topic, INFO, self.path, required=False)
             gt_default = next((c.topic for c in connections if c.msgtype == MARKERS and "gt" in c.topic), None)
             self.gt_conn = _pick(connections, gt_topic or gt_default, MARKERS, self.path, False) \
@@ -158,8 +167,7 @@ class Bag:
             for connection, _, raw in reader.messages(connections=[c for c in reader.connections if c.topic in topics]):
                 if connection.topic == image_topic:
                     if image_index in needed:
-                        msg = reader.deserialize(raw, connection.msgtype)
-                        images[image_index] = np.ascontiguousarray(to_rgb(decode_image(msg), msg.encoding))
+                        images[image_index] = self._image(reader.deserialize(raw, connection.msgtype), image_index)
                     image_index += 1
                 elif connection.topic == gt_topic:
                     msg = reader.deserialize(raw, connection.msgtype)
@@ -180,6 +188,14 @@ class Bag:
         for item in pending:  # images that never arrived (truncated or missing)
             pairing[item[0]] = None
             yield self._frame(*item, images, pairing, gt_by_stamp)
+
+    def _image(self, msg: Any, index: int) -> np.ndarray | None:
+        """RGB of an image message; a bad one is logged and its frames go without (never lost)."""
+        try:
+            return rgb_from_msg(msg)
+        except MalformedMessageError as error:
+            LOG.warning("%s: topic %s image %d skipped: %s", self.path, self.image_conn.topic, index, error)
+            return None
 
     def _frame(self, index: int, msg: Any, images: dict, pairing: list, gt_by_stamp: dict) -> Frame:
         try:

@@ -1,6 +1,7 @@
 """Write frames of any dataset as a bag: ROS 2 (mcap or sqlite3) or ROS 1.
 
-Topics: ``/points`` PointCloud2, ``/camera/image`` Image (rgb8), ``/camera/camera_info``,
+Topics: ``/points`` PointCloud2, ``/camera/image`` Image (rgb8; or CompressedImage on
+``/camera/image/compressed`` as image_transport names it, with ``image_codec``), ``/camera/camera_info``,
 ``/tf_static`` (LiDAR -> camera), ``/gt/boxes`` MarkerArray. Messages of one frame share
 its stamp; ground truth is written first so readers meet it before the cloud.
 """
@@ -14,7 +15,8 @@ from typing import Iterable
 import numpy as np
 
 from latte_ros.datasets.base import DatasetError, Frame
-from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
+from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, compressed_image_msg, image_msg,
+                                        transform_stamped_msg)
 from latte_ros.msgs_util.factory import RosbagsFactory
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 
@@ -37,8 +39,9 @@ def _tf_static(factory: RosbagsFactory, frame: Frame, stamp_ns: int):
 
 
 def write_bag(frames: Iterable[Frame], path: str | Path, storage: str = "mcap",
-              topics: BagTopics = BagTopics()) -> Path:
-    """Write ``frames`` to a new bag at ``path`` (a folder for ROS 2, a file for ROS 1)."""
+              topics: BagTopics = BagTopics(), image_codec: str = "") -> Path:
+    """Write ``frames`` to a new bag at ``path`` (a folder for ROS 2, a file for ROS 1);
+    ``image_codec`` "jpeg" or "png" writes images compressed."""
     from rosbags.typesys import Stores, get_typestore
 
     if storage not in FORMATS:
@@ -83,8 +86,12 @@ def write_bag(frames: Iterable[Frame], path: str | Path, storage: str = "mcap",
                 model = CameraModel(width, height, frame.calib.K, frame.calib.P, np.zeros(5))
                 write(topics.camera_info, "sensor_msgs/msg/CameraInfo",
                       camera_info_msg(model, stamp, frame.camera_frame, factory), stamp)
-                write(topics.image, "sensor_msgs/msg/Image",
-                      image_msg(frame.image, "rgb8", stamp, frame.camera_frame, factory), stamp)
+                if image_codec:
+                    write(f"{topics.image}/compressed", "sensor_msgs/msg/CompressedImage",
+                          compressed_image_msg(frame.image, stamp, frame.camera_frame, factory, image_codec), stamp)
+                else:
+                    write(topics.image, "sensor_msgs/msg/Image",
+                          image_msg(frame.image, "rgb8", stamp, frame.camera_frame, factory), stamp)
             write(topics.points, "sensor_msgs/msg/PointCloud2",
                   cloud_msg(frame.points, stamp, frame.lidar_frame, factory), stamp)
     finally:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from latte_ros.msgs_util.factory import RCLPY, MessageFactory, header
-from latte_ros.msgs_util.image import encode_image_fields
+from latte_ros.msgs_util.image import encode_compressed, encode_image_fields
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, encode_cloud_bytes
 
 
@@ -35,6 +35,13 @@ def image_msg(image: np.ndarray, encoding: str, stamp_ns: int, frame_id: str,
     height, width, step, data = encode_image_fields(image, encoding)
     return factory.new("sensor_msgs/msg/Image", header=header(factory, stamp_ns, frame_id), height=height,
                        width=width, encoding=encoding, is_bigendian=0, step=step, data=factory.byte_buffer(data))
+
+
+def compressed_image_msg(image_rgb: np.ndarray, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY,
+                         codec: str = "jpeg") -> Any:
+    fmt, data = encode_compressed(image_rgb, codec)
+    return factory.new("sensor_msgs/msg/CompressedImage", header=header(factory, stamp_ns, frame_id), format=fmt,
+                       data=factory.byte_buffer(data))
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,11 @@
-"""sensor_msgs/Image <-> numpy (H, W[, C]) arrays, honouring row ``step`` padding."""
+"""sensor_msgs/Image <-> numpy (H, W[, C]) arrays, honouring row ``step`` padding, and
+sensor_msgs/CompressedImage (JPEG, PNG: what image_transport's ``compressed`` records) -> RGB."""
 
 from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, _as_bytes
@@ -62,3 +64,37 @@ def encode_image_fields(image: np.ndarray, encoding: str) -> tuple[int, int, int
         raise ValueError(f"{encoding} needs {channels} channel(s) of {base}, got shape {image.shape} {image.dtype}")
     height, width = image.shape[:2]
     return height, width, width * channels * base.itemsize, image.astype(base.newbyteorder("<"), copy=False).tobytes()
+
+
+def decode_compressed_rgb(msg: Any) -> np.ndarray:
+    """uint8 RGB (H, W, 3) of a CompressedImage. ``format`` is "jpeg"/"png" or image_transport's
+    "<encoding>; <codec> compressed <encoding>"; the codec is read from the data itself.
+    compressedDepth (a depth codec with its own header) is refused."""
+    fmt = str(getattr(msg, "format", ""))
+    if "compressedDepth" in fmt:
+        raise MalformedMessageError(f"compressedDepth images are not supported (format {fmt!r})")
+    data = np.frombuffer(_as_bytes(msg.data), dtype=np.uint8)
+    if data.size == 0:
+        raise MalformedMessageError(f"compressed image (format {fmt!r}) has no data")
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if image is None:
+        raise MalformedMessageError(f"cannot decode {data.size} bytes of compressed image (format {fmt!r})")
+    return np.ascontiguousarray(image[:, :, ::-1])
+
+
+def rgb_from_msg(msg: Any) -> np.ndarray:
+    """uint8 RGB of an Image or a CompressedImage (told apart by their fields)."""
+    if hasattr(msg, "encoding"):
+        return np.ascontiguousarray(to_rgb(decode_image(msg), str(msg.encoding)))
+    return decode_compressed_rgb(msg)
+
+
+def encode_compressed(image_rgb: np.ndarray, codec: str = "jpeg", quality: int = 95) -> tuple[str, bytes]:
+    """(format, bytes) of an RGB image as image_transport's ``compressed`` plugin writes it."""
+    if codec not in ("jpeg", "png"):
+        raise ValueError(f"codec must be jpeg or png, got {codec!r}")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if codec == "jpeg" else []
+    ok, data = cv2.imencode(".jpg" if codec == "jpeg" else ".png", np.ascontiguousarray(image_rgb[:, :, ::-1]), params)
+    if not ok:
+        raise ValueError(f"cannot encode a {image_rgb.shape} image as {codec}")
+    return f"rgb8; {codec} compressed bgr8", data.tobytes()

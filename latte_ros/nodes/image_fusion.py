@@ -1,6 +1,7 @@
 """image_fusion: non-ground cloud + image + camera info -> labelled points, proposals, overlay, crops.
 
-Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_diff_s``),
+Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_diff_s``;
+a sensor_msgs/Image on ``/latte/image`` or a CompressedImage on ``/latte/image/compressed``),
 runs the image model, and publishes ``/latte/points/labeled`` (the cloud plus ``label``
 (0 background, else 1 + index in Car, Van, Truck, Pedestrian, Cyclist, Tram), ``instance``
 and ``score`` fields), ``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay``
@@ -22,14 +23,14 @@ from collections import OrderedDict
 
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.calibration import Calibration
 from latte_ros.fusion import FusionConfig, crop_for_box, label_points, overlay, project, proposals
 from latte_ros.msgs_util.convert import cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
-from latte_ros.msgs_util.image import decode_image, to_rgb
+from latte_ros.msgs_util.image import rgb_from_msg
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
@@ -69,13 +70,15 @@ class ImageFusionNode(Node):
         self.pub_crop = self.create_publisher(Image, TOPICS["crop"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_cloud, data_qos())
         self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos())
+        # image_transport's compressed stream of the same camera (remap it onto this name)
+        self.create_subscription(CompressedImage, f"{TOPICS['image']}/compressed", self.on_image, data_qos())
         self.create_subscription(MarkerArray, TOPICS["click_boxes"], self.on_click_boxes, control_qos())
 
     # ----------------------------------------------------------------- inputs
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, msg: Image | CompressedImage) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         try:
-            rgb = to_rgb(decode_image(msg), msg.encoding)
+            rgb = rgb_from_msg(msg)
         except (MalformedMessageError, ValueError) as error:
             self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
             return
