@@ -158,28 +158,47 @@ def test_bags_with_compressed_images(tmp_path, small_synthetic, codec):
         assert read.calib is not None
 
 
-def test_a_corrupt_compressed_image_loses_no_frame(tmp_path, small_synthetic, caplog):
+def _rewrite_bag(source, target, edit) -> None:
+    """Copy a ROS 2 mcap bag; ``edit(topic, msgtype, msg, count)`` returns (topic, msg) to
+    write, ``count`` numbering the messages of that topic."""
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    source = write_bag(small_synthetic, tmp_path / "good", "mcap", image_codec="jpeg")
     store = get_typestore(Stores.ROS2_JAZZY)
-    broken = tmp_path / "broken"
-    with Reader(source) as reader, Writer(broken, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
-        images = 0
+    with Reader(source) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out, counts = {}, {}
         for connection, stamp, raw in reader.messages():
-            if connection.msgtype == "sensor_msgs/msg/CompressedImage":
-                images += 1
-                if images == 2:  # the second frame's image: JPEG bytes cut short
-                    msg = store.deserialize_cdr(raw, connection.msgtype)
-                    msg.data = msg.data[:200]
-                    raw = store.serialize_cdr(msg, connection.msgtype)
-            writer.write(out[connection.id], stamp, raw)
-    frames = list(Bag(broken))
+            count = counts[connection.topic] = counts.get(connection.topic, -1) + 1
+            topic, msg = edit(connection.topic, connection.msgtype, store.deserialize_cdr(raw, connection.msgtype),
+                              count)
+            if topic not in out:
+                out[topic] = writer.add_connection(topic, connection.msgtype, typestore=store)
+            writer.write(out[topic], stamp, store.serialize_cdr(msg, connection.msgtype))
+
+
+def test_a_corrupt_compressed_image_loses_no_frame(tmp_path, small_synthetic, caplog):
+    def cut_second_image(topic, msgtype, msg, count):
+        if msgtype == "sensor_msgs/msg/CompressedImage" and count == 1:
+            msg.data = msg.data[:200]  # JPEG bytes cut short
+        return topic, msg
+
+    source = write_bag(small_synthetic, tmp_path / "good", "mcap", image_codec="jpeg")
+    _rewrite_bag(source, tmp_path / "broken", cut_second_image)
+    frames = list(Bag(tmp_path / "broken"))
     assert [f.index for f in frames] == [0, 1, 2, 3]
     assert [f.image is None for f in frames] == [False, True, False, False]
     assert "image 1 skipped" in caplog.text
+
+
+def test_the_extrinsic_may_come_from_tf_when_tf_static_lacks_it(tmp_path, small_synthetic):
+    source = write_bag(small_synthetic, tmp_path / "static", "mcap")
+    _rewrite_bag(source, tmp_path / "dynamic", lambda topic, _, msg, __: (
+        "/tf" if topic == "/tf_static" else topic, msg))
+    _rewrite_bag(source, tmp_path / "none", lambda topic, _, msg, __: (
+        "/not_tf" if topic == "/tf_static" else topic, msg))
+    expected = small_synthetic[0].calib.T_cam_from_lidar
+    assert np.allclose(next(iter(Bag(tmp_path / "dynamic"))).calib.T_cam_from_lidar, expected, atol=1e-9)
+    assert next(iter(Bag(tmp_path / "none"))).calib is None  # an image, but no way to project onto it
 
 
 def test_truncated_bag_gets_a_clear_error(tmp_path, small_synthetic):

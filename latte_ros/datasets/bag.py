@@ -3,7 +3,8 @@
 The cloud topic drives the frames; an image (Image, or CompressedImage as image_transport
 records it) is paired to each cloud by nearest log time
 within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
-extrinsic from ``/tf_static`` (or the ``T_cam_from_lidar`` argument).
+extrinsic from ``/tf_static``, else from the first ``/tf`` messages (or the
+``T_cam_from_lidar`` argument).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
 IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
 LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
+TF_MESSAGES_READ = 500  # of /tf, for sensor mounts that are not on /tf_static
 
 
 def _open_reader(path: Path):
@@ -122,6 +124,15 @@ class Bag:
         tf_static = [c for c in connections if c.msgtype == TF and c.topic == "/tf_static"]
         for connection, _, raw in (reader.messages(connections=tf_static) if tf_static else ()):
             tree.add_messages(reader.deserialize(raw, connection.msgtype).transforms)
+        tf = [c for c in connections if c.msgtype == TF and c.topic == "/tf"]
+        if tf and self.info_conn is not None:
+            # older recordings publish fixed sensor mounts on /tf: their first values fill what
+            # /tf_static lacks (a static edge is never replaced)
+            for count, (connection, _, raw) in enumerate(reader.messages(connections=tf)):
+                if count >= TF_MESSAGES_READ:
+                    break
+                tree.add_messages(t for t in reader.deserialize(raw, connection.msgtype).transforms
+                                  if not tree.has_edge(t.header.frame_id, t.child_frame_id))
         self.tree = tree
         self.T_cam_from_lidar_param = T_cam_from_lidar
 

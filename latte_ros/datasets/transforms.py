@@ -49,6 +49,9 @@ class TransformTree:
         self.edges.setdefault(parent, {})[child] = T_parent_from_child
         self.edges.setdefault(child, {})[parent] = np.linalg.inv(T_parent_from_child)
 
+    def has_edge(self, parent: str, child: str) -> bool:
+        return child.lstrip("/") in self.edges.get(parent.lstrip("/"), {})
+
     def add_messages(self, transforms: Iterable[Any]) -> None:
         for stamped in transforms:
             self.add(stamped.header.frame_id, stamped.child_frame_id, transform_matrix(stamped.transform))
