@@ -35,6 +35,9 @@ MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
 # The tallest pedestrian in KITTI tracking 0000-0010 is 1.96 m, the tallest cyclist 1.86 m;
 # the margin covers the box bottom's ground estimate.
 MAX_PERSON_HEIGHT_M = 2.2
+# a person's box runs from the ground to the top of its points: below this it is a bollard,
+# a hydrant or a bin (the lowest in KITTI tracking 0000-0010: a 1.50 m pedestrian)
+MIN_PERSON_HEIGHT_M = 1.0
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
 
@@ -142,7 +145,12 @@ def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: 
     cover = np.array([_box_cover(projection.uv[frustum[c]], detection.box_xyxy) for c in clusters])
     depth = np.array([np.median(projection.depth[frustum[c]]) for c in clusters])
     contenders = np.flatnonzero(cover >= config.cover_share * cover.max())
-    return frustum[clusters[contenders[np.argmin(depth[contenders])]]]
+    chosen = frustum[clusters[contenders[np.argmin(depth[contenders])]]]
+    # the shrunk box keeps background out but cuts a person's arms and feet: the object is
+    # the chosen points' connected component among the free points of the whole box
+    whole = np.flatnonzero(free & (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1))
+    component = euclidean_labels(points_xyz[whole], eps_m=config.cluster_eps_m)
+    return whole[np.isin(component, component[np.isin(whole, chosen)])]
 
 
 def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:
@@ -272,9 +280,10 @@ def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, 
 
 def plausible(box: Box3D, cls: str, max_ratio: float) -> bool:
     """No dimension more than ``max_ratio`` times the class's typical one, and no person
-    taller than ``MAX_PERSON_HEIGHT_M`` (a pole or a sign painted as one)."""
+    taller than ``MAX_PERSON_HEIGHT_M`` (a pole or a sign painted as one) or lower than
+    ``MIN_PERSON_HEIGHT_M``."""
     typical = TYPICAL_SIZE.get(cls)
-    if KIND.get(cls) == "person" and box.size[2] > MAX_PERSON_HEIGHT_M:
+    if KIND.get(cls) == "person" and not MIN_PERSON_HEIGHT_M <= box.size[2] <= MAX_PERSON_HEIGHT_M:
         return False
     return typical is None or all(s <= max_ratio * max(t, 1.0) for s, t in zip(box.size, typical))
 

@@ -176,11 +176,40 @@ def test_box_frustum_picks_the_object_not_the_wall_or_the_pole():
 
     labels = label_points(points, ImageLabels(detections=[Detection(box, "Car", 0.9)]), projection)
     chosen = np.flatnonzero(labels.label == LABEL_CLASSES.index("Car") + 1)
-    assert set(chosen.tolist()) <= set(range(len(car) + len(side)))  # not the wall, not the pole
-    assert len(chosen) > 0.6 * len(car)  # the 2D box is shrunk by 10 % a side against bleeding edges
+    # not the wall, not the pole; and the whole car, though the box is shrunk by 10 % a side
+    # against bleeding edges before the object is chosen
+    assert sorted(chosen.tolist()) == list(range(len(car) + len(side)))
     boxes = proposals(points, labels)
     assert len(boxes) == 1 and boxes[0].cls == "Car"
     assert bev_iou(boxes[0].box, Box3D((17.0, 0.0, -0.7), (4.0, 1.8, 1.4), 0.0)) > 0.5
+
+
+def test_a_detected_person_keeps_arms_and_feet_and_a_bollard_is_no_person():
+    """A pedestrian 9 m ahead with arms out (beyond the shrunk box), 1.5 m before a hedge, and
+    a 0.8 m bollard a detector took for a person."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    body = np.array([(9.0 + 0.1 * abs(y), y, z) for y in np.arange(-0.2, 0.21, 0.04)
+                     for z in np.arange(ground_z + 0.05, ground_z + 1.75, 0.04)])
+    arms = np.array([(9.05, s * y, ground_z + 1.3) for s in (-1, 1) for y in np.arange(0.22, 0.45, 0.03)])
+    hedge = np.array([(10.5, y, z) for y in np.arange(-2, 2, 0.05) for z in np.arange(ground_z + 0.1, ground_z + 1.2, 0.05)])
+    bollard = np.array([(8.0, 3.0 + 0.1 * np.cos(a), ground_z + z) for a in np.linspace(0, np.pi, 6)
+                        for z in np.arange(0.05, 0.8, 0.04)])
+    points = np.vstack([body, arms, hedge, bollard])
+    projection = project(points, calib, width, height)
+    person = np.arange(len(body) + len(arms))
+    boxes_2d = [np.concatenate([projection.uv[idx].min(axis=0) - 2, projection.uv[idx].max(axis=0) + 2])
+                for idx in (person, np.arange(len(points) - len(bollard), len(points)))]
+    labels = label_points(points, ImageLabels(detections=[Detection(boxes_2d[0], "Pedestrian", 0.9),
+                                                          Detection(boxes_2d[1], "Pedestrian", 0.5)]), projection)
+    assert sorted(labels.instances[0].members.tolist()) == person.tolist()
+    ground = np.array([(x, y, ground_z) for x in np.arange(4, 14, 0.3) for y in np.arange(-4, 5, 0.3)])
+    boxes = proposals(points, labels, ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]  # the bollard's 0.8 m is below any person
+    assert max(boxes[0].box.size[:2]) > 0.85 and boxes[0].box.contains(points[person]).mean() > 0.98  # arms 0.9 m
 
 
 def test_semantic_patch_on_a_wall_is_dropped_and_half_a_car_becomes_the_car():
@@ -307,7 +336,11 @@ def test_yolox_nano_on_real_kitti_with_tiles():
     assert [d for d in tiled(dataset[1].image).detections if d.cls == "Car" and _iou_2d(d.box_xyxy, car.bbox_2d) > 0.5]
     report = evaluate_fusion(dataset, tiled)
     cars = report["classes"]["Car"]
-    assert cars["recall"] >= 0.5 and cars["precision"] >= 0.5        # measured 1.0 / 0.67 over 2 cars
+    assert cars["recall"] >= 0.5 and cars["precision"] >= 0.5        # measured 1.0 / 1.0 over 2 cars
+    # the near pedestrian's box holds its arms (BEV IoU 0.60; 0.499 from the shrunk box alone)
+    assert report["classes"]["Pedestrian"]["recall"] >= 0.5
+    assert report["overall"]["precision"] >= 0.8                      # measured 1.0 (0.6 before)
+    assert report["point_label_accuracy"]["inside_gt"] > 0.85          # measured 0.907 (0.789)
     assert report["point_label_accuracy"]["outside_gt"] > 0.98
 
 
