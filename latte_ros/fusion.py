@@ -180,10 +180,13 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     on_object = pixel_class >= 0
     members_all, classes, scores = visible[on_object], pixel_class[on_object], pixel_score[on_object]
     blob = blob_map[v[on_object], u[on_object]]
-    # an object's LiDAR extent includes what is above or below the image (a pole's top)
-    in_columns = np.flatnonzero((projection.depth > config.min_depth_m) & (projection.uv[:, 0] >= 0)
-                                & (projection.uv[:, 0] < width))
-    component_of, component_size = _components(points_xyz, in_columns, config.cluster_eps_m)
+    # A LiDAR object extends beyond the image. Its share is counted within the image's columns,
+    # so a pole's top above the image counts and a van leaving the view at the side is judged
+    # by its part in view; what an instance adopts is the whole object.
+    in_front = projection.depth > config.min_depth_m
+    component_of, _ = _components(points_xyz, np.flatnonzero(in_front), config.cluster_eps_m)
+    in_columns = in_front & (projection.uv[:, 0] >= 0) & (projection.uv[:, 0] < width)
+    component_size = np.bincount(component_of[in_columns], minlength=int(component_of.max(initial=-1)) + 1)
     instances = []  # (members, components)
     for blob_id in np.unique(blob):
         in_blob = np.flatnonzero(blob == blob_id)

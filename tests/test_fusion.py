@@ -257,6 +257,27 @@ def _painted_hull(projection, members, shape) -> np.ndarray:
     return np.where(class_map > 0, 0, -1)
 
 
+def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
+    """A van passing on the left, mostly beyond the image's side edge: the painted part is the
+    whole of what is in view, so the instance is the whole van, and so is its box."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    side = np.array([(x, 4.5, z) for x in np.arange(1.0, 6.1, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
+    rear = np.array([(6.1, y, z) for y in np.arange(4.5, 6.4, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
+    points = np.vstack([side, rear])
+    projection = project(points, calib, width, height)
+    assert 0.05 < projection.visible.mean() < 0.6  # most of the van is out of view
+    image_labels = ImageLabels(class_map=_painted_hull(projection, np.flatnonzero(projection.visible),
+                                                       (height, width)),
+                               score_map=np.ones((height, width), np.float32), classes=("Van",))
+    labels = label_points(points, image_labels, projection)
+    assert len(labels.instances) == 1 and len(labels.instances[0].members) == len(points)
+    boxes = proposals(points, labels, np.array([(x, y, -1.7) for x in range(0, 9) for y in range(2, 9)], float))
+    assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((3.55, 5.45, -0.6), (5.1, 1.9, 2.2), 0.0)) > 0.8
+
+
 def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
