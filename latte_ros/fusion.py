@@ -241,7 +241,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:
             continue
-        if not plausible(box, cls, config.max_size_ratio):
+        if not plausible(box, cls, config.max_size_ratio, grounded=ground is not None):
             continue  # a pole or a wall the image model took for a person or a car
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
@@ -281,12 +281,14 @@ def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, 
     return best
 
 
-def plausible(box: Box3D, cls: str, max_ratio: float) -> bool:
+def plausible(box: Box3D, cls: str, max_ratio: float, grounded: bool = True) -> bool:
     """No dimension more than ``max_ratio`` times the class's typical one, and no person
-    taller than ``MAX_PERSON_HEIGHT_M`` (a pole or a sign painted as one) or lower than
-    ``MIN_PERSON_HEIGHT_M``."""
+    taller than ``MAX_PERSON_HEIGHT_M`` (a pole or a sign painted as one) or, when the box
+    stands on the known ground (``grounded``), lower than ``MIN_PERSON_HEIGHT_M`` (without
+    the ground a box starts at its lowest point, and a person behind a car is its upper half)."""
     typical = TYPICAL_SIZE.get(cls)
-    if KIND.get(cls) == "person" and not MIN_PERSON_HEIGHT_M <= box.size[2] <= MAX_PERSON_HEIGHT_M:
+    if KIND.get(cls) == "person" and (box.size[2] > MAX_PERSON_HEIGHT_M
+                                      or grounded and box.size[2] < MIN_PERSON_HEIGHT_M):
         return False
     return typical is None or all(s <= max_ratio * max(t, 1.0) for s, t in zip(box.size, typical))
 

@@ -57,6 +57,18 @@ class GroundResult:
         return float((d - n[0] * x - n[1] * y) / n[2])
 
 
+HEIGHT_FIELD = "height_above_ground"  # the non-ground cloud's field of GroundResult.height_above_ground (m)
+
+
+def ground_under(points_xyz: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
+    """The ground below each point, from its height above the local plane: ground points for
+    a stage that receives only the non-ground cloud (planes are near level, so the distance
+    along the normal is the drop in z)."""
+    under = np.array(points_xyz[:, :3], dtype=np.float64)
+    under[:, 2] -= np.asarray(heights_m, dtype=np.float64)
+    return under
+
+
 def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
     x, y = points_xyz[:, 0], points_xyz[:, 1]
     sector = ((np.arctan2(y, x) + np.pi) / (2 * np.pi) * config.sectors).astype(np.int64) % config.sectors

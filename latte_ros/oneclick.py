@@ -86,6 +86,9 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
         body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
     else:
         ground_z = local_ground_z(ground, float(centre[0]), float(centre[1])) if ground is not None else None
+        if ground_z is not None:
+            raised = cluster_xyz[:, 2] - ground_z > config.footprint_min_height_m
+            body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
     if prior_box is not None:
         return fit_box_to_prior(body, prior_box, ground_z, config.boxfit), cls or "Car"
     return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)

@@ -15,7 +15,7 @@ import numpy as np
 
 from latte_ros.datasets.base import Frame
 from latte_ros.fusion import FusionConfig, label_points, project, proposals
-from latte_ros.ground import GroundConfig, segment_ground
+from latte_ros.ground import GroundConfig, ground_under, segment_ground
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import finite_xyz_mask, xyz_array
 from latte_ros.tracking import BoxTracker, TrackerConfig
@@ -43,15 +43,19 @@ class PrelabelPipeline:
         start = time.perf_counter()
         points = frame.points[finite_xyz_mask(frame.points)] if len(frame.points) else frame.points
         xyz = xyz_array(points).astype(np.float64)
-        ground = segment_ground(xyz, self.config.ground).ground if len(xyz) else np.zeros(0, dtype=bool)
+        result = segment_ground(xyz, self.config.ground) if len(xyz) else None
+        ground = result.ground if result is not None else np.zeros(0, dtype=bool)
         nonground = xyz_array(points[~ground]).astype(np.float64)
+        # as the graph passes it on: the non-ground cloud's float32 height_above_ground field
+        under = ground_under(nonground, result.height_above_ground(nonground).astype(np.float32)) \
+            if result is not None else None
         t1 = time.perf_counter()
         boxes: list[LabelRecord] = []
         if self.model is not None and frame.image is not None and frame.calib is not None:
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
-            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion)
+            boxes = proposals(nonground, point_labels, under, frame.stamp_ns, self.config.fusion)
         t2 = time.perf_counter()
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,
                                 self.config.refit)

@@ -52,6 +52,13 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
         assert wait_until(lambda: nonground_seen, 20), (tmp_path / "ground.log").read_text()
         target = max((r for r in frame.gt if r.cls == "Car"), key=lambda r: r.extra["num_points"])
         nonground = decode_cloud(nonground_seen[0])
+        # every input field, and each point's height above the local ground (the synthetic
+        # scene's ground truth: non-ground points of the car stand 0.2-1.6 m above it)
+        assert set(frame.points.dtype.names) < set(nonground.dtype.names)
+        car = target.box.contains(np.stack([nonground[n] for n in "xyz"], 1).astype(float))
+        heights = nonground["height_above_ground"][car]
+        assert heights.dtype == np.float32 and np.all(heights > 0.05) and np.all(heights < 2.0)
+        assert abs(float(np.max(heights)) - target.box.size[2]) < 0.25
         inside = np.stack([nonground[n] for n in "xyz"], 1)[target.box.contains(
             np.stack([nonground[n] for n in "xyz"], 1).astype(float))]
         # the ground node publishes first; give click_to_box a moment to have stored the frame too

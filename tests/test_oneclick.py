@@ -10,9 +10,9 @@ from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_to_fix
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
-from latte_ros.ground import segment_ground
+from latte_ros.ground import ground_under, segment_ground
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.oneclick import annotate_click, prepare
+from latte_ros.oneclick import annotate_click, fit_cluster, prepare
 
 
 def _l_shape(length, width, yaw, centre, n=200, noise=0.01, seed=0):
@@ -219,3 +219,18 @@ def test_annotate_click_on_real_scan_with_ground_points():
     result = annotate_click(prepared.nonground_xyz, click, prepared.points_xyz[prepared.ground.ground])
     assert result.cls == "Pedestrian" and bev_iou(result.box, pedestrian.box) > 0.4
     assert result.box.bottom_z == pytest.approx(pedestrian.box.bottom_z, abs=0.15)
+
+
+def test_ground_known_as_heights_stands_the_box_on_it():
+    """A car's points 0.3-1.5 m above a ground 1.7 m below the sensor, with kerb clutter 5 cm
+    up 1 m beside it; the ground known only through each point's height above it (what the
+    non-ground cloud carries): the box stands on the ground and the clutter does not widen it."""
+    rng = np.random.default_rng(3)
+    car = np.column_stack([rng.uniform(10, 14, 400), rng.uniform(-0.8, 0.8, 400), rng.uniform(-1.4, -0.2, 400)])
+    clutter = np.column_stack([rng.uniform(10, 14, 30), np.full(30, 1.8), np.full(30, -1.65)])
+    cluster = np.vstack([car, clutter])
+    heights = cluster[:, 2] + 1.7
+    box, _ = fit_cluster(cluster, ground_under(cluster, heights), cls="Car")
+    assert box.bottom_z == pytest.approx(-1.7, abs=0.01) and box.size[1] < 1.7
+    without, _ = fit_cluster(cluster, None, cls="Car")
+    assert without.bottom_z > -1.66 and without.size[1] > 2.5  # from its lowest point; the clutter in

@@ -1,6 +1,8 @@
 """ground_segmentation: /latte/points -> /latte/points/nonground, /latte/points/ground.
 
-Every input field is kept in both outputs; the parameters are GroundConfig's fields
+Every input field is kept in both outputs; the non-ground cloud also carries
+``height_above_ground`` (float32, m above the local ground plane), so the stages after it
+(fusion, tracker) stand boxes on the ground. The parameters are GroundConfig's fields
 (``sectors``, ``range_edges_m``, ``distance_threshold_m``, ...).
 """
 
@@ -12,8 +14,9 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from latte_ros.ground import GroundConfig, segment_ground
+from latte_ros.ground import HEIGHT_FIELD, GroundConfig, segment_ground
 from latte_ros.msgs_util.convert import cloud_msg
+from latte_ros.msgs_util.pointcloud2 import with_fields
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.nodes.common import TOPICS, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
@@ -33,10 +36,13 @@ class GroundSegmentationNode(Node):
             return
         points, xyz = decoded
         stamp = stamp_to_ns(msg.header.stamp)
-        ground = segment_ground(xyz, self.config).ground if len(xyz) else np.zeros(0, dtype=bool)
+        result = segment_ground(xyz, self.config) if len(xyz) else None
+        ground = result.ground if result is not None else np.zeros(0, dtype=bool)
+        heights = result.height_above_ground(xyz[~ground]) if result is not None else np.zeros(0)
         frame_id = msg.header.frame_id
         self.pub_ground.publish(cloud_msg(points[ground], stamp, frame_id))
-        self.pub_nonground.publish(cloud_msg(points[~ground], stamp, frame_id))
+        self.pub_nonground.publish(cloud_msg(with_fields(points[~ground], **{HEIGHT_FIELD: heights.astype(np.float32)}),
+                                             stamp, frame_id))
 
 
 def main(args: list[str] | None = None) -> int:

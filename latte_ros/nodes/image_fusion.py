@@ -28,6 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from latte_ros.calibration import Calibration
 from latte_ros.fusion import FusionConfig, crop_for_box, label_points, overlay, project, proposals
+from latte_ros.ground import HEIGHT_FIELD, ground_under
 from latte_ros.msgs_util.convert import cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import rgb_from_msg
@@ -146,7 +147,9 @@ class ImageFusionNode(Node):
         rgb = image[1]
         projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
         point_labels = label_points(xyz, self.model(rgb), projection, self.config)
-        boxes = proposals(xyz, point_labels, None, stamp, self.config)
+        heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
+        ground = ground_under(xyz, heights) if heights is not None else None
+        boxes = proposals(xyz, point_labels, ground, stamp, self.config)
         self._publish(msg, points, point_labels, boxes)
         self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
 
