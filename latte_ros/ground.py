@@ -33,14 +33,16 @@ class GroundConfig:
 @dataclass
 class GroundResult:
     """``ground``: mask over the input points. ``normals``/``offsets``: per segment planes
-    n . p = d (index = range_bin * sectors + sector). ``sensor_height_m`` and
-    ``tilt_deg`` are estimated from the inner ground planes."""
+    n . p = d (index = range_bin * sectors + sector). ``heights_m``: each input point's
+    signed distance above its segment's plane. ``sensor_height_m`` and ``tilt_deg`` are
+    estimated from the inner ground planes."""
 
     ground: np.ndarray
     normals: np.ndarray
     offsets: np.ndarray
     valid: np.ndarray
     segment: np.ndarray
+    heights_m: np.ndarray
     sensor_height_m: float
     tilt_deg: float
     config: GroundConfig = field(repr=False, default_factory=GroundConfig)
@@ -127,7 +129,7 @@ def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()
     distance = np.einsum("ij,ij->i", points, normals[segment]) - offsets[segment]
     ground = finite & (distance < config.distance_threshold_m)
     height, tilt = _sensor_pose(normals, offsets, valid, config)
-    return GroundResult(ground, normals, offsets, valid, segment, height, tilt, config)
+    return GroundResult(ground, normals, offsets, valid, segment, distance, height, tilt, config)
 
 
 def _validate(normals, offsets, support, centroid, config: GroundConfig):

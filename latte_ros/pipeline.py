@@ -47,7 +47,7 @@ class PrelabelPipeline:
         ground = result.ground if result is not None else np.zeros(0, dtype=bool)
         nonground = xyz_array(points[~ground]).astype(np.float64)
         # as the graph passes it on: the non-ground cloud's float32 height_above_ground field
-        under = ground_under(nonground, result.height_above_ground(nonground).astype(np.float32)) \
+        under = ground_under(nonground, result.heights_m[~ground].astype(np.float32)) \
             if result is not None else None
         t1 = time.perf_counter()
         boxes: list[LabelRecord] = []

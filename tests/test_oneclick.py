@@ -84,6 +84,7 @@ def test_ground_on_synthetic_slopes_and_curbs():
     # actors above 0.2 m are kept
     actors = np.isin(frame.extra["point_class"], [CLASS_IDS[c] for c in ("Car", "Pedestrian", "Cyclist")])
     assert (~result.ground[actors & (result.height_above_ground(xyz) > 0.2)]).mean() > 0.99
+    np.testing.assert_allclose(result.heights_m, result.height_above_ground(xyz), atol=1e-9)
 
 
 def test_ground_keeps_points_of_real_kitti_objects():

@@ -38,7 +38,7 @@ class GroundSegmentationNode(Node):
         stamp = stamp_to_ns(msg.header.stamp)
         result = segment_ground(xyz, self.config) if len(xyz) else None
         ground = result.ground if result is not None else np.zeros(0, dtype=bool)
-        heights = result.height_above_ground(xyz[~ground]) if result is not None else np.zeros(0)
+        heights = result.heights_m[~ground] if result is not None else np.zeros(0)
         frame_id = msg.header.frame_id
         self.pub_ground.publish(cloud_msg(points[ground], stamp, frame_id))
         self.pub_nonground.publish(cloud_msg(with_fields(points[~ground], **{HEIGHT_FIELD: heights.astype(np.float32)}),
