@@ -85,6 +85,12 @@ class TrackerConfig:
     max_gap_s: float = 5.0          # a forward jump longer than this also resets
     default_period_s: float = 0.1   # frame period assumed until two stamps are seen
     correction_vote: int = 10       # a person's class counts this many proposals
+    # A track measured at a stamp is reported at its measurement's centre, not the filter's
+    # posterior: in the moving sensor frame the posterior is pulled toward a prediction whose
+    # velocity is uncertain (a cyclist coming closer lagged 0.3-0.5 m, BEV IoU 0.3-0.4). The
+    # filter still gives the ids, the predictions and the coasting. Measured on the synthetic
+    # demo: cyclist BEV IoU 0.55 -> 0.70, 1.33 -> 1.25 operations per instance.
+    report_measured_position: bool = True
 
 
 @dataclass
@@ -102,6 +108,7 @@ class Track:
     source: str = ""
     confirmations: int = 1          # measurements that are not re-fits of the track's own prediction
     last_confirmed_ns: int = 0
+    measured_xy: tuple[float, float] | None = None  # centre of the latest measurement
 
     @property
     def cls(self) -> str:
@@ -259,6 +266,7 @@ class BoxTracker:
             track.size_lwh = (track.size_lwh * track.size_weight + np.array(box.size) * weight) / total
             track.size_weight = total
         track.z_center = box.center[2]
+        track.measured_xy = (box.center[0], box.center[1])
         track.yaw = _yaw_near(box.yaw, track.yaw)
         track.last_measured_ns = stamp_ns
         track.hits += 1
@@ -333,8 +341,13 @@ class BoxTracker:
                            extra={"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3),
                                   "measured_by": track.source})
 
+    def _reported_state(self, track: Track, stamp_ns: int) -> np.ndarray:
+        if self.config.report_measured_position and track.last_measured_ns == stamp_ns and track.measured_xy:
+            return np.array([[track.measured_xy[0]], [track.measured_xy[1]]])
+        return track.kf.x
+
     def _report(self, stamp_ns: int, T_world_from_sensor, warnings: list[str], assigned: list[int]) -> TrackerStep:
-        boxes = [self._record(t, t.box_at(t.kf.x), stamp_ns, T_world_from_sensor,
+        boxes = [self._record(t, t.box_at(self._reported_state(t, stamp_ns)), stamp_ns, T_world_from_sensor,
                               predicted=t.last_measured_ns != stamp_ns) for t in self._reported()]
         next_stamp = stamp_ns + self.period_ns
         return TrackerStep(stamp_ns, boxes, next_stamp, self.predict(next_stamp, T_world_from_sensor), warnings,

@@ -5,6 +5,7 @@ and refitting on the non-ground cloud."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -81,9 +82,10 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
         clouds.publish(cloud_msg(make_xyz_points(points), stamp, "velodyne"))
         assert wait_until(lambda: _latest(boxes_seen, stamp) is not None, 10), log.read_text()
         refitted = next(b for b in _latest(boxes_seen, stamp) if b.track_id == ids[0])
-        # pulled towards the points by the Kalman gain: the fresh correction is far more certain
-        # (0.02 m) than a refit (0.25 m), so only part of the way
-        assert predicted.center[0] + 0.02 < refitted.box.center[0] < predicted.center[0] + 0.5
+        # reported where the re-fit on the points puts it (the car moved 0.5 m beyond its
+        # prediction), with the track's id and size
+        assert abs(refitted.box.center[0] - (predicted.center[0] + 0.5)) < 0.05
+        assert refitted.box.size == pytest.approx(predicted.size, abs=1e-3)
         assert process.poll() is None, "the node died"
         text = log.read_text()
         assert "skipping" in text and "non-finite" in text.lower()

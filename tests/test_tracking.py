@@ -255,3 +255,20 @@ def test_oxts_poses_put_the_tracker_in_the_world_frame(tmp_path):
     without = evaluate_tracking({"0001": dataset}, use_poses=False)["classes"]["Car"]
     assert with_poses["predictions"] == without["predictions"] > 100
     assert np.isfinite(with_poses["pred_center_error_m"])
+
+
+def test_a_measured_track_is_reported_at_its_measurement():
+    """The filter's posterior lies between prediction and measurement; what a pre-labeller
+    reports for a measured frame is the measurement (the posterior on request)."""
+    def run(config: TrackerConfig) -> tuple[float, float]:
+        tracker = BoxTracker(config)
+        for k in range(5):  # a car at 10 m/s, then one frame 0.6 m beyond the motion
+            x = 10.0 + k + (0.6 if k == 4 else 0.0)
+            step = tracker.step(k * NS // 10, [car(x, 0.0)])
+        box = step.boxes[0].box
+        return box.center[0], float(tracker.tracks[0].kf.x[0, 0])
+
+    reported, posterior = run(TrackerConfig())
+    assert reported == pytest.approx(14.6) and posterior < 14.55
+    smoothed, posterior_too = run(TrackerConfig(report_measured_position=False))
+    assert smoothed == pytest.approx(posterior_too) and 14.0 < smoothed < 14.55
