@@ -140,7 +140,7 @@ def _grow_extent(low: float, high: float, target: float, sensor: float, far_shar
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
-                     config: BoxFitConfig = BoxFitConfig()) -> Box3D:
+                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True) -> Box3D:
     """A rigid object's box from a prior of known size (a tracked car's prediction).
 
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
@@ -166,7 +166,8 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
                       np.clip(centre, maxs - half, mins + half))
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
-    size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2])
+    size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2]) \
+        if grow else tuple(prior.size)
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from latte_ros.boxfit import BoxFitConfig, fit_box, fit_box_to_prior
+from latte_ros.boxfit import RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_prior
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
@@ -90,5 +90,8 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
             raised = cluster_xyz[:, 2] - ground_z > config.footprint_min_height_m
             body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
     if prior_box is not None:
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit), cls or "Car"
+        # a rigid object's earlier view may have been partial; a person's box holds the person
+        # (grown, it swallows the wall beside them a little more every frame)
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit,
+                                grow=(cls or "Car") in RIGID_CLASSES), cls or "Car"
     return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)

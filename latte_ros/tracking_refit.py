@@ -17,15 +17,22 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from latte_ros.cluster import ClickError, cluster_from_click
+from latte_ros.fusion import KIND
 from latte_ros.ground import GroundResult
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.tracking import BoxTracker, TrackerStep
 
+PERSON_CLASSES = tuple(cls for cls, kind in KIND.items() if kind == "person")
+
 
 @dataclass(frozen=True)
 class RefitConfig:
     search_margin_m: float = 1.0   # the object's points lie within the predicted box grown by this
+    # ...or by this for people: they move little in a frame and stand beside walls and cars,
+    # whose points a 1 m margin drew in (measured on the synthetic demo: 0.5 m takes false
+    # pedestrian boxes 14 -> 8, precision 0.933 -> 0.961, recall 0.866 -> 0.875)
+    person_margin_m: float = 0.5
     min_points: int = 5
     reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
@@ -45,7 +52,8 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
     except ClickError:
         return None
     cluster = nonground_xyz[members, :3]
-    cluster = cluster[box.contains(cluster, margin_m=config.search_margin_m)]  # not the neighbour it touches
+    margin = config.person_margin_m if prediction.cls in PERSON_CLASSES else config.search_margin_m
+    cluster = cluster[box.contains(cluster, margin_m=margin)]  # not the neighbour it touches
     if len(cluster) < config.min_points:
         return None
     keep_size = prediction.cls not in config.reshape_classes

@@ -272,3 +272,19 @@ def test_a_measured_track_is_reported_at_its_measurement():
     assert reported == pytest.approx(14.6) and posterior < 14.55
     smoothed, posterior_too = run(TrackerConfig(report_measured_position=False))
     assert smoothed == pytest.approx(posterior_too) and 14.0 < smoothed < 14.55
+
+
+def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
+    """A pedestrian walking along a wall 0.35 m beside it (one cluster with it): the re-fit
+    keeps the person's box size and stays on the person (a grown person box swallows more
+    wall every frame and drifts along it)."""
+    from latte_ros.tracking_refit import refit
+
+    person = np.array([(20.0 + 0.1 * np.cos(a), 0.1 * np.sin(a), z) for a in np.linspace(0, 2 * np.pi, 12)
+                       for z in np.arange(-1.6, 0.0, 0.1)])
+    wall = np.array([(x, 0.45, z) for x in np.arange(15.0, 25.0, 0.1) for z in np.arange(-1.6, 0.5, 0.1)])
+    prediction = car(20.0, 0.0, cls="Pedestrian", size=(0.8, 0.6, 1.7), source="predicted")
+    fitted = refit(prediction, np.vstack([person, wall]), None)
+    assert fitted is not None and fitted.box.size == pytest.approx(prediction.box.size)
+    assert np.hypot(fitted.box.center[0] - 20.0, fitted.box.center[1]) < 0.25
+    assert fitted.box.contains(person).all()
