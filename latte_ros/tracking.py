@@ -81,6 +81,11 @@ class TrackerConfig:
     ego_speed_std_mps: float = 10.0
     max_coast_s: float = 1.0        # a track not measured (re-fits aside) this long is dropped
     min_hits: int = 1               # measurements (re-fits aside) before a track is reported
+    # ...unless its first measurement holds this many points (``num_points`` of a proposal):
+    # min_hits holds back the one-frame flicker of small fragments, not a car 20 m away.
+    # Measured on the synthetic demo with min_hits 2: recall 0.875 -> 0.906, precision 0.961
+    # -> 0.962, 1.20 -> 1.09 operations per instance (50 points: 0.911, 0.958).
+    instant_min_points: int = 100
     loop_reset_s: float = 1.0       # a stamp this far back means the source restarted: reset
     max_gap_s: float = 5.0          # a forward jump longer than this also resets
     default_period_s: float = 0.1   # frame period assumed until two stamps are seen
@@ -109,6 +114,7 @@ class Track:
     confirmations: int = 1          # measurements that are not re-fits of the track's own prediction
     last_confirmed_ns: int = 0
     measured_xy: tuple[float, float] | None = None  # centre of the latest measurement
+    first_points: int = 0           # points of the measurement that started the track
 
     @property
     def cls(self) -> str:
@@ -235,6 +241,7 @@ class BoxTracker:
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns)
+        track.first_points = int(record.extra.get("num_points", 0))
         self.next_id += 1
         return track
 
@@ -328,7 +335,8 @@ class BoxTracker:
 
     # ------------------------------------------------------------------ output
     def _reported(self) -> list[Track]:
-        return [t for t in self.tracks if t.confirmations >= self.config.min_hits]
+        return [t for t in self.tracks
+                if t.confirmations >= self.config.min_hits or t.first_points >= self.config.instant_min_points]
 
     def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,
                 predicted: bool) -> LabelRecord:

@@ -288,3 +288,15 @@ def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
     assert fitted is not None and fitted.box.size == pytest.approx(prediction.box.size)
     assert np.hypot(fitted.box.center[0] - 20.0, fitted.box.center[1]) < 0.25
     assert fitted.box.contains(person).all()
+
+
+def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
+    from dataclasses import replace as with_fields
+
+    tracker = BoxTracker(TrackerConfig(min_hits=2))
+    big = with_fields(car(10, 0, source="proposal"), extra={"num_points": 150})
+    small = with_fields(car(10, 8, source="proposal"), extra={"num_points": 20})
+    step = tracker.step(0, [big, small])
+    assert [b.box.center[1] for b in step.boxes] == [0]  # the fragment waits for its second frame
+    step = tracker.step(NS // 10, [with_fields(big, box=car(10.5, 0).box), with_fields(small, box=car(10.5, 8).box)])
+    assert sorted(b.box.center[1] for b in step.boxes) == [0, 8]

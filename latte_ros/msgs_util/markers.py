@@ -3,7 +3,8 @@
 A box is a CUBE marker (ns = class, id = track or instance id, pose = centre and yaw,
 scale = l/w/h, colour by class, stamp = its frame). A TEXT_VIEW_FACING marker in namespace
 ``<class>/text`` beside it shows class, id and score. The CUBE's own ``text`` field (ignored
-by viewers) carries ``score=..;source=..`` so decoding never depends on the text marker.
+by viewers) carries ``score=..;source=..;frame=..`` (and ``points=..`` when the box was fitted
+to that many points) so decoding never depends on the text marker.
 A DELETEALL marker leads each array so viewers drop the previous frame's boxes.
 """
 
@@ -54,7 +55,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
         id=int(record.track_id), type=CUBE, action=ADD, pose=_pose(factory, box.center, box.yaw),
         scale=factory.new("geometry_msgs/msg/Vector3", x=box.size[0], y=box.size[1], z=box.size[2]),
         color=factory.new("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=alpha),
-        text=f"score={record.score:.6g};source={record.source};frame={record.frame}")
+        text=f"score={record.score:.6g};source={record.source};frame={record.frame}"
+             + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else ""))
 
 
 def text_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
@@ -94,7 +96,8 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
     meta = _parse_text(str(marker.text))
     return LabelRecord(frame=int(meta.get("frame", frame)), cls=str(marker.ns), box=box, track_id=int(marker.id),
                        score=float(meta.get("score", 1.0)), source=meta.get("source", "manual"),
-                       stamp_ns=stamp_to_ns(marker.header.stamp))
+                       stamp_ns=stamp_to_ns(marker.header.stamp),
+                       extra={"num_points": int(meta["points"])} if "points" in meta else {})
 
 
 def marker_array_to_boxes(msg: Any, errors: list[str] | None = None) -> list[LabelRecord]:
