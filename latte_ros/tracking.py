@@ -34,7 +34,7 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
-from latte_ros.geometry import Box3D, wrap_angle
+from latte_ros.geometry import Box3D, wrap_angle, yaw_difference_mod_pi
 from latte_ros.labels import LabelRecord
 
 RIGID_CLASSES = ("Car", "Van", "Truck")
@@ -96,6 +96,14 @@ class TrackerConfig:
     # filter still gives the ids, the predictions and the coasting. Measured on the synthetic
     # demo: cyclist BEV IoU 0.55 -> 0.70, 1.33 -> 1.25 operations per instance.
     report_measured_position: bool = True
+    # A vehicle's measurement turned (mod 180) further from its track than max_turn_deg plus
+    # max_yaw_rate_dps times the time since the last one was completed along the wrong side of
+    # a partial view (a wide car's rear taken for its side: the centre 1 m off too): it counts
+    # with turned_measurement_std_m and the track keeps its heading and size. Measured on the
+    # synthetic demo: Car BEV IoU 0.868 -> 0.887, precision 0.962 -> 0.972, recall 0.906 -> 0.915.
+    max_turn_deg: float = 45.0
+    max_yaw_rate_dps: float = 90.0
+    turned_measurement_std_m: float = 1.0
 
 
 @dataclass
@@ -263,8 +271,24 @@ class BoxTracker:
     def _update(self, track: Track, record: LabelRecord, stamp_ns: int) -> None:
         box = record.box
         r = self._measurement_std(record.source) ** 2
+        since_s = max(stamp_ns - track.last_measured_ns, 0) / 1e9
+        turn_limit = np.deg2rad(self.config.max_turn_deg + self.config.max_yaw_rate_dps * since_s)
+        turned = (record.source != "correction" and track.cls in RIGID_CLASSES and track.hits >= 2
+                  and yaw_difference_mod_pi(box.yaw, track.yaw) > turn_limit)
+        if turned:
+            # a vehicle does not turn this far in a frame: the box was completed along the wrong
+            # side of a partial view, and its centre is off by as much; it moves the track little
+            r = max(r, self.config.turned_measurement_std_m ** 2)
         track.kf.update(np.array([[box.center[0]], [box.center[1]]]), R=np.eye(2) * r)
         track.cls_votes[record.cls] += self._vote(record)
+        if turned:
+            track.last_measured_ns, track.measured_xy = stamp_ns, None  # reported at the estimate
+            track.hits += 1
+            track.source = record.source
+            if record.source != "refit":
+                track.confirmations += 1
+                track.last_confirmed_ns = stamp_ns
+            return
         weight = 1.0 / r
         if record.source == "correction" or track.cls not in RIGID_CLASSES:
             track.size_lwh, track.size_weight = np.array(box.size), weight

@@ -300,3 +300,23 @@ def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
     assert [b.box.center[1] for b in step.boxes] == [0]  # the fragment waits for its second frame
     step = tracker.step(NS // 10, [with_fields(big, box=car(10.5, 0).box), with_fields(small, box=car(10.5, 8).box)])
     assert sorted(b.box.center[1] for b in step.boxes) == [0, 8]
+
+
+def test_a_vehicle_box_turned_90_degrees_in_a_frame_does_not_turn_the_track():
+    """A car driving straight; one frame's box is completed along the wrong side (yaw 90 deg
+    off, centre 1 m aside): the track keeps heading and size and stays on its course. A
+    person's correction, or the same turn after a long gap, is taken as it is."""
+    def drive(final: LabelRecord, gap_frames: int = 1) -> LabelRecord:
+        tracker = BoxTracker(TrackerConfig(max_coast_s=5.0))
+        for k in range(4):
+            tracker.step(k * NS // 10, [car(10.0 + k, 0.0)])
+        return tracker.step((3 + gap_frames) * NS // 10, [final]).boxes[0]
+
+    wrong = car(14.0, 1.0, yaw=np.pi / 2, size=(3.9, 1.6, 1.5))
+    kept = drive(wrong)
+    assert abs(kept.box.yaw) < 0.05 and kept.box.size == pytest.approx((4.0, 1.8, 1.5))
+    assert abs(kept.box.center[0] - 14.0) < 0.3 and abs(kept.box.center[1]) < 0.3
+    corrected = drive(car(14.0, 1.0, yaw=np.pi / 2, source="correction"))
+    assert abs(abs(corrected.box.yaw) - np.pi / 2) < 0.05 and corrected.box.center[1] == pytest.approx(1.0)
+    after_a_gap = drive(car(14.0 + 1.5, 1.0, yaw=np.pi / 2), gap_frames=20)  # 2 s later: it may have turned
+    assert abs(abs(after_a_gap.box.yaw) - np.pi / 2) < 0.05
