@@ -222,26 +222,31 @@ def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tupl
 
 
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,
-              config: FusionConfig = FusionConfig()) -> list[LabelRecord]:
+              config: FusionConfig = FusionConfig(), ground_under_points: np.ndarray | None = None
+              ) -> list[LabelRecord]:
     """One box per labelled instance, fitted like a click's; its class weighs the image's
     evidence with what the points' extent allows (see ``most_likely_class``), and the
-    instance's points in ``point_labels`` are relabelled with it."""
+    instance's points in ``point_labels`` are relabelled with it. The ground is ``ground``
+    (as ``fit_cluster`` takes it) or ``ground_under_points``, the ground below each point
+    (``ground.ground_under``), of which an instance uses its own points'."""
     out = []
+    grounded = ground is not None or ground_under_points is not None
     for index, instance in enumerate(point_labels.instances):
         members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:
             continue
         cluster = points_xyz[members, :3]
+        local_ground = ground_under_points[members] if ground_under_points is not None else ground
         try:
-            seen, _ = fit_cluster(cluster, ground, replace(config.oneclick, boxfit=replace(
+            seen, _ = fit_cluster(cluster, local_ground, replace(config.oneclick, boxfit=replace(
                 config.oneclick.boxfit, complete_extent=False)), cls="Car")
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
-            box, _ = fit_cluster(cluster, ground, config.oneclick, cls=cls)
+            box, _ = fit_cluster(cluster, local_ground, config.oneclick, cls=cls)
             instance.cls = cls  # the points carry the class their box was given
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:
             continue
-        if not plausible(box, cls, config.max_size_ratio, grounded=ground is not None):
+        if not plausible(box, cls, config.max_size_ratio, grounded=grounded):
             continue  # a pole or a wall the image model took for a person or a car
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))

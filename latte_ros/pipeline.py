@@ -55,7 +55,7 @@ class PrelabelPipeline:
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
-            boxes = proposals(nonground, point_labels, under, frame.stamp_ns, self.config.fusion)
+            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion, under)
         t2 = time.perf_counter()
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,
                                 self.config.refit)

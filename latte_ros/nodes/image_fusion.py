@@ -148,8 +148,8 @@ class ImageFusionNode(Node):
         projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
         point_labels = label_points(xyz, self.model(rgb), projection, self.config)
         heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
-        ground = ground_under(xyz, heights) if heights is not None else None
-        boxes = proposals(xyz, point_labels, ground, stamp, self.config)
+        under = ground_under(xyz, heights) if heights is not None else None
+        boxes = proposals(xyz, point_labels, None, stamp, self.config, under)
         self._publish(msg, points, point_labels, boxes)
         self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
 
