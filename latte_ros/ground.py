@@ -59,7 +59,7 @@ class GroundResult:
         return float((d - n[0] * x - n[1] * y) / n[2])
 
 
-HEIGHT_FIELD = "height_above_ground"  # the non-ground cloud's field of GroundResult.height_above_ground (m)
+HEIGHT_FIELD = "height_above_ground"  # the non-ground cloud's field of GroundResult.heights_m (m)
 
 
 def ground_under(points_xyz: np.ndarray, heights_m: np.ndarray) -> np.ndarray:

@@ -78,17 +78,17 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     """(box, class) of an object's points on the local ground. With ``prior_box`` (a tracked
     rigid object's prediction) its size is kept and only heading and placement are fitted."""
     centre = cluster_xyz.mean(axis=0)
-    body = cluster_xyz
+    heights = None
     if isinstance(ground, GroundResult):
         ground_z = ground.ground_z(float(centre[0]), float(centre[1]))
-        # ground clutter the region grew into widens the footprint; the box bottom is the plane
-        raised = ground.height_above_ground(cluster_xyz) > config.footprint_min_height_m
-        body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
+        heights = ground.height_above_ground(cluster_xyz)
     else:
         ground_z = local_ground_z(ground, float(centre[0]), float(centre[1])) if ground is not None else None
         if ground_z is not None:
-            raised = cluster_xyz[:, 2] - ground_z > config.footprint_min_height_m
-            body = cluster_xyz[raised] if raised.sum() >= 3 else cluster_xyz
+            heights = cluster_xyz[:, 2] - ground_z
+    # ground clutter the region grew into widens the footprint; the box bottom is the plane
+    raised = heights > config.footprint_min_height_m if heights is not None else None
+    body = cluster_xyz[raised] if raised is not None and raised.sum() >= 3 else cluster_xyz
     if prior_box is not None:
         # a rigid object's earlier view may have been partial; a person's box holds the person
         # (grown, it swallows the wall beside them a little more every frame)

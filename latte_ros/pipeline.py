@@ -43,12 +43,10 @@ class PrelabelPipeline:
         start = time.perf_counter()
         points = frame.points[finite_xyz_mask(frame.points)] if len(frame.points) else frame.points
         xyz = xyz_array(points).astype(np.float64)
-        result = segment_ground(xyz, self.config.ground) if len(xyz) else None
-        ground = result.ground if result is not None else np.zeros(0, dtype=bool)
-        nonground = xyz_array(points[~ground]).astype(np.float64)
+        result = segment_ground(xyz, self.config.ground)
+        nonground = xyz_array(points[~result.ground]).astype(np.float64)
         # as the graph passes it on: the non-ground cloud's float32 height_above_ground field
-        under = ground_under(nonground, result.heights_m[~ground].astype(np.float32)) \
-            if result is not None else None
+        under = ground_under(nonground, result.heights_m[~result.ground].astype(np.float32))
         t1 = time.perf_counter()
         boxes: list[LabelRecord] = []
         if self.model is not None and frame.image is not None and frame.calib is not None:

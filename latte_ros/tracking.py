@@ -248,8 +248,8 @@ class BoxTracker:
         kf.P = np.diag([r, r, velocity_var, velocity_var, noise.p0_acceleration_var, noise.p0_acceleration_var])
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
-                      record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns)
-        track.first_points = int(record.extra.get("num_points", 0))
+                      record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
+                      first_points=int(record.extra.get("num_points", 0)))
         self.next_id += 1
         return track
 
@@ -282,15 +282,20 @@ class BoxTracker:
         track.kf.update(np.array([[box.center[0]], [box.center[1]]]), R=np.eye(2) * r)
         track.cls_votes[record.cls] += self._vote(record)
         if turned:
-            track.last_measured_ns, track.measured_xy = stamp_ns, None  # reported at the estimate
-            track.hits += 1
-            track.source = record.source
-            if record.source != "refit":
-                track.confirmations += 1
-                track.last_confirmed_ns = stamp_ns
-            return
-        weight = 1.0 / r
-        if record.source == "correction" or track.cls not in RIGID_CLASSES:
+            track.measured_xy = None  # reported at the estimate; heading and size kept
+        else:
+            self._take_shape(track, box, 1.0 / r, record.source == "correction")
+        track.last_measured_ns = stamp_ns
+        track.hits += 1
+        track.source = record.source
+        if record.source != "refit":
+            track.confirmations += 1
+            track.last_confirmed_ns = stamp_ns
+
+    @staticmethod
+    def _take_shape(track: Track, box: Box3D, weight: float, is_correction: bool) -> None:
+        """Size, height, heading and centre of a measurement that agrees with the track."""
+        if is_correction or track.cls not in RIGID_CLASSES:
             track.size_lwh, track.size_weight = np.array(box.size), weight
         else:  # rigid: a certainty-weighted running mean
             total = track.size_weight + weight
@@ -299,12 +304,6 @@ class BoxTracker:
         track.z_center = box.center[2]
         track.measured_xy = (box.center[0], box.center[1])
         track.yaw = _yaw_near(box.yaw, track.yaw)
-        track.last_measured_ns = stamp_ns
-        track.hits += 1
-        track.source = record.source
-        if record.source != "refit":
-            track.confirmations += 1
-            track.last_confirmed_ns = stamp_ns
 
     # ------------------------------------------------------------------ association
     def _gate(self, cls: str) -> float:

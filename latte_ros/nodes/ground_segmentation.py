@@ -36,12 +36,11 @@ class GroundSegmentationNode(Node):
             return
         points, xyz = decoded
         stamp = stamp_to_ns(msg.header.stamp)
-        result = segment_ground(xyz, self.config) if len(xyz) else None
-        ground = result.ground if result is not None else np.zeros(0, dtype=bool)
-        heights = result.heights_m[~ground] if result is not None else np.zeros(0)
+        result = segment_ground(xyz, self.config)
+        heights = result.heights_m[~result.ground].astype(np.float32)
         frame_id = msg.header.frame_id
-        self.pub_ground.publish(cloud_msg(points[ground], stamp, frame_id))
-        self.pub_nonground.publish(cloud_msg(with_fields(points[~ground], **{HEIGHT_FIELD: heights.astype(np.float32)}),
+        self.pub_ground.publish(cloud_msg(points[result.ground], stamp, frame_id))
+        self.pub_nonground.publish(cloud_msg(with_fields(points[~result.ground], **{HEIGHT_FIELD: heights}),
                                              stamp, frame_id))
 
 
