@@ -22,6 +22,7 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
     "Pedestrian": (0.8, 0.6, 1.75), "Cyclist": (1.76, 0.6, 1.74),
 }
 RIGID_CLASSES = ("Car", "Van", "Truck")
+PERSON_CLASSES = ("Pedestrian", "Cyclist")
 # a person-class's growth beyond its points along the ray, over the even split (0: even,
 # 0.5: all of it beyond); measured on the synthetic one-click set: cyclists 0.816 -> 0.847
 # mean BEV IoU at 0.5, pedestrians best at 0 (0.653; 0.517 at 0.5)

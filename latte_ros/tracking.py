@@ -34,10 +34,9 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
+from latte_ros.boxfit import RIGID_CLASSES
 from latte_ros.geometry import Box3D, wrap_angle, yaw_difference_mod_pi
 from latte_ros.labels import LabelRecord
-
-RIGID_CLASSES = ("Car", "Van", "Truck")
 
 
 @dataclass(frozen=True)

@@ -16,14 +16,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from latte_ros.boxfit import PERSON_CLASSES
 from latte_ros.cluster import ClickError, cluster_from_click
-from latte_ros.fusion import KIND
 from latte_ros.ground import GroundResult
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.tracking import BoxTracker, TrackerStep
-
-PERSON_CLASSES = tuple(cls for cls, kind in KIND.items() if kind == "person")
 
 
 @dataclass(frozen=True)
