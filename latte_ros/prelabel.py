@@ -4,7 +4,8 @@ Runs ``launch_scripts/prelabel.yaml`` (or ``--config``) with the source, output 
 model filled in, shows progress (frames, frames/s, ETA) from the recorder's progress file,
 and ends with a summary. A rerun on the same folder resumes after the last completed frame
 (track ids continue above the ones written); a node that dies fails the run loudly, and no
-frame is ever half-written (see ``latte_ros.recording``).
+frame is ever half-written (see ``latte_ros.recording``). A frame whose cloud cannot be read
+is recorded as unreadable and the run goes on; it then ends with ``UNREADABLE_EXIT``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from pathlib import Path
 from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, open_dataset
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.recording import LabelStore
+
+UNREADABLE_EXIT = 6  # every frame accounted for, some of them unreadable (listed in progress.json)
 
 
 @dataclass
@@ -99,8 +102,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     start = store.next_frame
     started = time.monotonic()
     if start >= total:
-        print(f"prelabel: all {total} frames of {source} are already labelled in {out}", file=stream)
-        return PrelabelResult(0, total, len(store.done), 0, 0.0, store.summary())
+        print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
+        return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
     if start:
         print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
     overrides = {
@@ -121,19 +124,34 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     progress.update(final=True)
     done_before = len(store.done)
     store = LabelStore(out)
-    missing = [k for k in range(total) if k not in store.done]
+    missing = [k for k in range(total) if not store.accounted(k)]
     if code == 0 and missing:
         print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
         code = 5
+    code = _unreadable_code(code, store, stream)
     return PrelabelResult(code, total, len(store.done), len(store.done) - done_before, time.monotonic() - started,
                           store.summary())
+
+
+def _unreadable_code(code: int, store: LabelStore, stream) -> int:
+    """``code``, or ``UNREADABLE_EXIT`` for a run whose only fault is frames it could not read."""
+    if not store.unreadable:
+        return code
+    shown = list(store.unreadable.items())[:5]
+    print(f"prelabel: {len(store.unreadable)} frames could not be read and have no labels "
+          f"(listed in {store.progress_path}):", file=stream)
+    for frame, reason in shown:
+        print(f"  frame {frame}: {reason}", file=stream)
+    return code or UNREADABLE_EXIT
 
 
 def print_summary(result: PrelabelResult, out: Path, stream=None) -> None:
     stream = stream or sys.stdout
     s = result.summary
     classes = ", ".join(f"{k} {v}" for k, v in s["boxes_per_class"].items()) or "none"
-    print(f"prelabel: {result.frames_done}/{result.frames_total} frames, {s['boxes']} boxes ({classes}), "
+    unreadable = f" ({s['unreadable']} unreadable)" if s.get("unreadable") else ""
+    print(f"prelabel: {result.frames_done}/{result.frames_total} frames labelled{unreadable}, "
+          f"{s['boxes']} boxes ({classes}), "
           f"{s['tracks']} tracks, {result.seconds:.1f} s"
           + (f" ({result.frames_this_run / result.seconds:.2f} frames/s this run, start-up included)"
              if result.seconds > 0 else ""), file=stream)
@@ -150,6 +168,9 @@ def main_prelabel(options) -> int:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2
     print_summary(result, Path(options.out).resolve())
-    if result.code:
+    if result.code == UNREADABLE_EXIT:
+        print(f"latte-ros prelabel: every readable frame is labelled; {result.summary['unreadable']} "
+              f"unreadable frames have none (code {UNREADABLE_EXIT})", file=sys.stderr)
+    elif result.code:
         print(f"latte-ros prelabel: failed (code {result.code}); rerun the same command to resume", file=sys.stderr)
     return result.code

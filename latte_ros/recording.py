@@ -5,7 +5,8 @@ Layout under ``root``::
     labels/jsonl/000042.jsonl          one file per frame (the source of truth)
     labels/kitti_object/label_2/000042.txt   when a camera calibration is known
     labels/kitti_tracking/label_02/0000.txt  every frame of the run, rewritten as it grows
-    progress.json                      frames done (index -> stamp), highest track id
+    progress.json                      frames done (index -> stamp), frames unreadable
+                                       (index -> why), highest track id
     bags/prelabel_000.mcap ...         one output bag per (resumed) run
 
 Every file is written atomically (temp file, fsync, rename) and a frame counts as done only
@@ -35,6 +36,7 @@ class LabelStore:
         self.tracking_path = self.root / "labels" / "kitti_tracking" / "label_02" / "0000.txt"
         self.progress_path = self.root / "progress.json"
         self.done: dict[int, int] = {}
+        self.unreadable: dict[int, str] = {}  # frames whose cloud could not be read: no labels, never lost
         self.max_track_id = 0
         self.calib: Calibration | None = None
         self.source = ""
@@ -47,6 +49,7 @@ class LabelStore:
         try:
             data = json.loads(self.progress_path.read_text())
             self.done = {int(k): int(v) for k, v in data.get("frames", {}).items()}
+            self.unreadable = {int(k): str(v) for k, v in data.get("unreadable", {}).items()}
             self.max_track_id = int(data.get("max_track_id", 0))
             self.source = str(data.get("source", ""))
         except (ValueError, TypeError, AttributeError) as error:
@@ -57,7 +60,11 @@ class LabelStore:
 
     @property
     def next_frame(self) -> int:
-        return max(self.done) + 1 if self.done else 0
+        return max([*self.done, *self.unreadable], default=-1) + 1
+
+    def accounted(self, frame: int) -> bool:
+        """True when ``frame`` is labelled or recorded as unreadable."""
+        return frame in self.done or frame in self.unreadable
 
     def bag_path(self) -> Path:
         """A new output bag for this run (resumed runs do not touch earlier bags)."""
@@ -80,9 +87,15 @@ class LabelStore:
             self.write_tracking()
         self._write_progress()
 
+    def write_unreadable(self, frame: int, reason: str) -> None:
+        """Record that ``frame`` could not be read, and why; it then counts as accounted for."""
+        self.unreadable[frame] = reason
+        self._write_progress()
+
     def _write_progress(self) -> None:
         data = {"source": self.source, "frames": {str(k): v for k, v in sorted(self.done.items())},
-                "last_frame": max(self.done) if self.done else -1, "max_track_id": self.max_track_id}
+                "unreadable": {str(k): v for k, v in sorted(self.unreadable.items())},
+                "last_frame": self.next_frame - 1, "max_track_id": self.max_track_id}
         write_text_atomic(self.progress_path, json.dumps(data, indent=1) + "\n")
 
     def all_records(self) -> list[LabelRecord]:
@@ -98,6 +111,6 @@ class LabelStore:
 
     def summary(self) -> dict:
         records = self.all_records()
-        return {"frames": len(self.done), "boxes": len(records),
+        return {"frames": len(self.done), "unreadable": len(self.unreadable), "boxes": len(records),
                 "boxes_per_class": dict(sorted(Counter(r.cls for r in records).items())),
                 "tracks": len({r.track_id for r in records if r.track_id >= 0})}

@@ -24,6 +24,33 @@ def shared_path(*parts: str) -> Path:
     return path
 
 
+def rewrite_bag(source, target, edit) -> None:
+    """Copy a ROS 2 mcap bag; ``edit(topic, msgtype, msg, count)`` returns (topic, msg) to
+    write, ``count`` numbering the messages of that topic."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(source) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out, counts = {}, {}
+        for connection, stamp, raw in reader.messages():
+            count = counts[connection.topic] = counts.get(connection.topic, -1) + 1
+            topic, msg = edit(connection.topic, connection.msgtype, store.deserialize_cdr(raw, connection.msgtype),
+                              count)
+            if topic not in out:
+                out[topic] = writer.add_connection(topic, connection.msgtype, typestore=store)
+            writer.write(out[topic], stamp, store.serialize_cdr(msg, connection.msgtype))
+
+
+def cut_cloud(number: int):
+    """A ``rewrite_bag`` edit: cloud ``number``'s data cut short (a malformed PointCloud2)."""
+    def edit(topic, msgtype, msg, count):
+        if msgtype == "sensor_msgs/msg/PointCloud2" and count == number:
+            msg.data = msg.data[:-7]
+        return topic, msg
+    return edit
+
+
 def next_domain_id() -> int:
     """A ROS domain id no other test of this run uses (0..232 are valid)."""
     return 1 + (next(_domain_ids) % 200)

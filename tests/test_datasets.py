@@ -3,7 +3,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from conftest import cut_cloud, rewrite_bag, shared_path
 from latte_ros.datasets import DatasetError, open_dataset
 from latte_ros.datasets.bag import Bag
 from latte_ros.datasets.bag_writer import write_bag
@@ -158,24 +158,6 @@ def test_bags_with_compressed_images(tmp_path, small_synthetic, codec):
         assert read.calib is not None
 
 
-def _rewrite_bag(source, target, edit) -> None:
-    """Copy a ROS 2 mcap bag; ``edit(topic, msgtype, msg, count)`` returns (topic, msg) to
-    write, ``count`` numbering the messages of that topic."""
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(source) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        out, counts = {}, {}
-        for connection, stamp, raw in reader.messages():
-            count = counts[connection.topic] = counts.get(connection.topic, -1) + 1
-            topic, msg = edit(connection.topic, connection.msgtype, store.deserialize_cdr(raw, connection.msgtype),
-                              count)
-            if topic not in out:
-                out[topic] = writer.add_connection(topic, connection.msgtype, typestore=store)
-            writer.write(out[topic], stamp, store.serialize_cdr(msg, connection.msgtype))
-
-
 def test_a_corrupt_compressed_image_loses_no_frame(tmp_path, small_synthetic, caplog):
     def cut_second_image(topic, msgtype, msg, count):
         if msgtype == "sensor_msgs/msg/CompressedImage" and count == 1:
@@ -183,18 +165,29 @@ def test_a_corrupt_compressed_image_loses_no_frame(tmp_path, small_synthetic, ca
         return topic, msg
 
     source = write_bag(small_synthetic, tmp_path / "good", "mcap", image_codec="jpeg")
-    _rewrite_bag(source, tmp_path / "broken", cut_second_image)
+    rewrite_bag(source, tmp_path / "broken", cut_second_image)
     frames = list(Bag(tmp_path / "broken"))
     assert [f.index for f in frames] == [0, 1, 2, 3]
     assert [f.image is None for f in frames] == [False, True, False, False]
     assert "image 1 skipped" in caplog.text
 
 
+def test_a_malformed_cloud_is_an_unreadable_frame_not_the_end(tmp_path, small_synthetic, caplog):
+    source = write_bag(small_synthetic, tmp_path / "good", "mcap")
+    rewrite_bag(source, tmp_path / "broken", cut_cloud(1))
+    frames = list(Bag(tmp_path / "broken"))
+    assert [f.index for f in frames] == [0, 1, 2, 3]            # the frames after it are still read
+    assert [bool(f.error) for f in frames] == [False, True, False, False]
+    assert len(frames[1].points) == 0 and frames[1].stamp_ns == small_synthetic[1].stamp_ns
+    assert "message 1" in frames[1].error and "frame 1 unreadable" in caplog.text
+    assert np.array_equal(xyz_array(frames[2].points), xyz_array(small_synthetic[2].points))
+
+
 def test_the_extrinsic_may_come_from_tf_when_tf_static_lacks_it(tmp_path, small_synthetic):
     source = write_bag(small_synthetic, tmp_path / "static", "mcap")
-    _rewrite_bag(source, tmp_path / "dynamic", lambda topic, _, msg, __: (
+    rewrite_bag(source, tmp_path / "dynamic", lambda topic, _, msg, __: (
         "/tf" if topic == "/tf_static" else topic, msg))
-    _rewrite_bag(source, tmp_path / "none", lambda topic, _, msg, __: (
+    rewrite_bag(source, tmp_path / "none", lambda topic, _, msg, __: (
         "/not_tf" if topic == "/tf_static" else topic, msg))
     expected = small_synthetic[0].calib.T_cam_from_lidar
     assert np.allclose(next(iter(Bag(tmp_path / "dynamic"))).calib.T_cam_from_lidar, expected, atol=1e-9)
@@ -211,6 +204,54 @@ def test_truncated_bag_gets_a_clear_error(tmp_path, small_synthetic):
         Bag(tmp_path / "absent.bag")
     with pytest.raises(DatasetError, match="no topic '/nope'"):
         Bag(path, points_topic="/nope")
+
+
+def _cut_copy(bag_dir, target, fraction):
+    """A copy of a ROS 2 bag folder whose storage file stops at ``fraction`` of its bytes, as a
+    recorder that was killed leaves it."""
+    shutil.copytree(bag_dir, target)
+    storage = next(p for p in target.iterdir() if p.suffix in (".mcap", ".db3"))
+    storage.write_bytes(storage.read_bytes()[: int(storage.stat().st_size * fraction)])
+    return storage
+
+
+def _same_frames(read, written):
+    assert [f.index for f in read] == [f.index for f in written[: len(read)]]
+    for a, b in zip(read, written):
+        assert a.stamp_ns == b.stamp_ns and np.array_equal(xyz_array(a.points), xyz_array(b.points))
+        assert np.array_equal(a.image, b.image)
+
+
+def test_an_unclosed_mcap_bag_gives_every_whole_frame(tmp_path, small_synthetic, caplog):
+    written = list(small_synthetic)
+    full = write_bag(written, tmp_path / "full", "mcap")
+    storage = _cut_copy(full, tmp_path / "cut", 0.6)
+    with caplog.at_level("WARNING"):
+        frames = list(open_dataset(tmp_path / "cut"))
+    assert 1 <= len(frames) < len(written)  # what was written whole is read, nothing after it
+    _same_frames(frames, written)
+    assert "did not close" in caplog.text and "partly written" in caplog.text
+    # the recorder killed before it wrote metadata.yaml; or the storage file handed over alone
+    (tmp_path / "cut" / "metadata.yaml").unlink()
+    _same_frames(list(open_dataset(tmp_path / "cut")), written[: len(frames)])
+    _same_frames(list(open_dataset(storage)), written[: len(frames)])
+    # cut just before the footer: every frame is there
+    _cut_copy(full, tmp_path / "nearly", 0.999)
+    _same_frames(list(open_dataset(tmp_path / "nearly")), written)
+    assert len(open_dataset(tmp_path / "nearly")) == len(written)
+
+
+def test_a_bag_folder_without_metadata_is_read_from_its_storage_file(tmp_path, small_synthetic):
+    written = list(small_synthetic)
+    folder = write_bag(written, tmp_path / "db", "sqlite3")
+    (folder / "metadata.yaml").unlink()
+    frames = list(open_dataset(folder))
+    assert len(frames) == len(written)
+    _same_frames(frames, written)
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"\x89MCAP0\r\n")  # the magic, and nothing the recorder wrote after it
+    with pytest.raises(DatasetError, match="empty.mcap"):
+        open_dataset(empty)
 
 
 def test_real_ros1_bag_default_cloud_topic_is_the_lidar():

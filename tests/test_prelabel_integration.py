@@ -23,7 +23,7 @@ from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.labels import read_jsonl
 from latte_ros.pipeline import PrelabelPipeline
-from latte_ros.prelabel import run_prelabel
+from latte_ros.prelabel import UNREADABLE_EXIT, run_prelabel
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
 
@@ -125,6 +125,26 @@ def test_killed_node_fails_the_run_and_a_rerun_resumes(tmp_path, synthetic_bag, 
                  for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")}
     assert not later_ids & first_ids or not first_ids  # ids of the resumed run do not collide
     assert len(sorted((out / "bags").glob("prelabel_*"))) == 2
+
+
+def test_prelabel_records_an_unreadable_frame_and_labels_the_rest(tmp_path, synthetic_bag, domain_id):
+    """A malformed cloud mid-bag: before, the player stopped there and every rerun stopped
+    there again, so the frames after it could never be labelled."""
+    from conftest import cut_cloud, rewrite_bag
+
+    broken = tmp_path / "broken"
+    rewrite_bag(synthetic_bag, broken, cut_cloud(2))
+    out, log = tmp_path / "out", io.StringIO()
+    result = run_prelabel(str(broken), out, model="synthetic", stream=log, env=_env(domain_id))
+    assert result.code == UNREADABLE_EXIT, log.getvalue()
+    progress = json.loads((out / "progress.json").read_text())
+    assert sorted(map(int, progress["frames"])) == [k for k in range(CONFIG.frames) if k != 2]
+    assert list(progress["unreadable"]) == ["2"] and "message 2" in progress["unreadable"]["2"]
+    assert not (out / "labels" / "jsonl" / "000002.jsonl").exists()
+    assert read_jsonl(out / "labels" / "jsonl" / f"{CONFIG.frames - 1:06d}.jsonl")  # labelled after it
+    assert "could not be read" in log.getvalue() and result.summary["unreadable"] == 1
+    again = run_prelabel(str(broken), out, model="synthetic", stream=io.StringIO(), env=_env(domain_id))
+    assert again.code == UNREADABLE_EXIT and again.frames_this_run == 0  # nothing redone, still reported
 
 
 def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from latte_ros.datasets.bag_salvage import storage_files
 from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
 
 # a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
@@ -20,7 +21,8 @@ def open_dataset(source: str | Path, **options):
     path = Path(source)
     if not path.exists():
         raise DatasetError(f"data source not found: {path}")
-    if path.is_file() and path.suffix in (".bag", ".mcap", ".db3") or (path / "metadata.yaml").is_file():
+    if path.is_file() and path.suffix in (".bag", ".mcap", ".db3") or (path / "metadata.yaml").is_file() \
+            or path.is_dir() and storage_files(path):
         from latte_ros.datasets.bag import Bag
         return Bag(path, **options)
     from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking

@@ -4,7 +4,8 @@ The cloud topic drives the frames; an image (Image, or CompressedImage as image_
 records it) is paired to each cloud by nearest log time
 within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
 extrinsic from ``/tf_static``, else from the first ``/tf`` messages (or the
-``T_cam_from_lidar`` argument).
+``T_cam_from_lidar`` argument). A bag its recorder never closed is read up to its last whole
+record (see ``bag_salvage``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from typing import Any, Iterator
 import numpy as np
 
 from latte_ros.calibration import Calibration
-from latte_ros.datasets.base import DatasetError, Frame
+from latte_ros.datasets.bag_salvage import reader_paths, salvage_unclosed
+from latte_ros.datasets.base import POINT_DTYPE, DatasetError, Frame
 from latte_ros.datasets.transforms import TransformTree
 from latte_ros.msgs_util.convert import decode_camera_info
 from latte_ros.msgs_util.factory import stamp_to_ns
@@ -38,8 +40,9 @@ def _open_reader(path: Path):
 
     if not path.exists():
         raise DatasetError(f"bag not found: {path}")
-    reader = AnyReader([path])
     try:
+        reader = AnyReader(reader_paths(path))
+        salvage_unclosed(reader)
         reader.open()
     except Exception as error:  # rosbags raises several reader errors; all mean "unreadable bag"
         raise DatasetError(f"{path}: cannot open bag ({type(error).__name__}: {error})") from None
@@ -209,11 +212,13 @@ class Bag:
             return None
 
     def _frame(self, index: int, msg: Any, images: dict, pairing: list, gt_by_stamp: dict) -> Frame:
-        try:
-            points = decode_cloud(msg, skip_nans=self.skip_nans)
-        except MalformedMessageError as error:
-            raise DatasetError(f"{self.path}: topic {self.cloud_conn.topic} message {index}: {error}") from None
         stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            points, error = decode_cloud(msg, skip_nans=self.skip_nans), ""
+        except MalformedMessageError as malformed:
+            points = np.zeros(0, dtype=POINT_DTYPE)
+            error = f"{self.path}: topic {self.cloud_conn.topic} message {index}: {malformed}"
+            LOG.warning("frame %d unreadable: %s", index, error)
         image = images.get(pairing[index]) if pairing[index] is not None else None
         for stale in [j for j in images if pairing[index] is not None and j < pairing[index]]:
             del images[stale]
@@ -222,4 +227,4 @@ class Bag:
         return Frame(index=index, stamp_ns=stamp, points=np.array(points), image=image,
                      calib=self._calibration(lidar_frame) if image is not None else None,
                      gt=[replace(r, frame=index, source="gt") for r in gt],
-                     lidar_frame=lidar_frame, camera_frame=self.camera_frame)
+                     lidar_frame=lidar_frame, camera_frame=self.camera_frame, error=error)

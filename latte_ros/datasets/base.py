@@ -24,6 +24,8 @@ class Frame:
     ``points``: structured array in the LiDAR frame (at least x, y, z; metres).
     ``image``: RGB uint8 (H, W, 3) or None when the frame has no camera.
     ``gt``: ground-truth boxes in the LiDAR frame (empty when none are known).
+    ``error``: why the frame's cloud could not be read (its points are then empty); a run
+    records such a frame as unreadable instead of losing it or stopping at it.
     """
 
     index: int
@@ -35,6 +37,7 @@ class Frame:
     lidar_frame: str = "velodyne"
     camera_frame: str = "camera"
     extra: dict = field(default_factory=dict)
+    error: str = ""
 
 
 class Dataset(Protocol):

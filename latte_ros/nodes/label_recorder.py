@@ -6,18 +6,20 @@ atomically. The output bag (``out_dir``/bags/prelabel_NNN, mcap) holds ``bag_top
 and labelled clouds, every box topic and the overlay, as RViz-style viewers open them. A frame
 is acknowledged on ``/latte/ack`` (lockstep) once every topic of ``ack_requires`` has
 arrived for its stamp and its labels are on disk. The frame index of a stamp comes from the
-player's ``/latte/player/frame``.
+player's ``/latte/player/frame``. A frame the player could not read (``/latte/player/unreadable``,
+JSON ``{"index", "stamp_ns", "error"}``) is recorded as unreadable in progress.json and acknowledged.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from collections import OrderedDict
 
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
-from std_msgs.msg import Header, UInt32
+from std_msgs.msg import Header, String, UInt32
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
@@ -77,6 +79,7 @@ class LabelRecorderNode(Node):
         self.camera = CameraInput(self)
         self.pub_ack = self.create_publisher(Header, TOPICS["ack"], control_qos())
         self.create_subscription(Header, TOPICS["player_frame"], self.on_frame, control_qos())
+        self.create_subscription(String, TOPICS["player_unreadable"], self.on_unreadable, control_qos())
         # the player is done once every frame is acknowledged: the run's files are complete
         # before the graph is stopped, whatever happens to this process then
         self.create_subscription(UInt32, TOPICS["player_done"], self.on_player_done, latched_qos())
@@ -102,6 +105,18 @@ class LabelRecorderNode(Node):
         while len(self.frame_of) > 1000:
             self.frame_of.popitem(last=False)
         self._maybe_complete(stamp)
+
+    def on_unreadable(self, msg: String) -> None:
+        try:
+            notice = json.loads(msg.data)
+            frame, stamp, reason = int(notice["index"]), int(notice["stamp_ns"]), str(notice["error"])
+        except (ValueError, KeyError, TypeError) as error:
+            self.get_logger().error(f"{TOPICS['player_unreadable']}: not a notice ({error}): {msg.data[:200]}")
+            return
+        if not self.store.accounted(frame):
+            self.store.write_unreadable(frame, reason)
+            self.get_logger().warn(f"frame {frame} recorded as unreadable: {reason}")
+        self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
 
     def _callback(self, topic: str, msgtype: str):
         def on_message(msg) -> None:

@@ -9,6 +9,8 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
 k's stamp (``lockstep_window`` > 1: frame k+1-window's), so no frame is lost however slow the
 consumers are; a window keeps every stage busy (the queues hold ``qos_depth`` frames).
+A frame whose cloud cannot be read (``Frame.error``) is logged and announced on
+``/latte/player/unreadable`` for the recorder to record, and play goes on.
 Every stage keys a frame by its stamp, so a frame whose stamp an earlier frame of the run
 already had (a sensor driver that stamps several clouds alike) goes out 1 ns later, with a
 warning, instead of being taken for that frame.
@@ -17,6 +19,7 @@ warning, instead of being taken for that frame.
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import threading
 import time
@@ -28,7 +31,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-from std_msgs.msg import Header, UInt32
+from std_msgs.msg import Header, String, UInt32
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, Frame, open_dataset
@@ -60,10 +63,11 @@ class PlayerNode(Node):
         self.pub_extrinsic = self.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
         self.sent_extrinsic: np.ndarray | None = None
         self.pub_frame = self.create_publisher(Header, TOPICS["player_frame"], control_qos())
+        self.pub_unreadable = self.create_publisher(String, TOPICS["player_unreadable"], control_qos())
         self.acked: set[int] = set()
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
-        self.published = 0
+        self.published = self.unreadable = 0
         self.sent_stamps: set[int] = set()
         self.restamped = 0
 
@@ -105,6 +109,13 @@ class PlayerNode(Node):
 
     def publish_frame(self, frame: Frame, count: bool = True) -> None:
         stamp = frame.stamp_ns
+        if frame.error:
+            if count:
+                self.get_logger().error(f"frame {frame.index} is unreadable, playing on: {frame.error}")
+            self.pub_unreadable.publish(String(data=json.dumps(
+                {"index": frame.index, "stamp_ns": stamp, "error": frame.error})))
+            self.unreadable += int(count)
+            return
         self.pub_frame.publish(Header(stamp=Time(**stamp_fields(stamp)), frame_id=str(frame.index)))
         if frame.gt:
             self.pub_gt.publish(boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame))
@@ -185,6 +196,7 @@ class PlayerNode(Node):
                 break
         self.pub_done.publish(UInt32(data=self.published))
         self.get_logger().info(f"done: {self.published} frames published" +
+                               (f", {self.unreadable} unreadable" if self.unreadable else "") +
                                (f", {self.restamped} moved off a repeated stamp" if self.restamped else ""))
         self.drain()
         return code
@@ -193,7 +205,8 @@ class PlayerNode(Node):
         """Wait until subscribers acknowledged every reliable message, so exiting loses none."""
         from rclpy.duration import Duration
 
-        for publisher in (self.pub_gt, self.pub_info, self.pub_image, self.pub_points, self.pub_done):
+        for publisher in (self.pub_gt, self.pub_info, self.pub_image, self.pub_points, self.pub_unreadable,
+                          self.pub_done):
             if publisher.get_subscription_count() and not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
                 self.get_logger().warn(f"{publisher.topic_name}: not every message was acknowledged")
         time.sleep(0.1)
