@@ -76,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
                           help="KITTI tracking sequence(s) to use (default: every sequence in the folder)")
     evaluate.add_argument("--noise", type=float, default=0.0,
                           help="tracking: std (m) of noise added to the fed boxes' centres")
+    evaluate.add_argument("--ego-speed", type=float, default=0.0,
+                          help="synthetic: the ego vehicle drives at this speed (m/s) instead of standing")
+    evaluate.add_argument("--ego-yaw-rate", type=float, default=0.0,
+                          help="synthetic: ... and turns at this rate (deg/s, counter-clockwise)")
+    evaluate.add_argument("--sensor-frame", action="store_true",
+                          help="ignore the LiDAR's poses (OXTS, /tf odometry): track in the sensor frame")
     evaluate.set_defaults(run=_evaluate)
     prelabel = sub.add_parser("prelabel", help="pre-label a bag or KITTI folder through the node graph (lockstep)")
     prelabel.add_argument("source", help="a bag (.bag, .mcap, ROS 2 folder), a KITTI folder, or 'synthetic'")

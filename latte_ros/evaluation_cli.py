@@ -5,30 +5,71 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from latte_ros.datasets import DatasetError, open_dataset
+from latte_ros.datasets import DatasetError, Frame, open_dataset
 from latte_ros.evaluation import evaluate_oneclick, format_table, fusion_summary
 from latte_ros.io_util import write_text_atomic
 
+POSE = "T_world_from_lidar"
 
-def tracking_sequences(data: str, wanted: list[str] | None) -> dict[str, object]:
+
+class SensorFrameOnly:
+    """A dataset whose frames come without the LiDAR's pose: ``--sensor-frame``, to measure
+    what tracking in the world frame is worth."""
+
+    def __init__(self, dataset) -> None:
+        self.dataset = dataset
+        self.has_poses = False
+
+    def __getattr__(self, name: str):
+        return getattr(self.dataset, name)
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    @staticmethod
+    def _strip(frame: Frame) -> Frame:
+        return replace(frame, extra={k: v for k, v in frame.extra.items() if k != POSE})
+
+    def __getitem__(self, index: int) -> Frame:
+        return self._strip(self.dataset[index])
+
+    def frame_labels(self, index: int) -> Frame:
+        read = getattr(self.dataset, "frame_labels", self.dataset.__getitem__)
+        return self._strip(read(index))
+
+    def __iter__(self):
+        return (self._strip(frame) for frame in self.dataset)
+
+
+def open_evaluated(data: str, options: argparse.Namespace, **dataset_options):
+    """The dataset to evaluate: a synthetic scene with the ego driving as asked, and
+    without poses under ``--sensor-frame``."""
+    if data == "synthetic":
+        dataset_options.update(ego_speed_mps=options.ego_speed, ego_yaw_rate_dps=options.ego_yaw_rate)
+    dataset = open_dataset(data, **dataset_options)
+    return SensorFrameOnly(dataset) if options.sensor_frame else dataset
+
+
+def tracking_sequences(data: str, options: argparse.Namespace) -> dict[str, object]:
     """Every KITTI tracking sequence of a folder (or the ones asked for), else the one dataset."""
     from latte_ros.datasets.kitti import KittiTracking
 
     path = Path(data)
     base = path / "training" if (path / "training").is_dir() else path
     if data != "synthetic" and (base / "label_02").is_dir():
-        names = wanted or KittiTracking.sequences(path)
-        return {name: KittiTracking(path, name) for name in names}
-    dataset = open_dataset(data)
+        names = options.sequence or KittiTracking.sequences(path)
+        return {name: open_evaluated(data, options, sequence=name) for name in names}
+    dataset = open_evaluated(data, options)
     return {getattr(dataset, "name", data): dataset}
 
 
 def _tracking_report(options: argparse.Namespace) -> dict:
     from latte_ros.evaluation_tracking import evaluate_full_loop, evaluate_tracking
 
-    sequences = tracking_sequences(options.data, options.sequence)
+    sequences = tracking_sequences(options.data, options)
     report = evaluate_tracking(sequences, noise_std_m=options.noise, max_frames=options.frames,
                                name=options.data)
     with_points = {name: ds for name, ds in sequences.items() if getattr(ds, "has_points", False)}
@@ -46,8 +87,7 @@ def _fusion_report(options: argparse.Namespace) -> dict:
     if not options.model:
         raise DatasetError("--mode fusion needs --model (an ONNX file, or 'synthetic')")
     model = open_model(options.model, options.model_format, options.tiles, options.labels)
-    dataset = open_dataset(options.data)
-    return evaluate_fusion(dataset, model, max_frames=options.frames)
+    return evaluate_fusion(open_evaluated(options.data, options), model, max_frames=options.frames)
 
 
 def _table(options: argparse.Namespace) -> int:
@@ -56,7 +96,7 @@ def _table(options: argparse.Namespace) -> int:
 
     try:
         model = open_model(options.model, options.model_format, options.tiles, options.labels) if options.model else None
-        table = evaluate_table(open_dataset(options.data), model, max_frames=options.frames)
+        table = evaluate_table(open_evaluated(options.data, options), model, max_frames=options.frames)
     except (DatasetError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros evaluate: {error}", file=sys.stderr)
         return 2
@@ -76,7 +116,7 @@ def run_evaluate(options: argparse.Namespace) -> int:
         elif options.mode == "fusion":
             report = _fusion_report(options)
         else:
-            dataset = open_dataset(options.data)
+            dataset = open_evaluated(options.data, options)
             if not getattr(dataset, "has_gt", False):
                 print(f"latte-ros evaluate: {dataset.name} has no ground truth to evaluate against", file=sys.stderr)
                 return 2

@@ -45,9 +45,10 @@ class ModeTally:
         return out
 
 
-def _carried(tracker: BoxTracker, stamp: int, nonground: np.ndarray, ground) -> list[LabelRecord]:
+def _carried(tracker: BoxTracker, stamp: int, nonground: np.ndarray, ground,
+             T_world_from_lidar: np.ndarray | None) -> list[LabelRecord]:
     carried = []
-    for prediction in tracker.predict(stamp):
+    for prediction in tracker.predict(stamp, T_world_from_lidar):
         fitted = refit(prediction, nonground, ground)
         carried.append(fitted or prediction)
     return carried
@@ -81,9 +82,10 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
             score_boxes(frame.index, gt, ignored, fused, tallies["fusion"].per_class, tallies["fusion"].tally, seconds,
                         calib=frame.calib)
+        pose = frame.extra.get("T_world_from_lidar")  # with it, tracks live in the world frame
         for mode, tracker in trackers.items():
             start = time.perf_counter()
-            carried = _carried(tracker, frame.stamp_ns, nonground, prepared.ground)
+            carried = _carried(tracker, frame.stamp_ns, nonground, prepared.ground, pose)
             if mode == "full":  # proposals fill in where no carried box is
                 carried = carried + [p for p in fused if all(bev_iou(p.box, c.box) <= 0.1 for c in carried)]
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
@@ -93,7 +95,7 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             score_boxes(frame.index, gt, ignored, carried, tallies[mode].per_class, tallies[mode].tally, seconds,
                         miss_ops, calib=frame.calib)
             tracker.step(frame.stamp_ns, [LabelRecord(frame.index, r.cls, r.box, source="correction",
-                                                      stamp_ns=frame.stamp_ns) for r in gt])
+                                                      stamp_ns=frame.stamp_ns) for r in gt], pose)
     name = getattr(dataset, "name", str(dataset))
     table = {"mode": "table", "dataset": name, "frames": frames,
              "model": getattr(model, "name", None)}

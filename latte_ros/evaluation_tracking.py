@@ -125,7 +125,8 @@ def evaluate_full_loop(dataset, config: TrackerConfig = TrackerConfig(), refit_c
         frames += 1
         prepared = prepare(xyz_array(frame.points, np.float64))
         nonground = prepared.nonground_xyz
-        predictions = {p.track_id: p for p in tracker.predict(frame.stamp_ns)}
+        pose = frame.extra.get("T_world_from_lidar")  # with it, tracks live in the world frame
+        predictions = {p.track_id: p for p in tracker.predict(frame.stamp_ns, pose)}
         measurements, truths = [], []
         for truth in frame.gt:
             if truth.box is None or truth.cls not in EVALUATED_CLASSES:
@@ -150,7 +151,7 @@ def evaluate_full_loop(dataset, config: TrackerConfig = TrackerConfig(), refit_c
                     label = replace(label, track_id=prediction.track_id)
             measurements.append(label)
             truths.append(truth)
-        step = tracker.step(frame.stamp_ns, measurements)
+        step = tracker.step(frame.stamp_ns, measurements, pose)
         for truth, label, track in zip(truths, measurements, step.assigned):
             track_of[truth.track_id] = track
             last_label[truth.track_id] = replace(label, track_id=track)

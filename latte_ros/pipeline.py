@@ -55,8 +55,9 @@ class PrelabelPipeline:
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
             boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion, under)
         t2 = time.perf_counter()
+        # as the player publishes it on /latte/odom: with the sensor's pose, tracks live in the world
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,
-                                self.config.refit)
+                                self.config.refit, frame.extra.get("T_world_from_lidar"))
         t3 = time.perf_counter()
         for key, value in zip(self.seconds, (t1 - start, t2 - t1, t3 - t2)):
             self.seconds[key] += value

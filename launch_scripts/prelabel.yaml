@@ -26,6 +26,7 @@ nodes:
     executable: latte-ros-box-tracker
     parameters:
       step_topic: /latte/fusion/proposals   # one tracker step per frame, when its proposals arrive
+      odom_topic: /latte/odom      # the player's LiDAR poses, when the source has them: world-frame tracks
       refit: true
       min_hits: 2                  # a one-frame proposal is not a label (most false ones are)
       max_coast_s: 0.5

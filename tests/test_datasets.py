@@ -90,6 +90,45 @@ def test_synthetic_is_deterministic_and_exact(small_synthetic):
             assert record.box.contains(points[mine], margin_m=0.1).mean() > 0.98
 
 
+def test_a_driving_synthetic_ego_sees_the_world_from_where_it_is():
+    drive = Synthetic(SyntheticConfig(frames=10, azimuth_steps=900, seed=3, ego_speed_mps=8.0, ego_yaw_rate_dps=20.0))
+    assert drive.has_poses and not Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3)).has_poses
+    first, last = drive[0], drive[9]
+    T_last = last.extra["T_world_from_lidar"]
+    assert np.allclose(first.extra["T_world_from_lidar"], np.eye(4))
+    assert np.hypot(*T_last[:2, 3]) > 6.5 and np.isclose(np.degrees(np.arctan2(T_last[1, 0], T_last[0, 0])), 18.0)
+    for frame in (first, last):
+        points = xyz_array(frame.points).astype(float)
+        for record in frame.gt:  # boxes are in the frame's own LiDAR frame, like its points
+            mine = frame.extra["point_instance"] == record.track_id
+            if mine.sum() >= 5:
+                assert record.box.contains(points[mine], margin_m=0.1).mean() > 0.98
+    # the static thing nearest the start stands still in the world, wherever the ego saw it from
+    nearest = min(drive.static, key=lambda thing: np.hypot(*thing.parts[0].center[:2])).instance
+    def world_points(frame):
+        mine = xyz_array(frame.points).astype(float)[frame.extra["point_instance"] == nearest]
+        return mine @ frame.extra["T_world_from_lidar"][:3, :3].T + frame.extra["T_world_from_lidar"][:3, 3]
+    a, b = world_points(first), world_points(last)
+    assert len(a) > 20 and len(b) > 20
+    from scipy.spatial import cKDTree
+    assert np.median(cKDTree(a).query(b)[0]) < 0.3  # the same surface, sampled from two places
+
+
+def test_bags_carry_the_lidar_pose_from_tf(tmp_path):
+    """/tf odom -> LiDAR per frame: each frame's pose, and a moving edge is never taken for a
+    fixed mount (before, the first odom message filled in for a missing /tf_static edge)."""
+    drive = Synthetic(SyntheticConfig(frames=4, azimuth_steps=900, seed=3, ego_speed_mps=8.0, ego_yaw_rate_dps=10.0))
+    for storage, name in (("mcap", "drive"), ("ros1", "drive.bag")):
+        bag = open_dataset(write_bag(drive, tmp_path / name, storage))
+        assert bag.has_poses and bag.world_frame == "odom"
+        for read, written in zip(bag, drive):
+            assert np.allclose(read.extra["T_world_from_lidar"], written.extra["T_world_from_lidar"], atol=1e-9)
+            assert np.allclose(read.calib.T_cam_from_lidar, written.calib.T_cam_from_lidar, atol=1e-9)
+    parked = open_dataset(write_bag(Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3)),
+                                    tmp_path / "parked", "mcap"))
+    assert not parked.has_poses and "T_world_from_lidar" not in next(iter(parked)).extra
+
+
 def test_synthetic_scene_is_realistic():
     dataset = Synthetic(SyntheticConfig(frames=10, seed=7))
     frame = dataset[0]

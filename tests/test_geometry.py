@@ -70,3 +70,46 @@ def test_containment_cull_never_changes_the_answer():
             for margin in (0.0, 0.7):
                 plain = np.all(np.abs(box.to_local(points)) <= 0.5 * np.asarray(box.size) + margin, axis=1)
                 np.testing.assert_array_equal(box.contains(points, margin), plain)
+
+
+def _pose(x: float, yaw_deg: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3] = x
+    return T
+
+
+def test_poses_interpolate_between_stamps_and_not_beyond_tolerance():
+    from latte_ros.datasets.transforms import pose_at
+
+    stamps, poses = np.array([0, 100, 200]), [_pose(0.0, 0.0), _pose(1.0, 10.0), _pose(3.0, 30.0)]
+    halfway = pose_at(stamps, poses, 150, tolerance_ns=10)
+    assert np.isclose(halfway[0, 3], 2.0) and np.isclose(np.degrees(np.arctan2(halfway[1, 0], halfway[0, 0])), 20.0)
+    assert np.array_equal(pose_at(stamps, poses, 100, 10), poses[1])
+    assert np.array_equal(pose_at(stamps, poses, 205, 10), poses[2])  # just past the end: the last one
+    assert pose_at(stamps, poses, 300, 10) is None and pose_at(stamps, poses, -50, 10) is None
+
+
+def test_transform_history_chains_moving_and_fixed_edges():
+    from types import SimpleNamespace as NS
+
+    from latte_ros.datasets.transforms import TransformHistory, TransformTree
+
+    def stamped(parent, child, stamp_ns, T):
+        from scipy.spatial.transform import Rotation
+        q = Rotation.from_matrix(T[:3, :3]).as_quat()
+        return NS(header=NS(frame_id=parent, stamp=NS(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)),
+                  child_frame_id=child, transform=NS(translation=NS(x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+                                                     rotation=NS(x=q[0], y=q[1], z=q[2], w=q[3])))
+
+    fixed = TransformTree()
+    mount = _pose(1.5, 0.0)                       # base_link -> lidar, on /tf_static
+    fixed.add("base_link", "lidar", mount)
+    history = TransformHistory(fixed, tolerance_ns=10**8)
+    history.add_messages([stamped("odom", "base_link", k * 10**8, _pose(k * 1.0, k * 5.0)) for k in (1, 0, 2)])
+    history.add_messages([stamped("/base_link", "imu", 0, _pose(0.2, 0.0))])
+    T = history.lookup("odom", "lidar", 15 * 10**7)  # halfway between the second and third odom message
+    assert np.allclose(T, history.lookup("odom", "base_link", 15 * 10**7) @ mount)
+    assert np.isclose(T[0, 3], 1.5 + 1.5 * np.cos(np.radians(7.5))) and history.lookup("lidar", "odom", 10**10) is None
+    assert set(history.fixed_edges()) == {("base_link", "imu")}  # odom moves; the imu mount does not

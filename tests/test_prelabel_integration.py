@@ -147,6 +147,31 @@ def test_prelabel_records_an_unreadable_frame_and_labels_the_rest(tmp_path, synt
     assert again.code == UNREADABLE_EXIT and again.frames_this_run == 0  # nothing redone, still reported
 
 
+def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, domain_id):
+    """A bag whose /tf holds odom -> LiDAR: the player publishes each frame's pose, the
+    tracker tracks in odom, and the graph's labels are the in-process pipeline's with those
+    poses (not the ones it gives without them: from frame 4 on they differ in this scene)."""
+    from dataclasses import replace as replace_frame
+
+    drive = SyntheticConfig(frames=8, seed=7, ego_speed_mps=8.0, ego_yaw_rate_dps=10.0)
+    bag_path = write_bag(Synthetic(drive), tmp_path / "drive.mcap", "mcap")
+    out, log = tmp_path / "out", io.StringIO()
+    result = run_prelabel(str(bag_path), out, model="synthetic", stream=log, env=_env(domain_id))
+    assert result.code == 0, log.getvalue()
+
+    def same(ours, theirs) -> bool:
+        ours, theirs = sorted(ours, key=lambda r: r.track_id), sorted(theirs, key=lambda r: r.track_id)
+        return [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs] and all(
+            np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(ours, theirs))
+
+    frames = list(Bag(bag_path))
+    assert all("T_world_from_lidar" in f.extra for f in frames)
+    graph = [read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(drive.frames)]
+    with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
+    assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph))
+    assert not all(same(without.run_frame(replace_frame(f, extra={})), theirs) for f, theirs in zip(frames, graph))
+
+
 def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
     """Real 120k-point scans and 1242x375 images through the default DDS profile."""
     from conftest import shared_path

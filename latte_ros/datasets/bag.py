@@ -4,7 +4,9 @@ The cloud topic drives the frames; an image (Image, or CompressedImage as image_
 records it) is paired to each cloud by nearest log time
 within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
 extrinsic from ``/tf_static``, else from the first ``/tf`` messages (or the
-``T_cam_from_lidar`` argument). A bag its recorder never closed is read up to its last whole
+``T_cam_from_lidar`` argument). When ``/tf`` connects a world frame (``world_frame``, else the
+first of ``WORLD_FRAMES`` there) to the cloud's frame, each frame carries the LiDAR's pose at
+its stamp as ``extra["T_world_from_lidar"]`` (the tracker then works in that frame). A bag its recorder never closed is read up to its last whole
 record (see ``bag_salvage``).
 """
 
@@ -21,7 +23,7 @@ import numpy as np
 from latte_ros.calibration import Calibration
 from latte_ros.datasets.bag_salvage import reader_paths, salvage_unclosed
 from latte_ros.datasets.base import POINT_DTYPE, DatasetError, Frame
-from latte_ros.datasets.transforms import TransformTree
+from latte_ros.datasets.transforms import TransformHistory, TransformTree
 from latte_ros.msgs_util.convert import decode_camera_info
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import rgb_from_msg
@@ -32,7 +34,7 @@ CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
 IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
 LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
-TF_MESSAGES_READ = 500  # of /tf, for sensor mounts that are not on /tf_static
+WORLD_FRAMES = ("odom", "map", "world")  # odometry first: smooth, where a map frame may jump
 
 
 def _open_reader(path: Path):
@@ -87,8 +89,10 @@ def _pick_lidar(reader, connections: list, path: Path) -> Any:
 class Bag:
     def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
                  camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
-                 T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True) -> None:
+                 T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True,
+                 world_frame: str | None = None) -> None:
         self.path = Path(path)
+        self.world_frame_param = world_frame
         self.tolerance_ns = int(tolerance_s * 1e9)
         self.skip_nans = skip_nans
         reader = _open_reader(self.path)
@@ -128,16 +132,26 @@ class Bag:
         for connection, _, raw in (reader.messages(connections=tf_static) if tf_static else ()):
             tree.add_messages(reader.deserialize(raw, connection.msgtype).transforms)
         tf = [c for c in connections if c.msgtype == TF and c.topic == "/tf"]
-        if tf and self.info_conn is not None:
-            # older recordings publish fixed sensor mounts on /tf: their first values fill what
-            # /tf_static lacks (a static edge is never replaced)
-            for count, (connection, _, raw) in enumerate(reader.messages(connections=tf)):
-                if count >= TF_MESSAGES_READ:
-                    break
-                tree.add_messages(t for t in reader.deserialize(raw, connection.msgtype).transforms
-                                  if not tree.has_edge(t.header.frame_id, t.child_frame_id))
+        self.history = TransformHistory(tree)
+        for connection, _, raw in reader.messages(connections=tf) if tf else ():
+            self.history.add_messages(reader.deserialize(raw, connection.msgtype).transforms)
+        # older recordings publish fixed sensor mounts on /tf: an edge that never moves there
+        # fills what /tf_static lacks (a static edge is never replaced)
+        for (parent, child), T_parent_from_child in self.history.fixed_edges().items():
+            if not tree.has_edge(parent, child):
+                tree.add(parent, child, T_parent_from_child)
+        self.world_frame = self.world_frame_param or next(
+            (f for f in WORLD_FRAMES if f in self.history.frames), "")
+        self.has_poses = bool(self.world_frame) and self._first_pose(reader) is not None
         self.tree = tree
         self.T_cam_from_lidar_param = T_cam_from_lidar
+
+    def _first_pose(self, reader) -> np.ndarray | None:
+        """The LiDAR's pose at the first cloud (None: /tf does not connect its frame to the world)."""
+        for connection, _, raw in reader.messages(connections=[self.cloud_conn]):
+            header = reader.deserialize(raw, connection.msgtype).header
+            return self.history.lookup(self.world_frame, header.frame_id, stamp_to_ns(header.stamp))
+        return None
 
     def _calibration(self, lidar_frame: str) -> Calibration | None:
         if self.camera_model is None:
@@ -224,7 +238,9 @@ class Bag:
             del images[stale]
         lidar_frame = msg.header.frame_id
         gt = gt_by_stamp.pop(stamp, [])
+        T_world_from_lidar = self.history.lookup(self.world_frame, lidar_frame, stamp) if self.world_frame else None
         return Frame(index=index, stamp_ns=stamp, points=np.array(points), image=image,
                      calib=self._calibration(lidar_frame) if image is not None else None,
                      gt=[replace(r, frame=index, source="gt") for r in gt],
-                     lidar_frame=lidar_frame, camera_frame=self.camera_frame, error=error)
+                     lidar_frame=lidar_frame, camera_frame=self.camera_frame, error=error,
+                     extra={} if T_world_from_lidar is None else {"T_world_from_lidar": T_world_from_lidar})

@@ -2,8 +2,9 @@
 
 Topics: ``/points`` PointCloud2, ``/camera/image`` Image (rgb8; or CompressedImage on
 ``/camera/image/compressed`` as image_transport names it, with ``image_codec``), ``/camera/camera_info``,
-``/tf_static`` (LiDAR -> camera), ``/gt/boxes`` MarkerArray. Messages of one frame share
-its stamp; ground truth is written first so readers meet it before the cloud.
+``/tf_static`` (LiDAR -> camera), ``/tf`` (odom -> LiDAR, for frames that know the LiDAR's
+pose), ``/gt/boxes`` MarkerArray. Messages of one frame share its stamp; ground truth is
+written first so readers meet it before the cloud.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class BagTopics:
     image: str = "/camera/image"
     camera_info: str = "/camera/camera_info"
     gt: str = "/gt/boxes"
+    world_frame: str = "odom"
 
 
 def _tf_static(factory: RosbagsFactory, frame: Frame, stamp_ns: int):
@@ -78,6 +80,11 @@ def write_bag(frames: Iterable[Frame], path: str | Path, storage: str = "mcap",
             stamp = frame.stamp_ns
             if frame.calib is not None and "/tf_static" not in connections:
                 write("/tf_static", "tf2_msgs/msg/TFMessage", _tf_static(factory, frame, stamp), stamp)
+            if "T_world_from_lidar" in frame.extra:
+                stamped = transform_stamped_msg(frame.extra["T_world_from_lidar"], stamp, topics.world_frame,
+                                                frame.lidar_frame, factory)
+                write("/tf", "tf2_msgs/msg/TFMessage", factory.new("tf2_msgs/msg/TFMessage", transforms=[stamped]),
+                      stamp)
             if frame.gt:
                 write(topics.gt, "visualization_msgs/msg/MarkerArray",
                       boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame, factory), stamp)

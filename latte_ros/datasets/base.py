@@ -43,6 +43,7 @@ class Frame:
 class Dataset(Protocol):
     name: str
     has_gt: bool
+    has_poses: bool  # frames carry extra["T_world_from_lidar"] (OXTS, odometry on /tf, a driving ego)
 
     def __len__(self) -> int: ...
     def __iter__(self) -> Iterator[Frame]: ...

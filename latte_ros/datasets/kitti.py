@@ -56,6 +56,7 @@ class KittiObject:
             raise DatasetError(f"{velodyne}: no .bin scans")
         self.name = f"kitti_object:{self.root}"
         self.has_gt = (self.root / "label_2").is_dir()
+        self.has_poses = False
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -107,6 +108,7 @@ class KittiRaw:
         imu_calib = next((f / "calib_imu_to_velo.txt" for f in (self.root, self.root.parent)
                           if (f / "calib_imu_to_velo.txt").is_file()), self.root / "calib" / "calib.txt")
         self.poses = _poses(self.root / "oxts" / "data", imu_calib)
+        self.has_poses = self.poses is not None
 
     def _find_calib(self) -> Calibration:
         if (self.root / "calib" / "calib.txt").is_file():
@@ -157,6 +159,7 @@ class KittiTracking:
         self.has_gt = bool(self.labels)
         self.poses = _poses(self.root / "oxts" / f"{self.sequence}.txt", self.root / "calib" / f"{self.sequence}.txt")
         self.has_points = bool(self.scans)
+        self.has_poses = self.poses is not None
 
     @staticmethod
     def sequences(root: str | Path, split: str = "training") -> list[str]:

@@ -2,6 +2,11 @@
 
 Deterministic by seed; exact ground truth: boxes with track ids, per-point and per-pixel
 class/instance. The embedded default of the demo and the source of truth for tests.
+
+The ego vehicle is parked by default (world frame = its LiDAR frame). With ``ego_speed_mps``
+(and ``ego_yaw_rate_dps``) it drives: each sweep and image is cast from where it is, points
+and boxes are in that frame's LiDAR frame, and ``extra["T_world_from_lidar"]`` is its pose,
+as a KITTI drive's OXTS or a bag's odometry give it.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ class SyntheticConfig:
     parked_cars: int = 4
     pedestrians: int = 5
     cyclists: int = 2
+    ego_speed_mps: float = 0.0       # along the road (+x) from the origin
+    ego_yaw_rate_dps: float = 0.0    # turning, counter-clockwise positive
     ground: GroundModel = GroundModel()
 
 
@@ -69,6 +76,25 @@ class SceneSampler:
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self.ground = config.ground
+        self.ego_poses = self._ego_poses()
+
+    def _ego_poses(self) -> list[np.ndarray]:
+        """T_world_from_lidar per frame: the ego LiDAR driven as a unicycle over the ground."""
+        c = self.config
+        ego = Actor("Car", 0, (4.0, 1.8, 1.5), 0.0, 0.0, 0.0, c.ego_speed_mps,
+                    yaw_rate=float(np.deg2rad(c.ego_yaw_rate_dps)))
+        ego.simulate(c.frames, c.period_s)
+        poses = []
+        for x, y, yaw in ego.states:
+            T = np.eye(4)
+            T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+            T[:3, 3] = (x, y, float(self.ground.height(x, y) - self.ground.height(0.0, 0.0)))
+            poses.append(T)
+        return poses
+
+    @property
+    def ego_moves(self) -> bool:
+        return self.config.ego_speed_mps != 0.0 or self.config.ego_yaw_rate_dps != 0.0
 
     def static_things(self) -> list[Thing]:
         rng, g = self.rng, self.ground
@@ -147,8 +173,9 @@ class SceneSampler:
     def _is_free(self, actor: Actor, others: list[Actor]) -> bool:
         for k in range(0, len(actor.states), 3):
             box = self.box_of(actor, k, margin_m=0.6)
-            if abs(box.center[0]) < 4.0 and abs(box.center[1]) < 2.0:
-                return False  # the ego vehicle stands there
+            ego_x, ego_y = (np.linalg.inv(self.ego_poses[k]) @ np.array([*box.center, 1.0]))[:2]
+            if abs(ego_x) < 4.0 and abs(ego_y) < 2.0:
+                return False  # the ego vehicle is there
             for other in others:
                 if bev_intersection_area(box, self.box_of(other, k, margin_m=0.6)) > 0:
                     return False
@@ -175,6 +202,7 @@ class Synthetic:
         self.name = f"synthetic:seed={self.config.seed}"
         self.has_gt = True
         self.has_points = True
+        self.has_poses = sampler.ego_moves
 
     def __len__(self) -> int:
         return self.config.frames
@@ -183,16 +211,24 @@ class Synthetic:
         return (self[i] for i in range(len(self)))
 
     def gt_boxes(self, k: int) -> list[LabelRecord]:
+        """Frame ``k``'s boxes in its LiDAR frame."""
         stamp = self.stamp_ns(k)
-        return [LabelRecord(frame=k, cls=a.cls, box=self.sampler.box_of(a, k), track_id=a.track_id,
-                            source="gt", stamp_ns=stamp) for a in self.actors]
+        T_lidar_from_world = np.linalg.inv(self.sampler.ego_poses[k])
+        boxes = [self.sampler.box_of(a, k) for a in self.actors]
+        if self.sampler.ego_moves:
+            boxes = [box.transformed(T_lidar_from_world) for box in boxes]
+        return [LabelRecord(frame=k, cls=a.cls, box=box, track_id=a.track_id, source="gt", stamp_ns=stamp)
+                for a, box in zip(self.actors, boxes)]
+
+    def pose_extra(self, k: int) -> dict:
+        return {"T_world_from_lidar": self.sampler.ego_poses[k]} if self.sampler.ego_moves else {}
 
     def frame_labels(self, k: int) -> Frame:
         """Frame ``k`` with its GT boxes and stamp only (nothing rendered)."""
         if not 0 <= k < len(self):
             raise IndexError(k)
         return Frame(index=k, stamp_ns=self.stamp_ns(k), points=np.zeros(0, dtype=POINT_DTYPE),
-                     calib=self.calib, gt=self.gt_boxes(k))
+                     calib=self.calib, gt=self.gt_boxes(k), extra=self.pose_extra(k))
 
     def stamp_ns(self, k: int) -> int:
         return int(round(k * self.config.period_s * 1e9))
@@ -210,11 +246,12 @@ class Synthetic:
             raise IndexError(k)
         rng = np.random.default_rng([self.config.seed, k])
         things = self.things_at(k)
-        points, point_class, point_instance, ring = self._sweep(things, rng)
-        extra = {"point_class": point_class, "point_instance": point_instance, "ring": ring}
+        T_world_from_lidar = self.sampler.ego_poses[k]
+        points, point_class, point_instance, ring = self._sweep(things, rng, T_world_from_lidar)
+        extra = {"point_class": point_class, "point_instance": point_instance, "ring": ring, **self.pose_extra(k)}
         image = None
         if self.config.render_image:
-            image, pixel_class, pixel_instance = self._render(things, rng)
+            image, pixel_class, pixel_instance = self._render(things, rng, T_world_from_lidar)
             extra.update(image_class=pixel_class, image_instance=pixel_instance)
         gt = self.gt_boxes(k)
         counts = np.bincount(point_instance, minlength=max(a.track_id for a in self.actors) + 1) \
@@ -224,14 +261,15 @@ class Synthetic:
         return Frame(index=k, stamp_ns=self.stamp_ns(k), points=points, image=image, calib=self.calib, gt=gt,
                      lidar_frame="velodyne", camera_frame="camera", extra=extra)
 
-    def _sweep(self, things: list[Thing], rng: np.random.Generator):
+    def _sweep(self, things: list[Thing], rng: np.random.Generator, T_world_from_lidar: np.ndarray):
         c = self.config
         azimuth = np.linspace(-np.pi, np.pi, c.azimuth_steps, endpoint=False)
         elevation, azimuth = np.meshgrid(self.elevations_rad, azimuth, indexing="ij")
         dirs = np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
                          np.sin(elevation)], axis=-1).reshape(-1, 3)
         ring = np.repeat(np.arange(c.beams, dtype=np.uint16), c.azimuth_steps)
-        hits = cast_scene(np.zeros(3), dirs, c.ground, things, c.max_range_m)
+        hits = cast_scene(T_world_from_lidar[:3, 3], dirs @ T_world_from_lidar[:3, :3].T, c.ground, things,
+                          c.max_range_m)
         keep = np.isfinite(hits.distance) & (rng.uniform(size=len(dirs)) >= c.dropout)
         distance = hits.distance[keep] + rng.normal(0.0, 1.0, keep.sum()) * (c.range_noise_m + hits.noise_m[keep])
         xyz = dirs[keep] * distance[:, None]
@@ -242,15 +280,15 @@ class Synthetic:
         points["x"], points["y"], points["z"], points["intensity"] = xyz[:, 0], xyz[:, 1], xyz[:, 2], intensity
         return points, class_id, hits.instance[keep], ring[keep]
 
-    def _render(self, things: list[Thing], rng: np.random.Generator):
+    def _render(self, things: list[Thing], rng: np.random.Generator, T_world_from_lidar: np.ndarray):
         c, calib = self.config, self.calib
         u, v = np.meshgrid(np.arange(c.image_width) + 0.5, np.arange(c.image_height) + 0.5)
         K = calib.P[:, :3]
         rays_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
-        T_lidar_from_cam = calib.T_lidar_from_cam
-        dirs = rays_cam @ T_lidar_from_cam[:3, :3].T
+        T_world_from_cam = T_world_from_lidar @ calib.T_lidar_from_cam
+        dirs = rays_cam @ T_world_from_cam[:3, :3].T
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        origin = T_lidar_from_cam[:3, 3]
+        origin = T_world_from_cam[:3, 3]
         hits = cast_scene(origin, dirs, c.ground, things, 150.0)
         sky = np.clip(np.array([0.55, 0.7, 0.9]) + 0.3 * dirs[:, 2:3], 0, 1)
         depth = np.where(np.isfinite(hits.distance), hits.distance, 150.0)

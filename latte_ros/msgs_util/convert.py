@@ -77,17 +77,31 @@ def _field(msg: Any, name: str) -> Any:
     return getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper())
 
 
+def _quaternion(factory: MessageFactory, rotation: np.ndarray) -> Any:
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(rotation).as_quat()  # x, y, z, w
+    return factory.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
 def transform_stamped_msg(T_parent_from_child: np.ndarray, stamp_ns: int, parent: str, child: str,
                           factory: MessageFactory = RCLPY) -> Any:
     """geometry_msgs/TransformStamped of a rigid 4x4 (header frame = parent)."""
-    from scipy.spatial.transform import Rotation
-
     T = np.asarray(T_parent_from_child, dtype=float)
-    q = Rotation.from_matrix(T[:3, :3]).as_quat()  # x, y, z, w
     transform = factory.new(
         "geometry_msgs/msg/Transform",
         translation=factory.new("geometry_msgs/msg/Vector3", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-        rotation=factory.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]),
-                             w=float(q[3])))
+        rotation=_quaternion(factory, T[:3, :3]))
     return factory.new("geometry_msgs/msg/TransformStamped", header=header(factory, stamp_ns, parent),
                        child_frame_id=child, transform=transform)
+
+
+def odometry_msg(T_world_from_body: np.ndarray, stamp_ns: int, world_frame: str, body_frame: str,
+                 factory: MessageFactory = RCLPY) -> Any:
+    """nav_msgs/Odometry holding the pose of ``body_frame`` in ``world_frame`` (no twist)."""
+    T = np.asarray(T_world_from_body, dtype=float)
+    pose = factory.new("geometry_msgs/msg/Pose", position=factory.new(
+        "geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+        orientation=_quaternion(factory, T[:3, :3]))
+    return factory.new("nav_msgs/msg/Odometry", header=header(factory, stamp_ns, world_frame),
+                       child_frame_id=body_frame, pose=factory.new("geometry_msgs/msg/PoseWithCovariance", pose=pose))

@@ -5,7 +5,8 @@ kept, except on ``correction_topics``, whose boxes are a person's corrections an
 the track they fix by marker id), the non-ground cloud (with ``refit``: each frame's
 predictions are re-fitted on it, so tracks move with their points even before anyone
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
-frame, its pose taken as the sensor's). Out: ``/latte/tracker/boxes`` (this frame's boxes,
+frame, its pose taken as the sensor's, interpolated to each frame's stamp; with ``step_topic``
+a frame waits up to ``pose_wait_s`` for the pose at or after its stamp). Out: ``/latte/tracker/boxes`` (this frame's boxes,
 marker id = track id) and ``/latte/tracker/predictions`` (the next frame's, stamped with
 it). With ``step_topic`` (pre-labelling: the proposals topic) a frame is stepped once, when
 that topic's message for it arrives, with its boxes plus the re-fits of tracks they do not
@@ -16,6 +17,7 @@ cover; otherwise every message steps. Tracker parameters: TrackerConfig's fields
 from __future__ import annotations
 
 import sys
+import time
 from collections import OrderedDict
 from dataclasses import replace
 
@@ -25,7 +27,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.datasets.transforms import pose_matrix
+from latte_ros.datasets.transforms import pose_at, pose_matrix
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
@@ -45,8 +47,10 @@ class BoxTrackerNode(Node):
         self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pending: dict[int, tuple[list, str]] = {}
         self.stepped: OrderedDict[int, TrackerStep] = OrderedDict()
-        odom_topic = self.declare_parameter("odom_topic", "").value
+        self.odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
+        self.pose_wait_s = self.declare_parameter("pose_wait_s", 2.0).value
+        self.pending_since: dict[int, float] = {}
         self.tracker = BoxTracker(declare_config(self, TrackerConfig))
         self.tracker.next_id = max(1, self.declare_parameter("first_track_id", 1).value)  # resumed runs go on
         self.refit_config = RefitConfig()
@@ -59,8 +63,9 @@ class BoxTrackerNode(Node):
             self.create_subscription(MarkerArray, topic, self._measurement_callback(topic, topic in corrections),
                                      control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
-        if odom_topic:
-            self.create_subscription(Odometry, odom_topic, self.on_odometry, control_qos())
+        if self.odom_topic:
+            self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
+            self.create_timer(0.2, self._step_overdue)
 
     def _measurement_callback(self, topic: str, is_correction: bool):
         def on_markers(msg: MarkerArray) -> None:
@@ -91,12 +96,32 @@ class BoxTrackerNode(Node):
         tracks they leave uncovered, once its cloud is here."""
         if stamp in self.stepped:
             self._publish(self.stepped[stamp])  # the frame came again (a lockstep resend)
-        elif self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]):
-            self.pending[stamp] = (measured, frame_id)  # its cloud is on the way: re-fit then
+        elif self._awaits_cloud(stamp) or self._awaits_pose(stamp):
+            self.pending[stamp] = (measured, frame_id)
+            self.pending_since.setdefault(stamp, time.monotonic())
         else:
+            self.pending_since.pop(stamp, None)
             cloud = self.clouds.get(stamp) if self.refit_enabled else None
             self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
                                                                  self.refit_config, self._pose_at(stamp)))
+
+    def _awaits_cloud(self, stamp: int) -> bool:
+        """Its non-ground cloud is on the way: re-fit once it is here."""
+        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]))
+
+    def _awaits_pose(self, stamp: int) -> bool:
+        """Odometry is published but has not yet reached this stamp (not for longer than pose_wait_s)."""
+        if not self.odom_topic or (self.poses and max(self.poses) >= stamp):
+            return False
+        overdue = time.monotonic() - self.pending_since.get(stamp, time.monotonic()) > self.pose_wait_s
+        return not overdue and self.count_publishers(self.odom_topic) > 0
+
+    def _step_overdue(self) -> None:
+        """Step the waiting frames that need wait no more, oldest first (the tracker goes forward)."""
+        for stamp in sorted(self.pending):
+            if self._awaits_cloud(stamp) or self._awaits_pose(stamp):
+                break
+            self._step_frame(stamp, *self.pending.pop(stamp))
 
     def on_nonground(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -118,15 +143,17 @@ class BoxTrackerNode(Node):
         self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)
         while len(self.poses) > 200:
             self.poses.popitem(last=False)
+        self._step_overdue()  # frames that waited for this pose
 
     def _pose_at(self, stamp: int) -> np.ndarray | None:
         if not self.poses:
             return None
-        best = min(self.poses, key=lambda s: abs(s - stamp))
-        if abs(best - stamp) > self.pose_tolerance_ns:
-            self.get_logger().warn(f"no odometry within {self.pose_tolerance_ns / 1e9} s of {stamp}: sensor frame")
-            return None
-        return self.poses[best]
+        stamps = sorted(self.poses)
+        pose = pose_at(np.array(stamps), [self.poses[s] for s in stamps], stamp, self.pose_tolerance_ns)
+        if pose is None:
+            self.get_logger().warn(f"no odometry around {stamp} (tolerance {self.pose_tolerance_ns / 1e9} s): "
+                                   "this frame is tracked in the sensor frame")
+        return pose
 
     def _step(self, stamp: int, measurements, frame_id: str) -> TrackerStep:
         return self._publish_step(stamp, frame_id, self.tracker.step(stamp, measurements, self._pose_at(stamp)))

@@ -26,7 +26,7 @@ TOPICS = {
     "tracker_boxes": "/latte/tracker/boxes", "tracker_predictions": "/latte/tracker/predictions",
     "corrections": "/latte/corrections", "clicked_point": "/clicked_point",
     "extrinsic": "/latte/camera/extrinsic", "player_frame": "/latte/player/frame",
-    "player_unreadable": "/latte/player/unreadable",
+    "player_unreadable": "/latte/player/unreadable", "odom": "/latte/odom",
 }
 
 

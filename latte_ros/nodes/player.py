@@ -9,6 +9,8 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
 k's stamp (``lockstep_window`` > 1: frame k+1-window's), so no frame is lost however slow the
 consumers are; a window keeps every stage busy (the queues hold ``qos_depth`` frames).
+A dataset whose frames know the LiDAR's pose (``has_poses``) has it published per frame as
+nav_msgs/Odometry on ``/latte/odom`` (the tracker then tracks in that world frame).
 A frame whose cloud cannot be read (``Frame.error``) is logged and announced on
 ``/latte/player/unreadable`` for the recorder to record, and play goes on.
 Every stage keys a frame by its stamp, so a frame whose stamp an earlier frame of the run
@@ -29,16 +31,21 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, String, UInt32
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, Frame, open_dataset
-from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, cloud_msg, image_msg, transform_stamped_msg
+from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, image_msg, odometry_msg,
+                                        transform_stamped_msg)
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread, stop_spinning
+
+
+ODOM_FRAME = "odom"
 
 
 class PlayerNode(Node):
@@ -67,6 +74,7 @@ class PlayerNode(Node):
         self.acked: set[int] = set()
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
+        self.pub_odom = None  # created once the source is known to have poses
         self.published = self.unreadable = 0
         self.sent_stamps: set[int] = set()
         self.restamped = 0
@@ -117,6 +125,11 @@ class PlayerNode(Node):
             self.unreadable += int(count)
             return
         self.pub_frame.publish(Header(stamp=Time(**stamp_fields(stamp)), frame_id=str(frame.index)))
+        pose = frame.extra.get("T_world_from_lidar")
+        if self.pub_odom is not None and pose is not None:
+            self.pub_odom.publish(odometry_msg(pose, stamp, ODOM_FRAME, frame.lidar_frame))
+        elif self.pub_odom is not None:
+            self.get_logger().warn(f"frame {frame.index}: no pose of the LiDAR; the tracker goes without")
         if frame.gt:
             self.pub_gt.publish(boxes_to_marker_array(frame.gt, stamp, frame.lidar_frame))
         if frame.image is not None:
@@ -182,6 +195,8 @@ class PlayerNode(Node):
             self.get_logger().error(f"cannot open source: {error}")
             return 2
         lockstep = self.params["mode"] == "lockstep"
+        if getattr(dataset, "has_poses", False):
+            self.pub_odom = self.create_publisher(Odometry, TOPICS["odom"], control_qos())
         self.get_logger().info(f"playing {dataset.name} ({len(dataset)} frames, mode {self.params['mode']})")
         if lockstep or self.params["wait_for_subscribers"]:
             if not self.wait_for_peers(self.params["lockstep_peers"] if lockstep else 0):
@@ -206,8 +221,9 @@ class PlayerNode(Node):
         from rclpy.duration import Duration
 
         for publisher in (self.pub_gt, self.pub_info, self.pub_image, self.pub_points, self.pub_unreadable,
-                          self.pub_done):
-            if publisher.get_subscription_count() and not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
+                          self.pub_odom, self.pub_done):
+            if publisher is not None and publisher.get_subscription_count() \
+                    and not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
                 self.get_logger().warn(f"{publisher.topic_name}: not every message was acknowledged")
         time.sleep(0.1)
 
