@@ -7,7 +7,8 @@ the box centre in bird's-eye view: state [px, py, vx, vy, ax, ay] (m, m/s, m/s^2
 P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
 (``scripts/fit_tracker_noise.py`` fits it and checks Q; the defaults below are its output).
 
-Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw.
+Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw,
+but for a walking pedestrian in a world frame the heading of its velocity.
 Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
 position where that is wider (a new track does not know its velocity). A person's
@@ -18,9 +19,10 @@ Output boxes have source "tracker" when measured at their stamp and "predicted" 
 track coasts (or for the next frame).
 
 Frames: without poses everything is in the sensor frame (a parked car seen from a moving
-car moves, so a new track's velocity prior also holds ``ego_speed_std_mps``); with
-``T_world_from_sensor`` per step tracks live in the world frame and come back out in the
-sensor frame of the step.
+car moves, so a new track's velocity prior also holds ``ego_speed_std_mps``, and a velocity
+is not an object's own); with ``T_world_from_sensor`` per step tracks live in the world frame
+and come back out in the sensor frame of the step. ``static_sensor`` says the sensor frame is
+a world frame (a roadside LiDAR).
 """
 
 from __future__ import annotations
@@ -103,6 +105,15 @@ class TrackerConfig:
     max_turn_deg: float = 45.0
     max_yaw_rate_dps: float = 90.0
     turned_measurement_std_m: float = 1.0
+    # A walking person faces where they walk, which the few points of their front hardly
+    # show: a box fit turned a person seen side-on by 90 degrees. From its second measurement
+    # on, a track of these classes moving faster than this (in a world frame) takes its
+    # velocity's heading. Measured on the synthetic demo: pedestrian ops 1.88 -> 1.44 per
+    # instance, all classes 1.058 -> 0.942 (seed 21: 1.143 -> 1.021; seed 3: 1.247 -> 1.215);
+    # cyclists, whose L-shape is clear, got worse (0.94 -> 1.31) and keep the fitted heading.
+    motion_heading_classes: tuple[str, ...] = ("Pedestrian",)
+    motion_heading_min_speed_mps: float = 0.5
+    static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
 
 
 @dataclass
@@ -211,7 +222,8 @@ class BoxTracker:
                                record.with_box(record.box.transformed(T_world_from_sensor))))
         self._predict_to(stamp_ns)
         self._drop_stale(stamp_ns)
-        for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, T_world_from_sensor is None):
+        moving_frame = T_world_from_sensor is None and not self.config.static_sensor
+        for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, moving_frame):
             assigned[index] = track_id
         self.stamp_ns = stamp_ns
         return self._report(stamp_ns, T_world_from_sensor, warnings, assigned)
@@ -237,13 +249,13 @@ class BoxTracker:
     def _measurement_std(self, source: str) -> float:
         return self.config.measurement_std_m.get(source, self.config.default_measurement_std_m)
 
-    def _new_track(self, record: LabelRecord, stamp_ns: int, in_sensor_frame: bool) -> Track:
+    def _new_track(self, record: LabelRecord, stamp_ns: int, moving_frame: bool) -> Track:
         noise = self._noise(record.cls)
         kf = KalmanFilter(dim_x=6, dim_z=2)
         kf.x = np.array([[record.box.center[0]], [record.box.center[1]], [0.0], [0.0], [0.0], [0.0]])
         kf.H = np.hstack([np.eye(2), np.zeros((2, 4))])
         r = self._measurement_std(record.source) ** 2
-        velocity_var = noise.p0_velocity_var + (self.config.ego_speed_std_mps ** 2 if in_sensor_frame else 0.0)
+        velocity_var = noise.p0_velocity_var + (self.config.ego_speed_std_mps ** 2 if moving_frame else 0.0)
         kf.P = np.diag([r, r, velocity_var, velocity_var, noise.p0_acceleration_var, noise.p0_acceleration_var])
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
@@ -267,7 +279,7 @@ class BoxTracker:
         limit = self.config.max_coast_s * 1e9
         self.tracks = [t for t in self.tracks if stamp_ns - t.last_confirmed_ns <= limit]
 
-    def _update(self, track: Track, record: LabelRecord, stamp_ns: int) -> None:
+    def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool) -> None:
         box = record.box
         r = self._measurement_std(record.source) ** 2
         since_s = max(stamp_ns - track.last_measured_ns, 0) / 1e9
@@ -284,6 +296,8 @@ class BoxTracker:
             track.measured_xy = None  # reported at the estimate; heading and size kept
         else:
             self._take_shape(track, box, 1.0 / r, record.source == "correction")
+            if not moving_frame and record.source != "correction":
+                self._take_motion_heading(track)
         track.last_measured_ns = stamp_ns
         track.hits += 1
         track.source = record.source
@@ -304,13 +318,21 @@ class BoxTracker:
         track.measured_xy = (box.center[0], box.center[1])
         track.yaw = _yaw_near(box.yaw, track.yaw)
 
+    def _take_motion_heading(self, track: Track) -> None:
+        """A walking person's heading is their velocity's (``motion_heading_classes``)."""
+        velocity = track.velocity_xy
+        # a new track's velocity is zero: this starts with its second measurement
+        if track.cls in self.config.motion_heading_classes \
+                and np.hypot(*velocity) >= self.config.motion_heading_min_speed_mps:
+            track.yaw = float(np.arctan2(velocity[1], velocity[0]))
+
     # ------------------------------------------------------------------ association
     def _gate(self, cls: str) -> float:
         gates = self.config.gate_m
         return gates.get(cls) or gates.get(NOISE_CLASS.get(cls, ""), self.config.default_gate_m)
 
     def _associate_and_update(self, records: list[tuple[int, LabelRecord]], stamp_ns: int,
-                              warnings: list[str], in_sensor_frame: bool) -> list[tuple[int, int]]:
+                              warnings: list[str], moving_frame: bool) -> list[tuple[int, int]]:
         """Update or create a track per (input index, record); returns (input index, track id)."""
         by_id = {t.track_id: t for t in self.tracks}
         claimed: set[int] = set()
@@ -325,7 +347,7 @@ class BoxTracker:
                 free.append((index, replace(record, track_id=-1)))
             else:
                 claimed.add(track.track_id)
-                self._update(track, record, stamp_ns)
+                self._update(track, record, stamp_ns, moving_frame)
                 done.append((index, track.track_id))
         candidates = [t for t in self.tracks if t.track_id not in claimed]
         matched: set[int] = set()
@@ -336,12 +358,12 @@ class BoxTracker:
             rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
             for row, col in zip(rows, cols):
                 if cost[row, col] <= gates[row, col]:
-                    self._update(candidates[row], free[col][1], stamp_ns)
+                    self._update(candidates[row], free[col][1], stamp_ns, moving_frame)
                     matched.add(col)
                     done.append((free[col][0], candidates[row].track_id))
         for position, (index, record) in enumerate(free):
             if position not in matched:
-                track = self._new_track(record, stamp_ns, in_sensor_frame)
+                track = self._new_track(record, stamp_ns, moving_frame)
                 self.tracks.append(track)
                 done.append((index, track.track_id))
         return done

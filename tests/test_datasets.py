@@ -1,4 +1,5 @@
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -92,7 +93,8 @@ def test_synthetic_is_deterministic_and_exact(small_synthetic):
 
 def test_a_driving_synthetic_ego_sees_the_world_from_where_it_is():
     drive = Synthetic(SyntheticConfig(frames=10, azimuth_steps=900, seed=3, ego_speed_mps=8.0, ego_yaw_rate_dps=20.0))
-    assert drive.has_poses and not Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3)).has_poses
+    parked = Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3))
+    assert np.array_equal(parked[1].extra["T_world_from_lidar"], np.eye(4))
     first, last = drive[0], drive[9]
     T_last = last.extra["T_world_from_lidar"]
     assert np.allclose(first.extra["T_world_from_lidar"], np.eye(4))
@@ -124,9 +126,9 @@ def test_bags_carry_the_lidar_pose_from_tf(tmp_path):
         for read, written in zip(bag, drive):
             assert np.allclose(read.extra["T_world_from_lidar"], written.extra["T_world_from_lidar"], atol=1e-9)
             assert np.allclose(read.calib.T_cam_from_lidar, written.calib.T_cam_from_lidar, atol=1e-9)
-    parked = open_dataset(write_bag(Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3)),
-                                    tmp_path / "parked", "mcap"))
-    assert not parked.has_poses and "T_world_from_lidar" not in next(iter(parked)).extra
+    without = [replace(frame, extra={}) for frame in Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3))]
+    unknown = open_dataset(write_bag(without, tmp_path / "unknown", "mcap"))
+    assert not unknown.has_poses and "T_world_from_lidar" not in next(iter(unknown)).extra
 
 
 def test_synthetic_scene_is_realistic():

@@ -320,3 +320,28 @@ def test_a_vehicle_box_turned_90_degrees_in_a_frame_does_not_turn_the_track():
     assert abs(abs(corrected.box.yaw) - np.pi / 2) < 0.05 and corrected.box.center[1] == pytest.approx(1.0)
     after_a_gap = drive(car(14.0 + 1.5, 1.0, yaw=np.pi / 2), gap_frames=20)  # 2 s later: it may have turned
     assert abs(abs(after_a_gap.box.yaw) - np.pi / 2) < 0.05
+
+
+def test_a_walking_pedestrian_faces_where_it_walks_in_a_world_frame():
+    """Boxes fitted side-on (yaw 90 degrees off the walk along +x): in a world frame (poses,
+    or a static sensor) the track takes its velocity's heading; in a frame that may move,
+    where a velocity is not the person's own, it keeps the measured yaw."""
+    def walk(tracker, poses):
+        yaws = []
+        for k in range(6):
+            person = car(5.0 + 0.14 * k, 3.0, yaw=math.pi / 2, source="proposal", cls="Pedestrian",
+                         size=(0.8, 0.6, 1.75))
+            step = tracker.step(k * NS // 10, [person], np.eye(4) if poses else None)
+            yaws += [r.box.yaw for r in step.boxes]
+        return yaws
+
+    world = walk(BoxTracker(), poses=True)
+    assert world[0] == pytest.approx(math.pi / 2)  # one measurement: no velocity yet
+    assert all(abs(math.remainder(yaw, 2 * math.pi)) < 0.05 for yaw in world[2:])
+    assert walk(BoxTracker(TrackerConfig(static_sensor=True)), poses=False) == pytest.approx(world)
+    assert walk(BoxTracker(), poses=False) == pytest.approx([math.pi / 2] * 6)
+    standing = BoxTracker()
+    for k in range(4):
+        box = standing.step(k * NS // 10, [car(5.0, 3.0, math.pi / 2, "proposal", cls="Pedestrian",
+                                              size=(0.8, 0.6, 1.75))], np.eye(4)).boxes[0]
+    assert box.box.yaw == pytest.approx(math.pi / 2)  # standing still: the fitted heading stays

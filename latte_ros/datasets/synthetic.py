@@ -4,9 +4,9 @@ Deterministic by seed; exact ground truth: boxes with track ids, per-point and p
 class/instance. The embedded default of the demo and the source of truth for tests.
 
 The ego vehicle is parked by default (world frame = its LiDAR frame). With ``ego_speed_mps``
-(and ``ego_yaw_rate_dps``) it drives: each sweep and image is cast from where it is, points
-and boxes are in that frame's LiDAR frame, and ``extra["T_world_from_lidar"]`` is its pose,
-as a KITTI drive's OXTS or a bag's odometry give it.
+(and ``ego_yaw_rate_dps``) it drives: each sweep and image is cast from where it is, and
+points and boxes are in that frame's LiDAR frame. ``extra["T_world_from_lidar"]`` is its pose
+(the identity while parked), as a KITTI drive's OXTS or a bag's odometry give it.
 """
 
 from __future__ import annotations
@@ -202,7 +202,7 @@ class Synthetic:
         self.name = f"synthetic:seed={self.config.seed}"
         self.has_gt = True
         self.has_points = True
-        self.has_poses = sampler.ego_moves
+        self.has_poses = True
 
     def __len__(self) -> int:
         return self.config.frames
@@ -221,7 +221,7 @@ class Synthetic:
                 for a, box in zip(self.actors, boxes)]
 
     def pose_extra(self, k: int) -> dict:
-        return {"T_world_from_lidar": self.sampler.ego_poses[k]} if self.sampler.ego_moves else {}
+        return {"T_world_from_lidar": self.sampler.ego_poses[k]}
 
     def frame_labels(self, k: int) -> Frame:
         """Frame ``k`` with its GT boxes and stamp only (nothing rendered)."""
