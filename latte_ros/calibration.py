@@ -85,10 +85,11 @@ class Calibration:
 
     @classmethod
     def from_camera(cls, P: np.ndarray, T_cam_from_lidar: np.ndarray,
-                    image_size: tuple[int, int] | None = None) -> "Calibration":
-        """A CameraInfo's rectified P plus a LiDAR -> camera extrinsic (R0_rect is identity)."""
-        return cls(P=np.asarray(P), R0_rect=np.eye(3), Tr_velo_to_cam=np.asarray(T_cam_from_lidar)[:3, :],
-                   image_size=image_size)
+                    image_size: tuple[int, int] | None = None, R_rect: np.ndarray | None = None) -> "Calibration":
+        """A CameraInfo's rectified P and R (R0_rect; identity for a monocular camera) plus a
+        LiDAR -> camera optical frame extrinsic."""
+        return cls(P=np.asarray(P), R0_rect=np.eye(3) if R_rect is None else np.asarray(R_rect),
+                   Tr_velo_to_cam=np.asarray(T_cam_from_lidar)[:3, :], image_size=image_size)
 
     def with_image_size(self, width: int, height: int) -> "Calibration":
         return Calibration(self.P, self.R0_rect, self.Tr_velo_to_cam, (int(width), int(height)))

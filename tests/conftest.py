@@ -51,6 +51,18 @@ def cut_cloud(number: int):
     return edit
 
 
+def distorted_view(image, K, D):
+    """What a lens with distortion D shows of a scene whose undistorted view is ``image``."""
+    import cv2
+    import numpy as np
+
+    height, width = image.shape[:2]
+    u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+    raw = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+    ideal = cv2.undistortPoints(raw, K, D, P=K).reshape(height, width, 2)
+    return cv2.remap(image, ideal[..., 0], ideal[..., 1], cv2.INTER_LINEAR)
+
+
 def next_domain_id() -> int:
     """A ROS domain id no other test of this run uses (0..232 are valid)."""
     return 1 + (next(_domain_ids) % 200)

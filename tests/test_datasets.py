@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import cut_cloud, rewrite_bag, shared_path
+from conftest import cut_cloud, distorted_view, rewrite_bag, shared_path
 from latte_ros.datasets import DatasetError, open_dataset
 from latte_ros.datasets.bag import Bag
 from latte_ros.datasets.bag_writer import write_bag
@@ -224,6 +224,54 @@ def test_a_malformed_cloud_is_an_unreadable_frame_not_the_end(tmp_path, small_sy
     assert np.array_equal(xyz_array(frames[2].points), xyz_array(small_synthetic[2].points))
 
 
+def test_raw_images_of_a_distorted_camera_are_rectified_to_its_p(tmp_path, small_synthetic):
+    written = list(small_synthetic)
+    K, D = written[0].calib.K, np.array([-0.3, 0.1, 0.001, -0.001, 0.0])
+
+    def raw_camera(topic, msgtype, msg, count):
+        if msgtype == "sensor_msgs/msg/CameraInfo":
+            msg.d = D.copy()
+        if msgtype == "sensor_msgs/msg/Image":
+            msg.data = distorted_view(written[count].image, K, D).reshape(-1)
+            return "/camera/image_raw", msg
+        return topic, msg
+
+    rewrite_bag(write_bag(written, tmp_path / "rect", "mcap"), tmp_path / "raw", raw_camera)
+    centre = np.s_[20:-20, 60:-60]  # the lens shows less at its edges
+
+    def error(rectify: str) -> float:  # mean |difference| to the image P was made for, 0-255
+        frame = next(iter(Bag(tmp_path / "raw", rectify=rectify)))
+        return float(np.abs(frame.image[centre].astype(int) - written[0].image[centre].astype(int)).mean())
+
+    rectified, as_recorded = error("auto"), error("no")
+    assert rectified < 4.0 and as_recorded > 2.5 * rectified, (rectified, as_recorded)  # (pixel noise is 5)
+    rewrite_bag(tmp_path / "raw", tmp_path / "named_rect", lambda topic, _, msg, __: (
+        topic.replace("image_raw", "image_rect"), msg))
+    recorded = next(iter(Bag(tmp_path / "raw", rectify="no"))).image
+    assert np.array_equal(next(iter(Bag(tmp_path / "named_rect"))).image, recorded)  # "rect": taken as is
+
+
+def test_camera_info_r_is_the_rectified_frame_of_the_projection():
+    from rosbags.typesys import Stores, get_typestore
+
+    from latte_ros.calibration import Calibration
+    from latte_ros.msgs_util.convert import CameraModel, camera_info_msg, decode_camera_info
+    from latte_ros.msgs_util.factory import RosbagsFactory
+    from latte_ros.rectification import needs_rectification
+
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    R = np.array([[np.cos(0.1), 0, np.sin(0.1)], [0, 1, 0], [-np.sin(0.1), 0, np.cos(0.1)]])  # a stereo rotation
+    model = CameraModel(640, 480, K, np.hstack([K, np.zeros((3, 1))]), np.zeros(5), R=R)
+    decoded = decode_camera_info(camera_info_msg(model, 0, "cam", RosbagsFactory(get_typestore(Stores.ROS2_JAZZY))))
+    assert np.allclose(decoded.R, R) and needs_rectification(decoded)
+    assert not needs_rectification(CameraModel(640, 480, K, model.P, np.zeros(5)))
+    calib = Calibration.from_camera(model.P, np.eye(4), (640, 480), decoded.R)
+    point_raw_optical = np.array([[0.5, 0.2, 10.0]])
+    uv, _ = calib.project_lidar(point_raw_optical)  # LiDAR = raw optical frame here
+    expected = K @ (R @ point_raw_optical[0])
+    assert np.allclose(uv[0], expected[:2] / expected[2])
+
+
 def test_the_extrinsic_may_come_from_tf_when_tf_static_lacks_it(tmp_path, small_synthetic):
     source = write_bag(small_synthetic, tmp_path / "static", "mcap")
     rewrite_bag(source, tmp_path / "dynamic", lambda topic, _, msg, __: (
@@ -293,6 +341,21 @@ def test_a_bag_folder_without_metadata_is_read_from_its_storage_file(tmp_path, s
     empty.write_bytes(b"\x89MCAP0\r\n")  # the magic, and nothing the recorder wrote after it
     with pytest.raises(DatasetError, match="empty.mcap"):
         open_dataset(empty)
+
+
+def test_a_bag_of_lidar_packets_says_what_to_do(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg("uint8[] buf", "ouster_sensor_msgs/msg/PacketMsg"))
+    packet = store.types["ouster_sensor_msgs/msg/PacketMsg"](buf=np.zeros(64, np.uint8))
+    with Writer(tmp_path / "packets", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection("/ouster/lidar_packets", "ouster_sensor_msgs/msg/PacketMsg",
+                                           typestore=store)
+        writer.write(connection, 1, store.serialize_cdr(packet, "ouster_sensor_msgs/msg/PacketMsg"))
+    with pytest.raises(DatasetError, match="LiDAR packets .*PacketMsg on /ouster/lidar_packets.*PointCloud2"):
+        open_dataset(tmp_path / "packets")
 
 
 def test_real_ros1_bag_default_cloud_topic_is_the_lidar():

@@ -135,3 +135,28 @@ def test_image_fusion_takes_fusion_config_parameters(ros_context):
         assert node.has_parameter("min_semantic_confidence")
     finally:
         node.destroy_node()
+
+
+def test_image_fusion_rectifies_raw_images_when_asked(ros_context, small_synthetic):
+    """``rectify_images``: a driver's distorted image_raw is remapped to the camera info's P
+    before the model sees it and points are projected onto it."""
+    from rclpy.parameter import Parameter
+
+    from conftest import distorted_view
+    from latte_ros.nodes.image_fusion import ImageFusionNode
+
+    frame = small_synthetic[0]
+    height, width = frame.image.shape[:2]
+    K, D = frame.calib.K, np.array([-0.3, 0.1, 0.001, -0.001, 0.0])
+    raw = distorted_view(frame.image, K, D)
+    centre = np.s_[20:-20, 60:-60]
+    for rectify in (True, False):
+        node = ImageFusionNode(context=ros_context, parameter_overrides=[
+            Parameter("rectify_images", Parameter.Type.BOOL, rectify)])
+        try:
+            assert np.array_equal(node.camera.rectified(raw), raw)  # no camera info yet: as it came
+            node.camera.on_camera_info(camera_info_msg(CameraModel(width, height, K, frame.calib.P, D), 0, "camera"))
+            error = np.abs(node.camera.rectified(raw)[centre].astype(int) - frame.image[centre].astype(int)).mean()
+            assert (error < 4.0) if rectify else np.array_equal(node.camera.rectified(raw), raw), error
+        finally:
+            node.destroy_node()

@@ -1,13 +1,14 @@
 """Bags (ROS 1 ``.bag``, ROS 2 sqlite3 or mcap) as a dataset, through rosbags' AnyReader.
 
 The cloud topic drives the frames; an image (Image, or CompressedImage as image_transport
-records it) is paired to each cloud by nearest log time
-within ``tolerance_s``; the camera model comes from CameraInfo and the LiDAR-to-camera
-extrinsic from ``/tf_static``, else from the first ``/tf`` messages (or the
-``T_cam_from_lidar`` argument). When ``/tf`` connects a world frame (``world_frame``, else the
-first of ``WORLD_FRAMES`` there) to the cloud's frame, each frame carries the LiDAR's pose at
-its stamp as ``extra["T_world_from_lidar"]`` (the tracker then works in that frame). A bag its recorder never closed is read up to its last whole
-record (see ``bag_salvage``).
+records it) is paired to each cloud by nearest log time within ``tolerance_s``. The camera
+model comes from CameraInfo (raw images of a distorted camera are rectified to its P, see
+``rectify``), the LiDAR-to-camera extrinsic from ``/tf_static``, else from ``/tf`` edges
+that never move (or the ``T_cam_from_lidar`` argument). When ``/tf`` connects a world frame
+(``world_frame``, else the first of ``WORLD_FRAMES`` there) to the cloud's frame, each frame
+carries the LiDAR's pose at its stamp as ``extra["T_world_from_lidar"]`` (the tracker then
+works in that frame). A bag its recorder never closed is read up to its last whole record
+(see ``bag_salvage``).
 """
 
 from __future__ import annotations
@@ -29,12 +30,14 @@ from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import rgb_from_msg
 from latte_ros.msgs_util.markers import marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, decode_cloud
+from latte_ros.rectification import Rectifier, needs_rectification
 
 CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
 IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
 LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
-WORLD_FRAMES = ("odom", "map", "world")  # odometry first: smooth, where a map frame may jump
+WORLD_FRAMES = ("odom", "map", "world")
+PACKET_TYPE_WORDS = ("packet", "scan_msgs", "velodynescan", "udpframe", "custommsg")  # drivers' raw LiDAR data  # odometry first: smooth, where a map frame may jump
 
 
 def _open_reader(path: Path):
@@ -66,8 +69,19 @@ def _pick(connections: list, topic: str | None, msgtype: str | tuple[str, ...], 
                         key=lambda c: (-c.msgcount, msgtypes.index(c.msgtype)))
     if not candidates and required:
         raise DatasetError(f"{path}: no {' or '.join(msgtypes)} topic "
-                           f"(topics: {sorted({c.topic for c in connections})})")
+                           f"(topics: {sorted({c.topic for c in connections})}){_packets_hint(connections)}")
     return candidates[0] if candidates else None
+
+
+def _packets_hint(connections: list) -> str:
+    """What to do when a bag holds a LiDAR driver's raw packets instead of its clouds."""
+    packets = sorted({f"{c.msgtype} on {c.topic}" for c in connections
+                      if any(word in c.msgtype.lower() for word in PACKET_TYPE_WORDS)})
+    if not packets:
+        return ""
+    return (f"; it holds LiDAR packets ({', '.join(packets)}), not clouds: replay it through the driver's "
+            "point cloud conversion (e.g. velodyne_pointcloud's transform node) and record the PointCloud2 it "
+            "publishes, then pre-label that bag")
 
 
 def _pick_lidar(reader, connections: list, path: Path) -> Any:
@@ -90,8 +104,13 @@ class Bag:
     def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
                  camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
                  T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True,
-                 world_frame: str | None = None) -> None:
+                 world_frame: str | None = None, rectify: str = "auto") -> None:
+        """``rectify``: "auto" remaps a distorted camera's images to its P unless the image
+        topic's name says they are rectified already ("rect"); "yes"; "no"."""
         self.path = Path(path)
+        if rectify not in ("auto", "yes", "no"):
+            raise ValueError(f"rectify must be auto, yes or no, got {rectify!r}")
+        self.rectify = rectify
         self.world_frame_param = world_frame
         self.tolerance_ns = int(tolerance_s * 1e9)
         self.skip_nans = skip_nans
@@ -127,6 +146,7 @@ class Bag:
                 info = reader.deserialize(raw, connection.msgtype)
                 self.camera_model, self.camera_frame = decode_camera_info(info), info.header.frame_id
                 break
+        self.rectifier = self._rectifier()
         tree = TransformTree()
         tf_static = [c for c in connections if c.msgtype == TF and c.topic == "/tf_static"]
         for connection, _, raw in (reader.messages(connections=tf_static) if tf_static else ()):
@@ -146,6 +166,20 @@ class Bag:
         self.tree = tree
         self.T_cam_from_lidar_param = T_cam_from_lidar
 
+    def _rectifier(self) -> Rectifier | None:
+        model = self.camera_model
+        if model is None or self.image_conn is None or self.rectify == "no" or not needs_rectification(model) \
+                or (self.rectify == "auto" and "rect" in self.image_conn.topic):
+            return None
+        try:
+            rectifier = Rectifier(model)
+        except ValueError as error:
+            LOG.warning("%s: images on %s are left as recorded: %s", self.path, self.image_conn.topic, error)
+            return None
+        LOG.info("%s: images on %s are raw (%s distortion): rectified to the camera info's P", self.path,
+                 self.image_conn.topic, model.distortion_model)
+        return rectifier
+
     def _first_pose(self, reader) -> np.ndarray | None:
         """The LiDAR's pose at the first cloud (None: /tf does not connect its frame to the world)."""
         for connection, _, raw in reader.messages(connections=[self.cloud_conn]):
@@ -161,7 +195,8 @@ class Bag:
             T = self.tree.lookup(self.camera_frame, lidar_frame)
         if T is None:
             return None
-        return Calibration.from_camera(self.camera_model.P, T, (self.camera_model.width, self.camera_model.height))
+        return Calibration.from_camera(self.camera_model.P, T, (self.camera_model.width, self.camera_model.height),
+                                       self.camera_model.R)
 
     def _paired_image_index(self, cloud_time: int) -> int | None:
         if not self.image_times:
@@ -220,8 +255,9 @@ class Bag:
     def _image(self, msg: Any, index: int) -> np.ndarray | None:
         """RGB of an image message; a bad one is logged and its frames go without (never lost)."""
         try:
-            return rgb_from_msg(msg)
-        except MalformedMessageError as error:
+            rgb = rgb_from_msg(msg)
+            return self.rectifier(rgb) if self.rectifier is not None else rgb
+        except (MalformedMessageError, ValueError) as error:
             LOG.warning("%s: topic %s image %d skipped: %s", self.path, self.image_conn.topic, index, error)
             return None
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,7 +46,9 @@ def compressed_image_msg(image_rgb: np.ndarray, stamp_ns: int, frame_id: str, fa
 
 @dataclass(frozen=True)
 class CameraModel:
-    """Pinhole intrinsics as CameraInfo holds them (rectified: P's left 3x3 is K)."""
+    """A camera as CameraInfo holds it: K and D of the raw image, R the rotation into the
+    rectified frame, P the projection of the rectified image (for rectified images P's left
+    3x3 is K)."""
 
     width: int
     height: int
@@ -54,13 +56,15 @@ class CameraModel:
     P: np.ndarray
     D: np.ndarray
     distortion_model: str = "plumb_bob"
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
 def camera_info_msg(model: CameraModel, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
     return factory.new("sensor_msgs/msg/CameraInfo", header=header(factory, stamp_ns, frame_id),
                        height=int(model.height), width=int(model.width), distortion_model=model.distortion_model,
                        d=[float(v) for v in np.ravel(model.D)] if factory is RCLPY else np.asarray(model.D, float).ravel(),
-                       k=np.asarray(model.K, float).ravel(), r=np.eye(3).ravel(), p=np.asarray(model.P, float).ravel())
+                       k=np.asarray(model.K, float).ravel(), r=np.asarray(model.R, float).ravel(),
+                       p=np.asarray(model.P, float).ravel())
 
 
 def decode_camera_info(msg: Any) -> CameraModel:
@@ -68,8 +72,11 @@ def decode_camera_info(msg: Any) -> CameraModel:
     P = np.asarray(_field(msg, "p"), dtype=float).reshape(3, 4)
     if not np.any(K) or not np.any(P):
         raise MalformedMessageError("CameraInfo has an all-zero K or P (camera not calibrated)")
+    R = np.asarray(_field(msg, "r"), dtype=float).reshape(3, 3)
+    if not np.any(R):
+        R = np.eye(3)  # unset: a monocular camera
     return CameraModel(int(msg.width), int(msg.height), K, P, np.asarray(_field(msg, "d"), dtype=float),
-                       str(msg.distortion_model))
+                       str(msg.distortion_model), R)
 
 
 def _field(msg: Any, name: str) -> Any:

@@ -3,7 +3,8 @@
 CameraInfo comes on ``/latte/camera_info``; the extrinsic from a ``T_cam_from_lidar``
 parameter (16 numbers, row-major) or the latched geometry_msgs/TransformStamped on
 ``/latte/camera/extrinsic`` (the player sends the dataset's; there is no tf2 in a pip
-install). Bad messages are logged and ignored.
+install). Bad messages are logged and ignored. With ``rectify``, raw (distorted) images are
+remapped to the camera info's P (see ``latte_ros.rectification``).
 """
 
 from __future__ import annotations
@@ -18,13 +19,16 @@ from latte_ros.datasets.transforms import transform_matrix
 from latte_ros.msgs_util.convert import CameraModel, decode_camera_info
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError
 from latte_ros.nodes.common import TOPICS, data_qos, latched_qos
+from latte_ros.rectification import Rectifier, needs_rectification
 
 
 class CameraInput:
-    def __init__(self, node: Node, T_cam_from_lidar: np.ndarray | None = None) -> None:
+    def __init__(self, node: Node, T_cam_from_lidar: np.ndarray | None = None, rectify: bool = False) -> None:
         self.node = node
         self.camera: CameraModel | None = None
         self.T_cam_from_lidar = T_cam_from_lidar
+        self.rectify = rectify
+        self.rectifier: tuple[CameraModel, Rectifier | None] | None = None
         node.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, data_qos())
         if T_cam_from_lidar is None:
             node.create_subscription(TransformStamped, TOPICS["extrinsic"], self.on_extrinsic, latched_qos())
@@ -41,10 +45,19 @@ class CameraInput:
         except ValueError as error:
             self.node.get_logger().error(f"ignoring extrinsic: {error}")
 
+    def rectified(self, image: np.ndarray) -> np.ndarray:
+        """``image`` remapped to P when ``rectify`` is on (as it is, before any camera info).
+        Raises ValueError for an image the camera info does not describe."""
+        if not self.rectify or self.camera is None:
+            return image
+        if self.rectifier is None or self.rectifier[0] is not self.camera:
+            self.rectifier = (self.camera, Rectifier(self.camera) if needs_rectification(self.camera) else None)
+        return self.rectifier[1](image) if self.rectifier[1] is not None else image
+
     def calibration(self, image_size: tuple[int, int] | None = None) -> Calibration | None:
         """The projection for images of ``image_size`` (width, height; default the camera's),
         or None until both the camera info and the extrinsic are known."""
         if self.camera is None or self.T_cam_from_lidar is None:
             return None
         return Calibration.from_camera(self.camera.P, self.T_cam_from_lidar,
-                                       image_size or (self.camera.width, self.camera.height))
+                                       image_size or (self.camera.width, self.camera.height), self.camera.R)

@@ -11,7 +11,9 @@ publishes the image patch on ``/latte/click/crop`` (the paper's visual confirmat
 The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-major) or the
 latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the player sends the
 dataset's). Parameters: ``model_path`` (empty: fusion is off, proposals stay empty),
-``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``.
+``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, and
+``rectify_images`` (the image topic is a driver's raw, distorted one: remap each image to the
+camera info's P first; the player's images are rectified already).
 A missing camera, stamps too far apart, or a model that cannot be used: a log line, and the
 node keeps going (a frame without fusion still gets its, empty, proposals).
 """
@@ -61,7 +63,8 @@ class ImageFusionNode(Node):
                 self.get_logger().error(f"fusion is off: {error}")
         else:
             self.get_logger().info("fusion is off: no model_path configured (proposals stay empty)")
-        self.camera = CameraInput(self, np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None)
+        self.camera = CameraInput(self, np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None,
+                                  declare("rectify_images", False).value)
         self.images: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
@@ -79,7 +82,7 @@ class ImageFusionNode(Node):
     def on_image(self, msg: Image | CompressedImage) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         try:
-            rgb = rgb_from_msg(msg)
+            rgb = self.camera.rectified(rgb_from_msg(msg))
         except (MalformedMessageError, ValueError) as error:
             self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
             return
