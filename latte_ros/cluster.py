@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from itertools import chain
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 
 
@@ -29,6 +29,11 @@ class ClusterConfig:
     voxel_m: float = 0.1              # downsample the neighbourhood (0: off); members map back
     fragment_points: int = 30         # a region this small is a fragment of a grazing face...
     grazing_radial_scale: float = 0.3  # ...so it is regrown with gaps along the ray shrunk by this
+    # "frontier": breadth-first from the seed, fast when the object is a small part of the
+    # neighbourhood (a click in a scan: 0.7 ms against 6.2 ms on kitti_raw); "graph": every
+    # neighbour pair at once, then scipy's breadth-first order, fast when it is most of it (a
+    # tracker's re-fit in its box's crop: 3.6 ms against 7.2 ms). The same region either way.
+    growth: str = "frontier"
 
 
 FLAT_RING_SLOPE = 0.25  # height over width below which a fragment is one ring of a roof
@@ -67,6 +72,20 @@ def grow_region(points_xyz: np.ndarray, seed_index: int, eps_m: float, min_neigh
         frontier = np.unique(reached[~member[reached]])
         member[frontier] = True
     return np.flatnonzero(member)
+
+
+def grow_region_graph(points_xyz: np.ndarray, seed_index: int, eps_m: float, min_neighbors: int) -> np.ndarray:
+    """``grow_region``'s region from all neighbour pairs at once: an edge leads out of every
+    point that expands (a core point, or the seed) to each of its neighbours."""
+    pairs = cKDTree(points_xyz).query_pairs(eps_m, output_type="ndarray")
+    count = len(points_xyz)
+    expands = np.bincount(pairs.ravel(), minlength=count) >= min_neighbors
+    expands[seed_index] = True
+    first, second = pairs[:, 0], pairs[:, 1]
+    sources = np.concatenate([first[expands[first]], second[expands[second]]])
+    targets = np.concatenate([second[expands[first]], first[expands[second]]])
+    graph = csr_matrix((np.ones(len(sources), dtype=np.int8), (sources, targets)), shape=(count, count))
+    return np.sort(breadth_first_order(graph, seed_index, directed=True, return_predecessors=False))
 
 
 def _core_seed(local: np.ndarray, cost: np.ndarray, nearest: int, config: ClusterConfig) -> int:
@@ -128,14 +147,20 @@ def _grazing(fragment_xyz: np.ndarray, toward: np.ndarray) -> bool:
 
 
 def _grow(local: np.ndarray, seed: int, config: ClusterConfig) -> np.ndarray:
+    if config.growth not in GROWTH:
+        raise ValueError(f"growth must be one of {', '.join(GROWTH)}, got {config.growth!r}")
+    grow = GROWTH[config.growth]
     if config.voxel_m <= 0:
-        return grow_region(local, seed, config.eps_m, config.min_neighbors)
+        return grow(local, seed, config.eps_m, config.min_neighbors)
     # row v of the downsampled cloud is voxel v, so region indices are voxel ids
     representatives, voxel_of = voxel_representatives(local, config.voxel_m)
-    region = grow_region(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
+    region = grow(local[representatives], int(voxel_of[seed]), config.eps_m, config.min_neighbors)
     in_region = np.zeros(len(representatives), dtype=bool)
     in_region[region] = True
     return np.flatnonzero(in_region[voxel_of])
+
+
+GROWTH = {"frontier": grow_region, "graph": grow_region_graph}
 
 
 def shrink_along_ray(local: np.ndarray, toward: np.ndarray, scale: float) -> np.ndarray:

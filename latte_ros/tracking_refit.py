@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from latte_ros.boxfit import PERSON_CLASSES
-from latte_ros.cluster import ClickError, cluster_from_click
+from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.ground import GroundResult
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
@@ -33,7 +33,8 @@ class RefitConfig:
     person_margin_m: float = 0.5
     min_points: int = 5
     reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
-    oneclick: OneClickConfig = field(default_factory=OneClickConfig)
+    # the object is most of its box's crop: grow its region from all neighbour pairs at once
+    oneclick: OneClickConfig = field(default_factory=lambda: OneClickConfig(cluster=ClusterConfig(growth="graph")))
 
 
 def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,

@@ -235,3 +235,28 @@ def test_ground_known_as_heights_stands_the_box_on_it():
     assert box.bottom_z == pytest.approx(-1.7, abs=0.01) and box.size[1] < 1.7
     without, _ = fit_cluster(cluster, None, cls="Car")
     assert without.bottom_z > -1.66 and without.size[1] > 2.5  # from its lowest point; the clutter in
+
+
+def test_both_growths_give_the_same_region():
+    """grow_region (frontier) and grow_region_graph (all pairs) are one algorithm: the same
+    members on a synthetic scan's click neighbourhoods and on random clouds of any density."""
+    from latte_ros.cluster import grow_region, grow_region_graph
+
+    rng = np.random.default_rng(5)
+    for count, spread in ((300, 2.0), (2000, 4.0), (50, 10.0)):
+        points = rng.uniform(-spread, spread, (count, 3))
+        for seed in (0, count // 2):
+            for min_neighbors in (0, 3, 8):
+                assert np.array_equal(grow_region(points, seed, 0.6, min_neighbors),
+                                      grow_region_graph(points, seed, 0.6, min_neighbors))
+    frame = Synthetic(SyntheticConfig(frames=1, azimuth_steps=900, seed=3))[0]
+    prepared = prepare(xyz_array(frame.points, np.float64))
+    for record in frame.gt[:6]:
+        click = click_point_for(record.box, prepared.nonground_xyz)
+        if click is None:
+            continue
+        regions = [cluster_from_click(prepared.nonground_xyz, click, ClusterConfig(growth=growth))
+                   for growth in ("frontier", "graph")]
+        assert np.array_equal(*regions) and len(regions[0]) > 0
+    with pytest.raises(ValueError, match="growth"):
+        cluster_from_click(prepared.nonground_xyz, click, ClusterConfig(growth="flood"))
