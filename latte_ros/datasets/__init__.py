@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from latte_ros.datasets.bag_salvage import storage_files
 from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
 
 # a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
@@ -18,6 +17,8 @@ def open_dataset(source: str | Path, **options):
     if str(source) == "synthetic":
         from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
         return Synthetic(SyntheticConfig(**options))
+    from latte_ros.datasets.bag_salvage import storage_files
+
     path = Path(source)
     if not path.exists():
         raise DatasetError(f"data source not found: {path}")

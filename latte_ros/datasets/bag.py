@@ -36,8 +36,8 @@ CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
 IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
 LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
-WORLD_FRAMES = ("odom", "map", "world")
-PACKET_TYPE_WORDS = ("packet", "scan_msgs", "velodynescan", "udpframe", "custommsg")  # drivers' raw LiDAR data  # odometry first: smooth, where a map frame may jump
+WORLD_FRAMES = ("odom", "map", "world")  # odometry first: smooth, where a map frame may jump
+PACKET_TYPE_WORDS = ("packet", "scan_msgs", "velodynescan", "udpframe", "custommsg")  # drivers' raw LiDAR data
 
 
 def _open_reader(path: Path):

@@ -213,9 +213,9 @@ class Synthetic:
     def gt_boxes(self, k: int) -> list[LabelRecord]:
         """Frame ``k``'s boxes in its LiDAR frame."""
         stamp = self.stamp_ns(k)
-        T_lidar_from_world = np.linalg.inv(self.sampler.ego_poses[k])
         boxes = [self.sampler.box_of(a, k) for a in self.actors]
-        if self.sampler.ego_moves:
+        if self.sampler.ego_moves:  # (parked: the world boxes as they are, yaw unwrapped)
+            T_lidar_from_world = np.linalg.inv(self.sampler.ego_poses[k])
             boxes = [box.transformed(T_lidar_from_world) for box in boxes]
         return [LabelRecord(frame=k, cls=a.cls, box=box, track_id=a.track_id, source="gt", stamp_ns=stamp)
                 for a, box in zip(self.actors, boxes)]

@@ -6,11 +6,12 @@ the track they fix by marker id), the non-ground cloud (with ``refit``: each fra
 predictions are re-fitted on it, so tracks move with their points even before anyone
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
 frame, its pose taken as the sensor's, interpolated to each frame's stamp; with ``step_topic``
-a frame waits up to ``pose_wait_s`` for the pose at or after its stamp). Out: ``/latte/tracker/boxes`` (this frame's boxes,
-marker id = track id) and ``/latte/tracker/predictions`` (the next frame's, stamped with
-it). With ``step_topic`` (pre-labelling: the proposals topic) a frame is stepped once, when
-that topic's message for it arrives, with its boxes plus the re-fits of tracks they do not
-cover; otherwise every message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+a frame waits up to ``pose_wait_s`` for the pose at or after its stamp).
+Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
+``/latte/tracker/predictions`` (the next frame's, stamped with it). With ``step_topic``
+(pre-labelling: the proposals topic) a frame is stepped once, when that topic's message for
+it arrives, with its boxes plus the re-fits of tracks they do not cover; otherwise every
+message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
 ``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...).
 """
 

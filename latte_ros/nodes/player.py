@@ -45,8 +45,6 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, spin_in_thread, stop_spinning
 
 
-ODOM_FRAME = "odom"
-
 
 class PlayerNode(Node):
     def __init__(self, **kwargs) -> None:
@@ -75,6 +73,7 @@ class PlayerNode(Node):
         self.ack_event = threading.Event()
         self.create_subscription(Header, TOPICS["ack"], self._on_ack, control_qos())
         self.pub_odom = None  # created once the source is known to have poses
+        self.odom_frame = "odom"
         self.published = self.unreadable = 0
         self.sent_stamps: set[int] = set()
         self.restamped = 0
@@ -127,7 +126,7 @@ class PlayerNode(Node):
         self.pub_frame.publish(Header(stamp=Time(**stamp_fields(stamp)), frame_id=str(frame.index)))
         pose = frame.extra.get("T_world_from_lidar")
         if self.pub_odom is not None and pose is not None:
-            self.pub_odom.publish(odometry_msg(pose, stamp, ODOM_FRAME, frame.lidar_frame))
+            self.pub_odom.publish(odometry_msg(pose, stamp, self.odom_frame, frame.lidar_frame))
         elif self.pub_odom is not None:
             self.get_logger().warn(f"frame {frame.index}: no pose of the LiDAR; the tracker goes without")
         if frame.gt:
@@ -197,6 +196,7 @@ class PlayerNode(Node):
         lockstep = self.params["mode"] == "lockstep"
         if getattr(dataset, "has_poses", False):
             self.pub_odom = self.create_publisher(Odometry, TOPICS["odom"], control_qos())
+            self.odom_frame = getattr(dataset, "world_frame", "") or self.odom_frame
         self.get_logger().info(f"playing {dataset.name} ({len(dataset)} frames, mode {self.params['mode']})")
         if lockstep or self.params["wait_for_subscribers"]:
             if not self.wait_for_peers(self.params["lockstep_peers"] if lockstep else 0):
