@@ -93,6 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                              "messages hold the most points)")
     prelabel.add_argument("--image-topic", default="", help="a bag's camera Image topic")
     prelabel.add_argument("--camera-info-topic", default="", help="a bag's CameraInfo topic")
+    prelabel.add_argument("--world-frame", default="", help="a bag's odometry frame in /tf (default: odom, map or "
+                                                            "world, whichever is there)")
+    prelabel.add_argument("--rectify", default="", choices=("", "auto", "yes", "no"),
+                          help="rectify a bag's camera images to CameraInfo's P (default auto: raw topics of a "
+                               "distorted camera)")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
     prelabel.set_defaults(run=_prelabel)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")

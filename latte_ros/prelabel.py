@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, open_dataset
+from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.recording import LabelStore
 
@@ -33,10 +33,10 @@ class PrelabelResult:
     summary: dict
 
 
-def source_length(source: str, synthetic_frames: int, topics: dict[str, str] | None = None) -> int:
+def source_length(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> int:
     if source == "synthetic":
         return synthetic_frames
-    return len(open_dataset(source, **(topics or {})))
+    return len(open_dataset(source, **(bag_options or {})))
 
 
 class Progress:
@@ -83,20 +83,20 @@ def _quiet_info(name: str, line: str) -> bool:
 def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
                  extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
-                 env: dict[str, str] | None = None, topics: dict[str, str] | None = None) -> PrelabelResult:
-    """``topics``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
-    largest PointCloud2, its Image and CameraInfo)."""
+                 env: dict[str, str] | None = None, bag_options: dict[str, str] | None = None) -> PrelabelResult:
+    """``bag_options``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
+    largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``)."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
     store = LabelStore(out)
     if store.source and store.source != source_key:
         raise DatasetError(f"{out} holds labels of {store.source}, not {source_key}: choose another --out")
-    topics = {k: v for k, v in (topics or {}).items() if v}
-    unknown = set(topics) - set(BAG_TOPIC_OPTIONS)
+    bag_options = {k: v for k, v in (bag_options or {}).items() if v}
+    unknown = set(bag_options) - set(BAG_OPTIONS)
     if unknown:
-        raise ValueError(f"unknown topic options {sorted(unknown)} (known: {', '.join(BAG_TOPIC_OPTIONS)})")
-    total = source_length(source, synthetic_frames, topics)
+        raise ValueError(f"unknown bag options {sorted(unknown)} (known: {', '.join(BAG_OPTIONS)})")
+    total = source_length(source, synthetic_frames, bag_options)
     if max_frames >= 0:
         total = min(total, max_frames)
     start = store.next_frame
@@ -109,7 +109,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
-                   **{f"{k}_in": v for k, v in topics.items()}},
+                   **{player_parameter(k): v for k, v in bag_options.items()}},
         "image_fusion": {"model_path": model},
         "box_tracker": {"first_track_id": store.max_track_id + 1},
         "label_recorder": {"out_dir": str(out), "source": source_key},
@@ -162,8 +162,7 @@ def main_prelabel(options) -> int:
     try:
         result = run_prelabel(options.source, options.out, options.config, options.model or "",
                               options.max_frames, verbose=options.verbose,
-                              topics={"points_topic": options.points_topic, "image_topic": options.image_topic,
-                                      "camera_info_topic": options.camera_info_topic})
+                              bag_options={option: getattr(options, option) for option in BAG_OPTIONS})
     except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2

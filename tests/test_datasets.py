@@ -126,6 +126,14 @@ def test_bags_carry_the_lidar_pose_from_tf(tmp_path):
         for read, written in zip(bag, drive):
             assert np.allclose(read.extra["T_world_from_lidar"], written.extra["T_world_from_lidar"], atol=1e-9)
             assert np.allclose(read.calib.T_cam_from_lidar, written.calib.T_cam_from_lidar, atol=1e-9)
+    from latte_ros.datasets.bag_writer import BagTopics
+    loam = write_bag(drive, tmp_path / "loam", "mcap", BagTopics(world_frame="camera_init"))  # LOAM's name
+    assert not open_dataset(loam).has_poses  # not a frame name it knows...
+    named = open_dataset(loam, world_frame="camera_init")  # ...until told (prelabel --world-frame)
+    assert named.has_poses and np.allclose(list(named)[3].extra["T_world_from_lidar"],
+                                           drive[3].extra["T_world_from_lidar"], atol=1e-9)
+    with pytest.raises(DatasetError, match="world_frame applies to bags only"):
+        open_dataset(drive.write_kitti(tmp_path / "kitti", layout="object"), world_frame="odom")
     without = [replace(frame, extra={}) for frame in Synthetic(SyntheticConfig(frames=2, azimuth_steps=900, seed=3))]
     unknown = open_dataset(write_bag(without, tmp_path / "unknown", "mcap"))
     assert not unknown.has_poses and "T_world_from_lidar" not in next(iter(unknown)).extra

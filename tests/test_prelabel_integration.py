@@ -210,7 +210,7 @@ def test_prelabel_labels_every_frame_of_a_topic_that_repeats_stamps(tmp_path, do
     bag_path = write_bag(repeated, tmp_path / "repeated.mcap", "mcap")
     log = io.StringIO()
     result = run_prelabel(str(bag_path), tmp_path / "out", stream=log, env=_env(domain_id),
-                          topics={"points_topic": "/points"})
+                          bag_options={"points_topic": "/points"})
     assert result.code == 0 and result.frames_done == 4, log.getvalue()
     stamps = json.loads((tmp_path / "out" / "progress.json").read_text())["frames"]
     assert sorted(stamps.values()) == [frames[0].stamp_ns, frames[0].stamp_ns + 1,

@@ -9,6 +9,13 @@ from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
 # a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
 # are these names with ``_in``
 BAG_TOPIC_OPTIONS = ("points_topic", "image_topic", "camera_info_topic")
+# every option a bag takes from the player or ``prelabel`` (the others keep their names)
+BAG_OPTIONS = BAG_TOPIC_OPTIONS + ("world_frame", "rectify")
+
+
+def player_parameter(option: str) -> str:
+    """The player's parameter for a bag option."""
+    return f"{option}_in" if option in BAG_TOPIC_OPTIONS else option
 
 
 def open_dataset(source: str | Path, **options):
@@ -26,6 +33,8 @@ def open_dataset(source: str | Path, **options):
             or path.is_dir() and storage_files(path):
         from latte_ros.datasets.bag import Bag
         return Bag(path, **options)
+    for option in set(BAG_OPTIONS) & set(options):
+        raise DatasetError(f"{path}: {option} applies to bags only, and this is not a bag")
     from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
     base = path / "training" if (path / "training").is_dir() else path
     if (base / "label_02").is_dir() or ((base / "velodyne").is_dir() and any((base / "velodyne").glob("*/"))):

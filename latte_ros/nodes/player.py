@@ -5,7 +5,9 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 ``lockstep_timeout_s`` (send a frame again when its ack is this late: a stage that matched late lost it),
 ``wait_for_subscribers`` (rate mode: start once someone subscribes to the points),
 ``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
-``image_topic_in``, ``camera_info_topic_in``, and ``synthetic_frames`` / ``synthetic_seed``.
+``image_topic_in``, ``camera_info_topic_in``, a bag's ``world_frame`` (its odometry frame, when
+not odom, map or world) and ``rectify`` (auto, yes, no), and ``synthetic_frames`` /
+``synthetic_seed``.
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
 k's stamp (``lockstep_window`` > 1: frame k+1-window's), so no frame is lost however slow the
 consumers are; a window keeps every stage busy (the queues hold ``qos_depth`` frames).
@@ -37,7 +39,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, String, UInt32
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.datasets import BAG_TOPIC_OPTIONS, DatasetError, Frame, open_dataset
+from latte_ros.datasets import BAG_OPTIONS, DatasetError, Frame, open_dataset, player_parameter
 from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, image_msg, odometry_msg,
                                         transform_stamped_msg)
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
@@ -53,7 +55,8 @@ class PlayerNode(Node):
             ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
             ("max_frames", -1), ("lockstep_timeout_s", 5.0), ("wait_timeout_s", 60.0),
             ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
-            ("camera_info_topic_in", ""), ("wait_for_subscribers", False), ("synthetic_frames", 30),
+            ("camera_info_topic_in", ""), ("world_frame", ""), ("rectify", ""),
+            ("wait_for_subscribers", False), ("synthetic_frames", 30),
             ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]), ("lockstep_window", 1),
         ])
         self.params = {param.name: param.value for param in p}
@@ -103,8 +106,8 @@ class PlayerNode(Node):
         if source == "synthetic":
             options = {"frames": self.params["synthetic_frames"], "seed": self.params["synthetic_seed"]}
         else:
-            options = {option: self.params[f"{option}_in"] for option in BAG_TOPIC_OPTIONS
-                       if self.params[f"{option}_in"]}
+            options = {option: self.params[player_parameter(option)] for option in BAG_OPTIONS
+                       if self.params[player_parameter(option)]}
         return open_dataset(source, **options)
 
     def _send_extrinsic(self, frame: Frame, stamp: int) -> None:
