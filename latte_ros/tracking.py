@@ -37,7 +37,7 @@ from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
 from latte_ros.boxfit import RIGID_CLASSES
-from latte_ros.geometry import Box3D, wrap_angle, yaw_difference_mod_pi
+from latte_ros.geometry import Box3D, bev_intersection_area, wrap_angle, yaw_difference_mod_pi
 from latte_ros.labels import LabelRecord
 
 
@@ -62,6 +62,7 @@ DEFAULT_NOISE: dict[str, MotionNoise] = {
 NOISE_CLASS = {"Van": "Car", "Truck": "Car", "Tram": "Car", "Person_sitting": "Pedestrian"}
 
 # a person's correction; a label; a box a person accepted as proposed; a click's fit; ...
+MACHINE_SOURCES = ("proposal", "refit")  # boxes no person made or accepted
 DEFAULT_MEASUREMENT_STD_M = {"correction": 0.02, "gt": 0.05, "accepted": 0.1, "click": 0.15, "refit": 0.25,
                              "proposal": 0.3}
 
@@ -114,6 +115,14 @@ class TrackerConfig:
     motion_heading_classes: tuple[str, ...] = ("Pedestrian",)
     motion_heading_min_speed_mps: float = 0.5
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
+    # A machine-made vehicle box that no track gates but whose footprint lies this much (of the
+    # smaller of the two) inside a vehicle track's box is a part of that vehicle: it updates the
+    # track as a turned measurement does, or is dropped when the track has one already. With
+    # machine boxes of vehicles and people never associated across kinds, measured on the
+    # synthetic demo: 0.942 -> 0.924 operations per instance (precision 0.972 -> 0.976, recall
+    # 0.915 -> 0.920); the ego driving 8 m/s and turning 6 deg/s: 1.762 -> 1.662 (precision 0.70
+    # -> 0.77); at 0.5 instead: 1.700.
+    part_overlap: float = 0.3
 
 
 @dataclass
@@ -279,13 +288,14 @@ class BoxTracker:
         limit = self.config.max_coast_s * 1e9
         self.tracks = [t for t in self.tracks if stamp_ns - t.last_confirmed_ns <= limit]
 
-    def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool) -> None:
+    def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool,
+                partial: bool = False) -> None:
         box = record.box
         r = self._measurement_std(record.source) ** 2
         since_s = max(stamp_ns - track.last_measured_ns, 0) / 1e9
         turn_limit = np.deg2rad(self.config.max_turn_deg + self.config.max_yaw_rate_dps * since_s)
-        turned = (record.source != "correction" and track.cls in RIGID_CLASSES and track.hits >= 2
-                  and yaw_difference_mod_pi(box.yaw, track.yaw) > turn_limit)
+        turned = partial or (record.source != "correction" and track.cls in RIGID_CLASSES and track.hits >= 2
+                             and yaw_difference_mod_pi(box.yaw, track.yaw) > turn_limit)
         if turned:
             # a vehicle does not turn this far in a frame: the box was completed along the wrong
             # side of a partial view, and its centre is off by as much; it moves the track little
@@ -354,19 +364,48 @@ class BoxTracker:
         if candidates and free:
             cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
             gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
-                               for _, r in free] for t in candidates])
+                               if self._same_kind(t, r) else -1.0 for _, r in free] for t in candidates])
             rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
             for row, col in zip(rows, cols):
                 if cost[row, col] <= gates[row, col]:
                     self._update(candidates[row], free[col][1], stamp_ns, moving_frame)
                     matched.add(col)
                     done.append((free[col][0], candidates[row].track_id))
+        updated = claimed | {t.track_id for t in self.tracks if t.last_measured_ns == stamp_ns}
         for position, (index, record) in enumerate(free):
-            if position not in matched:
+            if position in matched:
+                continue
+            host = self._host(record)
+            if host is None:
                 track = self._new_track(record, stamp_ns, moving_frame)
                 self.tracks.append(track)
                 done.append((index, track.track_id))
+            elif host.track_id not in updated:  # its centre is off: it moves the track little
+                self._update(host, record, stamp_ns, moving_frame, partial=True)
+                updated.add(host.track_id)
+                done.append((index, host.track_id))
         return done
+
+    def _host(self, record: LabelRecord) -> Track | None:
+        """The vehicle track whose box holds most of a machine-made vehicle box no track's
+        centre gated: a part of that vehicle (a truck leaving the camera's view is proposed
+        from its visible end and completed the wrong way), not a new object."""
+        if record.source not in MACHINE_SOURCES or record.cls not in RIGID_CLASSES:
+            return None
+        area = record.box.size[0] * record.box.size[1]
+        for track in self.tracks:
+            box = track.box_at(track.kf.x)
+            if track.cls in RIGID_CLASSES and track.hits >= 2 and bev_intersection_area(box, record.box) \
+                    >= self.config.part_overlap * min(area, box.size[0] * box.size[1]):
+                return track
+        return None
+
+    @staticmethod
+    def _same_kind(track: Track, record: LabelRecord) -> bool:
+        """A machine's vehicle box is never a person's track, nor the other way round (a truck
+        leaving the view, proposed from its end, took over the pedestrian beside it); a
+        person's own correction may say otherwise."""
+        return record.source not in MACHINE_SOURCES or (track.cls in RIGID_CLASSES) == (record.cls in RIGID_CLASSES)
 
     def _uncertainty_gate(self, track: Track, record: LabelRecord) -> float:
         """``gate_sigma`` standard deviations of the predicted position minus the measurement."""

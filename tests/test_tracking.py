@@ -345,3 +345,30 @@ def test_a_walking_pedestrian_faces_where_it_walks_in_a_world_frame():
         box = standing.step(k * NS // 10, [car(5.0, 3.0, math.pi / 2, "proposal", cls="Pedestrian",
                                               size=(0.8, 0.6, 1.75))], np.eye(4)).boxes[0]
     assert box.box.yaw == pytest.approx(math.pi / 2)  # standing still: the fitted heading stays
+
+
+def test_a_vehicle_proposal_never_takes_a_person_track_and_a_part_of_a_vehicle_is_no_new_one():
+    """A truck leaving the camera's view is proposed from its visible end and completed the
+    wrong way: its box's centre lies beyond every gate. Before, the Hungarian match handed it
+    to the pedestrian beside the truck (a truck-sized "pedestrian"), or it became a second truck."""
+    truck_size = (10.0, 2.6, 3.0)
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    for k in range(3):  # a truck driving along x, and a pedestrian standing 1 m beside its front
+        tracker.step(k * NS // 10, [car(10.0 + 0.8 * k, 4.0, source="proposal", cls="Truck", size=truck_size),
+                                    car(16.5, 2.2, source="proposal", cls="Pedestrian", size=(0.8, 0.6, 1.75))])
+    truck_id, person_id = sorted(t.track_id for t in tracker.tracks)
+    # the truck measured by its re-fit; a proposal of its front end, completed 5 m ahead, near the person
+    step = tracker.step(3 * NS // 10, [car(12.4, 4.0, source="refit", cls="Truck", size=truck_size),
+                                       car(16.4, 3.6, source="proposal", cls="Truck", size=truck_size),
+                                       car(16.5, 2.2, source="proposal", cls="Pedestrian", size=(0.8, 0.6, 1.75))])
+    assert step.assigned == [truck_id, -1, person_id]  # the part is dropped: its truck has a measurement
+    person = next(t for t in tracker.tracks if t.track_id == person_id)
+    assert person.cls == "Pedestrian" and tuple(person.size_lwh) == (0.8, 0.6, 1.75)
+    assert len(tracker.tracks) == 2
+    # no other measurement of the truck: the part updates it, loosely (heading and size kept)
+    step = tracker.step(4 * NS // 10, [car(17.8, 4.0, source="proposal", cls="Truck", size=(10.0, 3.2, 3.0),
+                                           yaw=0.3)])
+    truck = next(t for t in tracker.tracks if t.track_id == truck_id)
+    assert step.assigned == [truck_id] and len(tracker.tracks) == 2
+    assert truck.yaw == pytest.approx(0.0) and truck.size_lwh[1] == pytest.approx(2.6)
+    assert truck.kf.x[0, 0] < 14.5  # moved little toward the part's wrong centre (4.6 m ahead)
