@@ -108,12 +108,13 @@ class TrackerConfig:
     turned_measurement_std_m: float = 1.0
     # A walking person faces where they walk, which the few points of their front hardly
     # show: a box fit turned a person seen side-on by 90 degrees. From its second measurement
-    # on, a track of these classes moving faster than this (in a world frame) takes its
-    # velocity's heading. Measured on the synthetic demo: pedestrian ops 1.88 -> 1.44 per
-    # instance, all classes 1.058 -> 0.942 (seed 21: 1.143 -> 1.021; seed 3: 1.247 -> 1.215);
-    # cyclists, whose L-shape is clear, got worse (0.94 -> 1.31) and keep the fitted heading.
-    motion_heading_classes: tuple[str, ...] = ("Pedestrian",)
-    motion_heading_min_speed_mps: float = 0.5
+    # on, a track of these classes moving faster than this (m/s, in a world frame) takes its
+    # velocity's heading. Measured on the synthetic demo: pedestrians alone, ops 1.88 -> 1.44
+    # per pedestrian, all classes 1.058 -> 0.942 (seed 21: 1.143 -> 1.021; seed 3: 1.247 ->
+    # 1.215); cyclists too, once vehicle boxes no longer reached person tracks (part_overlap):
+    # 0.83 -> 0.69 per cyclist, all 0.924 -> 0.902 (seed 21: 1.021 -> 1.000).
+    motion_heading_min_speed_mps: dict[str, float] = field(
+        default_factory=lambda: {"Pedestrian": 0.5, "Cyclist": 1.0})
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # A machine-made vehicle box that no track gates but whose footprint lies this much (of the
     # smaller of the two) inside a vehicle track's box is a part of that vehicle: it updates the
@@ -329,11 +330,11 @@ class BoxTracker:
         track.yaw = _yaw_near(box.yaw, track.yaw)
 
     def _take_motion_heading(self, track: Track) -> None:
-        """A walking person's heading is their velocity's (``motion_heading_classes``)."""
+        """A walking person's heading is their velocity's (``motion_heading_min_speed_mps``)."""
         velocity = track.velocity_xy
+        min_speed = self.config.motion_heading_min_speed_mps.get(track.cls)
         # a new track's velocity is zero: this starts with its second measurement
-        if track.cls in self.config.motion_heading_classes \
-                and np.hypot(*velocity) >= self.config.motion_heading_min_speed_mps:
+        if min_speed is not None and np.hypot(*velocity) >= min_speed:
             track.yaw = float(np.arctan2(velocity[1], velocity[0]))
 
     # ------------------------------------------------------------------ association
