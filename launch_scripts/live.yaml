@@ -21,6 +21,8 @@ nodes:
     executable: latte-ros-click-to-box
   - name: box_tracker
     executable: latte-ros-box-tracker
+    parameters:
+      odom_topic: /latte/odom      # the player's LiDAR poses; live, your robot's odometry of the LiDAR
   - name: label_recorder
     executable: latte-ros-label-recorder
     parameters:

@@ -126,3 +126,22 @@ def test_demo_runs_the_graph(tmp_path, domain_id, monkeypatch, capsys):
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "precious.txt").write_text("x")
     assert run_demo(frames=4, out=tmp_path / "mine") == 2 and (tmp_path / "mine" / "precious.txt").exists()
+
+
+def test_shipped_graphs_load_and_name_installed_nodes():
+    """Every graph in launch_scripts parses, and each node's executable is an installed entry point."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    from latte_ros.launcher import LAUNCH_DIR
+
+    graphs = sorted(LAUNCH_DIR.glob("*.yaml"))
+    assert {g.name for g in graphs} >= {"prelabel.yaml", "live.yaml"}
+    for path in graphs:
+        graph = load_graph(path)
+        assert graph.dds_profile is None or graph.dds_profile.is_file(), path
+        for node in graph.nodes:
+            assert shutil.which(node.executable) or (Path(sys.executable).parent / node.executable).is_file(), node
+        trackers = [n for n in graph.nodes if n.executable == "latte-ros-box-tracker"]
+        assert all(n.parameters.get("odom_topic") == "/latte/odom" for n in trackers), path  # the player's poses
