@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from latte_ros.geometry import Box3D, wrap_angle
+from latte_ros.occlusion import ScanView, Sight
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
 TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
@@ -105,10 +106,13 @@ def _upper_share(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, max
     return float(np.ptp(along)) / full
 
 
-def _complete(axes, mins, maxs, cls: str, sensor_xy) -> tuple[np.ndarray, np.ndarray]:
+def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = None,
+              z_span: tuple[float, float] = (-np.inf, np.inf)) -> tuple[np.ndarray, np.ndarray]:
     """Grow each extent to the class's typical one on the side the sensor cannot see.
 
-    A rigid body shows its near faces, so all that is missing lies beyond them. A
+    A rigid body shows its near faces, so all that is missing lies beyond them; with the
+    scan's ``view``, a face the sensor looks along and saw end in free space is not grown
+    (a van is not made a truck's length), and ``z_span`` bounds what could hide it. A
     pedestrian's box holds the swing of arms and legs around the points, so it grows evenly.
     A bicycle is seen on its near side: along the ray most of what is missing lies beyond
     (``FAR_SHARE_ALONG_RAY``), across it the growth is even."""
@@ -127,8 +131,32 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy) -> tuple[np.ndarray, np.nda
     along_ray = np.abs(ray) / max(float(np.linalg.norm(ray)), 1e-9)
     for axis, target in zip(order, target_lw):
         far_share = 1.0 if rigid else 0.5 + FAR_SHARE_ALONG_RAY.get(cls, 0.0) * float(along_ray[axis])
-        mins[axis], maxs[axis] = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], far_share)
+        low, high = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], far_share)
+        if rigid and view is not None and _ends_in_sight(axes, mins, maxs, axis, (low, high), sensor, view, z_span):
+            continue
+        mins[axis], maxs[axis] = low, high
     return mins, maxs
+
+
+def _ends_in_sight(axes, mins, maxs, axis: int, grown: tuple[float, float], sensor, view: ScanView,
+                   z_span: tuple[float, float]) -> bool:
+    """Whether the sensor saw free space where a rigid box's face would go on when grown
+    along ``axis`` to ``grown``: only a face it looks along (the sensor outside the box's
+    slab across the other axis) can show that; growth straight away from it is hidden."""
+    other = 1 - axis
+    if mins[other] <= sensor[other] <= maxs[other]:
+        return False
+    near = mins[other] if sensor[other] < mins[other] else maxs[other]
+    if grown[1] > maxs[axis]:
+        along = (maxs[axis], grown[1])
+    elif grown[0] < mins[axis]:
+        along = (mins[axis], grown[0])
+    else:
+        return False
+    ends = np.zeros((2, 2))
+    ends[:, axis], ends[:, other] = along, near
+    start_xy, end_xy = ends @ axes  # local (u, v) -> sensor-frame xy
+    return view.sight(start_xy, end_xy, *z_span) is Sight.FREE
 
 
 def _grow_extent(low: float, high: float, target: float, sensor: float, far_share: float) -> tuple[float, float]:
@@ -192,8 +220,9 @@ def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) 
 
 def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFitConfig = BoxFitConfig(),
             prior_yaw: float | None = None, cls: str | None = None,
-            sensor_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[Box3D, str]:
-    """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m)."""
+            sensor_xy: tuple[float, float] = (0.0, 0.0), view: ScanView | None = None) -> tuple[Box3D, str]:
+    """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m);
+    ``view``: the scan around it, to tell a face's true end from a hidden one."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
@@ -216,7 +245,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
-        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy)
+        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top))
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
     centre_xy = axes.T @ (0.5 * (mins + maxs))
     # length along the longer side

@@ -17,6 +17,7 @@ from latte_ros.cluster import ClickError
 from latte_ros.geometry import Box3D, bev_iou, iou_3d, yaw_difference_mod_pi
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, annotate_click, prepare
 
 EVALUATED_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
@@ -84,14 +85,16 @@ def click_point_for(truth: Box3D, nonground_xyz: np.ndarray) -> np.ndarray | Non
 
 
 def evaluate_click(record: LabelRecord, frame_index: int, nonground_xyz: np.ndarray, ground,
-                   config: OneClickConfig = OneClickConfig(), cls: str | None = None) -> InstanceResult:
-    """Simulate one click on a GT object and score the fitted box (a miss costs the baseline)."""
+                   config: OneClickConfig = OneClickConfig(), cls: str | None = None,
+                   view: ScanView | None = None) -> InstanceResult:
+    """Simulate one click on a GT object and score the fitted box (a miss costs the baseline);
+    ``view``: the frame's ``PreparedFrame.view``, made once per frame as the ground is."""
     click = click_point_for(record.box, nonground_xyz)
     start = time.perf_counter()
     result = None
     if click is not None:
         try:
-            result = annotate_click(nonground_xyz, click, ground, config, cls=cls)
+            result = annotate_click(nonground_xyz, click, ground, config, cls=cls, view=view)
         except ClickError:
             result = None
     seconds = time.perf_counter() - start
@@ -126,7 +129,7 @@ def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_fr
             if record.box.contains(prepared.points_xyz).sum() < min_points:
                 continue
             result = evaluate_click(record, frame.index, prepared.nonground_xyz, prepared.ground, config,
-                                    cls=record.cls if use_gt_class else None)
+                                    cls=record.cls if use_gt_class else None, view=prepared.view)
             per_class.setdefault(record.cls, ClassSummary()).results.append(result)
     return report("oneclick", getattr(dataset, "name", str(dataset)), frames, per_class)
 

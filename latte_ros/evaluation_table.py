@@ -70,7 +70,7 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
         for truth in gt:
             tallies["baseline"].per_class.setdefault(truth.cls, ClassSummary()).results.append(
                 InstanceResult(frame.index, truth.cls, 0.0, 0.0, BASELINE_OPERATIONS, 0.0, False))
-            result = evaluate_click(truth, frame.index, nonground, prepared.ground)
+            result = evaluate_click(truth, frame.index, nonground, prepared.ground, view=prepared.view)
             tallies["oneclick"].per_class.setdefault(truth.cls, ClassSummary()).results.append(result)
         fused: list[LabelRecord] = []
         if model is not None and frame.image is not None and frame.calib is not None:
@@ -91,7 +91,7 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
             # full mode: an object no machine box covers gets a click, not a hand-drawn box
             miss_ops = (lambda truth: BASELINE_OPERATIONS) if mode == "tracking" else (
-                lambda truth: evaluate_click(truth, frame.index, nonground, prepared.ground).ops)
+                lambda truth: evaluate_click(truth, frame.index, nonground, prepared.ground, view=prepared.view).ops)
             score_boxes(frame.index, gt, ignored, carried, tallies[mode].per_class, tallies[mode].tally, seconds,
                         miss_ops, calib=frame.calib)
             tracker.step(frame.stamp_ns, [LabelRecord(frame.index, r.cls, r.box, source="correction",

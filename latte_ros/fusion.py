@@ -21,6 +21,7 @@ from latte_ros.boxfit import TYPICAL_SIZE
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
+from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.segmentation import Detection, ImageLabels
 
@@ -231,6 +232,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
     (``ground.ground_under``), of which an instance uses its own points'."""
     out = []
     grounded = ground is not None or ground_under_points is not None
+    view = ScanView(points_xyz)
     for index, instance in enumerate(point_labels.instances):
         members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:
@@ -241,7 +243,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             seen, _ = fit_cluster(cluster, local_ground, replace(config.oneclick, boxfit=replace(
                 config.oneclick.boxfit, complete_extent=False)), cls="Car")
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
-            box, _ = fit_cluster(cluster, local_ground, config.oneclick, cls=cls)
+            box, _ = fit_cluster(cluster, local_ground, config.oneclick, cls=cls, view=view)
             instance.cls = cls  # the points carry the class their box was given
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:

@@ -7,6 +7,7 @@ the click's neighbourhood and a box fit on the local ground plane.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from latte_ros.boxfit import RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_pr
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
+from latte_ros.occlusion import ScanView
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,11 @@ class PreparedFrame:
     @property
     def nonground_xyz(self) -> np.ndarray:
         return self.points_xyz[~self.ground.ground]
+
+    @cached_property
+    def view(self) -> ScanView:
+        """The non-ground scan's lines of sight, made once for all of the frame's clicks."""
+        return ScanView(self.nonground_xyz)
 
 
 @dataclass
@@ -59,24 +66,29 @@ def local_ground_z(ground_xyz: np.ndarray, x: float, y: float, radius_m: float =
 
 def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
                    ground: GroundResult | np.ndarray | None, config: OneClickConfig = OneClickConfig(),
-                   cls: str | None = None, prior_yaw: float | None = None) -> ClickResult:
+                   cls: str | None = None, prior_yaw: float | None = None,
+                   view: ScanView | None = None) -> ClickResult:
     """Box of the object under ``click_xyz``; raises ClickError for empty space or ground.
 
     ``ground``: the frame's ground planes, or its ground points (N, 3), or None (the box
-    bottom is then the cluster's lowest point)."""
+    bottom is then the cluster's lowest point). ``view``: the non-ground scan's lines of
+    sight (``ScanView(nonground_xyz)``; made here when not given)."""
     indices = cluster_from_click(nonground_xyz, click_xyz, config.cluster)
     cluster = np.asarray(nonground_xyz)[indices, :3]
     if len(cluster) < 2:
         raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
-    box, label = fit_cluster(cluster, ground, config, cls=cls, prior_yaw=prior_yaw)
+    view = view if view is not None else ScanView(nonground_xyz)
+    box, label = fit_cluster(cluster, ground, config, cls=cls, prior_yaw=prior_yaw, view=view)
     return ClickResult(box, label, cluster)
 
 
 def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,
                 config: OneClickConfig = OneClickConfig(), cls: str | None = None,
-                prior_yaw: float | None = None, prior_box: Box3D | None = None) -> tuple[Box3D, str]:
+                prior_yaw: float | None = None, prior_box: Box3D | None = None,
+                view: ScanView | None = None) -> tuple[Box3D, str]:
     """(box, class) of an object's points on the local ground. With ``prior_box`` (a tracked
-    rigid object's prediction) its size is kept and only heading and placement are fitted."""
+    rigid object's prediction) its size is kept and only heading and placement are fitted;
+    with ``view`` (the scan's lines of sight) a face seen to end is not completed past it."""
     centre = cluster_xyz.mean(axis=0)
     heights = None
     if isinstance(ground, GroundResult):
@@ -94,4 +106,4 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
         # (grown, it swallows the wall beside them a little more every frame)
         return fit_box_to_prior(body, prior_box, ground_z, config.boxfit,
                                 grow=(cls or "Car") in RIGID_CLASSES), cls or "Car"
-    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls)
+    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)

@@ -28,6 +28,7 @@ from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
+from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, annotate_click
 
 
@@ -51,6 +52,7 @@ class ClickToBoxNode(Node):
                                      boxfit=declare_config(self, BoxFitConfig, "boxfit"))
         self.nonground: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.views: dict[int, ScanView] = {}  # by stamp, made at a frame's first click
         self.next_id = 0
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
@@ -96,8 +98,11 @@ class ClickToBoxNode(Node):
         frame_id, nonground = self.nonground[key]
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
             return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
+        self.views = {stamp: view for stamp, view in self.views.items() if stamp in self.nonground}
+        if key not in self.views:
+            self.views[key] = ScanView(nonground)
         try:
-            result = annotate_click(nonground, click, self.ground.get(key), self.config)
+            result = annotate_click(nonground, click, self.ground.get(key), self.config, view=self.views[key])
         except (ClickError, ValueError) as error:
             return ClickAnswer(str(error), key, frame_id)
         self.next_id += 1

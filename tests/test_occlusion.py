@@ -1,0 +1,129 @@
+"""Free space seen beyond a face stops its completion; hidden or unseen space does not."""
+
+import numpy as np
+import pytest
+
+from latte_ros.boxfit import fit_box
+from latte_ros.datasets.raycast import BoxPrimitive, CylinderPrimitive, ray_box, ray_cylinder, ray_height_plane
+from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.occlusion import ScanView, Sight
+
+SENSOR_Z = 0.0
+GROUND_Z = -1.73
+
+
+def _trees(radius_m=45.0, every_deg=20.0):
+    """Trunks all round, as a street has: the non-ground points then show a scan that looks
+    all round (a gap wider than ``SightConfig.fov_gap_deg`` would be taken for a crop)."""
+    return [CylinderPrimitive(radius_m * np.cos(a), radius_m * np.sin(a), 0.3, GROUND_Z, GROUND_Z + 4.0)
+            for a in np.deg2rad(np.arange(-180.0, 180.0, every_deg))]
+
+
+def _scan(primitives, azimuth_deg=(-180.0, 180.0), step_deg=0.2):
+    """A 64-beam scan (-24.8..+2 deg, like an HDL-64E) of the primitives and trees all round on
+    flat ground, LiDAR at the origin."""
+    primitives = list(primitives) + _trees()
+    azimuth = np.deg2rad(np.arange(*azimuth_deg, step_deg))
+    elevation = np.deg2rad(np.linspace(-24.8, 2.0, 64))
+    az, el = np.meshgrid(azimuth, elevation)
+    dirs = np.column_stack([(np.cos(el) * np.cos(az)).ravel(), (np.cos(el) * np.sin(az)).ravel(), np.sin(el).ravel()])
+    origin = np.array([0.0, 0.0, SENSOR_Z])
+    hits = [ray_height_plane(origin, dirs, 0.0, GROUND_Z)]
+    for primitive in primitives:
+        hits.append(ray_box(origin, dirs, primitive) if isinstance(primitive, BoxPrimitive)
+                    else ray_cylinder(origin, dirs, primitive))
+    distance = np.min(hits, axis=0)
+    keep = np.isfinite(distance) & (distance < 80.0)
+    return origin + dirs[keep] * distance[keep, None]
+
+
+def _van(center_xy=(20.0, -8.0), yaw=0.3):
+    size = np.array([5.2, 2.0, 2.2])
+    centre = np.array([*center_xy, GROUND_Z + size[2] / 2])
+    return BoxPrimitive(centre, size / 2, yaw), Box3D(tuple(centre), tuple(size), yaw)
+
+
+def _fit(points, truth: Box3D, cls: str, seeing: bool = True):
+    """The box of the points in ``truth``, fitted with the scan's lines of sight or without."""
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    cluster = nonground[truth.contains(nonground, margin_m=0.1)]
+    assert len(cluster) > 50
+    return fit_box(cluster, GROUND_Z, cls=cls, view=ScanView(nonground) if seeing else None)[0]
+
+
+def test_a_face_seen_to_end_is_not_completed_to_a_longer_class():
+    """A van the image model calls a truck: its side face ends in free space, so the box
+    keeps the van's length instead of a truck's 10 m."""
+    primitive, truth = _van()
+    points = _scan([primitive])
+    blind = _fit(points, truth, "Truck", seeing=False)
+    seeing = _fit(points, truth, "Truck")
+    assert blind.size[0] > 9.0 and bev_iou(blind, truth) < 0.6
+    assert seeing.size[0] == pytest.approx(5.2, abs=0.4)
+    assert bev_iou(seeing, truth) > 0.7
+
+
+def test_a_face_hidden_behind_something_nearer_is_still_completed():
+    """A person stands where the face would go on: the rest of a truck may be behind them."""
+    primitive, truth = _van()
+    far_end = np.array(truth.center[:2]) + 2.6 * np.array([np.cos(0.3), np.sin(0.3)])
+    # on the line of sight just past the face's end, halfway to the sensor
+    toward = far_end / np.linalg.norm(far_end)
+    across = np.array([-toward[1], toward[0]])
+    for side in (1.0, -1.0):
+        person_xy = 0.6 * far_end + side * 0.6 * across
+        person = CylinderPrimitive(float(person_xy[0]), float(person_xy[1]), 0.3, GROUND_Z, GROUND_Z + 1.8)
+        box = _fit(_scan([primitive, person]), truth, "Truck")
+        if box.size[0] > 9.0:
+            return
+    pytest.fail("a person in front of the face's continuation did not keep its completion")
+
+
+def test_the_same_object_split_in_two_clusters_is_completed_over_its_other_part():
+    """The truck's rear half, clustered apart, lies on the continuation: not free space."""
+    size = np.array([10.0, 2.5, 3.2])
+    centre = np.array([20.0, -8.0, GROUND_Z + 1.6])
+    yaw = 0.3
+    truck = BoxPrimitive(centre, size / 2, yaw)
+    points = _scan([truck])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    front = Box3D(tuple(centre - np.array([2.5 * np.cos(yaw), 2.5 * np.sin(yaw), 0.0])), (5.0, 2.5, 3.2), yaw)
+    cluster = nonground[front.contains(nonground, margin_m=0.1)]
+    box, _ = fit_box(cluster, GROUND_Z, cls="Truck", view=ScanView(nonground))
+    assert box.size[0] > 9.0
+
+
+def test_completion_goes_on_where_the_scan_did_not_look():
+    """A scan cropped to a camera's view has no points beyond its edge: that is not free space."""
+    primitive, truth = _van(center_xy=(20.0, -6.0), yaw=0.3)
+    azimuth_of_far_end = np.rad2deg(np.arctan2(-6.0 + 2.6 * np.sin(0.3), 20.0 + 2.6 * np.cos(0.3)))
+    cropped = _scan([primitive], azimuth_deg=(azimuth_of_far_end - 30.0, azimuth_of_far_end + 0.5))
+    box = _fit(cropped, truth, "Truck")
+    assert box.size[0] > 9.0
+    whole = _fit(_scan([primitive]), truth, "Truck")
+    assert whole.size[0] < 6.0
+
+
+def test_a_rear_seen_head_on_still_completes_its_hidden_length():
+    """Straight ahead, only the rear shows: the length runs away from the sensor, never seen."""
+    size = np.array([3.9, 1.6, 1.5])
+    centre = np.array([25.0, 0.0, GROUND_Z + 0.75])
+    car = BoxPrimitive(centre, size / 2, 0.0)
+    truth = Box3D(tuple(centre), tuple(size), 0.0)
+    box = _fit(_scan([car]), truth, "Car")
+    assert box.size[0] == pytest.approx(3.9, abs=0.2)
+    assert bev_iou(box, truth) > 0.8
+
+
+def test_sight_along_a_line():
+    wall = np.column_stack([np.full(50, 10.0), np.linspace(-1.0, 1.0, 50), np.zeros(50)])
+    around = np.deg2rad(np.arange(0.0, 360.0, 10.0))
+    far = np.column_stack([60.0 * np.cos(around), 60.0 * np.sin(around), np.zeros(len(around))])
+    view = ScanView(np.vstack([wall, far]))  # the far ring: the scan looks all round
+    # a segment behind the wall is hidden, one in front of it free, a sliver too narrow to tell
+    assert view.sight((20.0, -1.0), (20.0, 1.0), -1.0, 1.0) is Sight.BLOCKED
+    assert view.sight((5.0, 2.0), (5.0, 4.0), -1.0, 1.0) is Sight.FREE
+    assert view.sight((20.0, 0.0), (20.05, 0.0), -1.0, 1.0) is Sight.UNKNOWN
+    # points lower than the object's bottom + min_height_m are ground clutter, not occluders
+    assert view.sight((20.0, -1.0), (20.0, 1.0), -0.1, 1.0) is Sight.FREE
+    assert ScanView(np.zeros((0, 3))).sight((5.0, 0.0), (5.0, 2.0), -1.0, 1.0) is Sight.UNKNOWN
