@@ -208,9 +208,33 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             continue  # a patch of wall or hedge the model was unsure about
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         winner = int(np.argmax(votes))
-        whole = config.adopt_component and np.all(claims[components] == 1)
-        members = np.flatnonzero(np.isin(component_of, components)) if whole else members_all[cluster]
+        members = members_all[cluster]
+        if config.adopt_component and np.all(claims[components] == 1):
+            members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
+                               image_labels.classes[winner], config.max_size_ratio)
         _claim(labels, members, image_labels.classes[winner], confidence, shares)
+
+
+def _adopted(points_xyz: np.ndarray, whole: np.ndarray, in_columns: np.ndarray, members: np.ndarray, cls: str,
+             max_ratio: float) -> np.ndarray:
+    """The points an instance of ``cls`` (``members``) takes of its LiDAR object (mask
+    ``whole``): all of it when it is no longer than the class allows; else a vehicle takes
+    its part in the image's columns (a car touching a hedge beyond the edge) and a person
+    keeps its own points (a person by a wall is no building)."""
+    if _within_class_length(points_xyz[whole], cls, max_ratio):
+        return np.flatnonzero(whole)
+    return members if KIND.get(cls) == "person" else np.flatnonzero(whole & in_columns)
+
+
+def _within_class_length(points_xyz: np.ndarray, cls: str, max_ratio: float) -> bool:
+    """Whether the points' extent along their main axis (BEV, m) is at most ``max_ratio``
+    times the class's typical length (any extent for a class without one)."""
+    typical = TYPICAL_SIZE.get(cls)
+    if typical is None or len(points_xyz) < 2:
+        return True
+    xy = points_xyz[:, :2] - points_xyz[:, :2].mean(axis=0)
+    main_axis = np.linalg.eigh(np.cov(xy.T))[1][:, -1]
+    return float(np.ptp(xy @ main_axis)) <= max_ratio * typical[0]
 
 
 def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:

@@ -278,6 +278,36 @@ def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
     assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((3.55, 5.45, -0.6), (5.1, 1.9, 2.2), 0.0)) > 0.8
 
 
+def test_a_person_touching_a_wall_beyond_the_view_is_not_the_wall():
+    """A pedestrian at the image's side edge leaning on a garden wall that runs on out of
+    view: their LiDAR object is the wall too, 11 m long. A person takes only their own
+    points, so the box is a pedestrian's, not an 11 m "truck"; a van along that wall still
+    takes its part beyond the edge (``test_semantic_instance_of_an_object_leaving_the_view``)."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    edge_y = 8.0 * np.tan(np.deg2rad(35.0))  # the wall runs from in view to well beyond the edge
+    person = np.array([(8.0 + 0.3 * np.cos(a), edge_y - 1.0 + 0.3 * np.sin(a), z)
+                       for a in np.linspace(np.pi / 2, 1.5 * np.pi, 12) for z in np.arange(ground_z + 0.1, ground_z + 1.75, 0.05)])
+    wall = np.array([(x, edge_y - 0.5, z) for x in np.arange(8.0, 1.0, -0.1) for z in np.arange(ground_z + 0.1, ground_z + 1.2, 0.05)])
+    points = np.vstack([person, wall])
+    projection = project(points, calib, width, height)
+    on_person = np.arange(len(person))
+    assert projection.visible[on_person].all() and projection.visible[len(person):].mean() < 0.5
+    class_map = _painted_hull(projection, on_person, (height, width))
+    image_labels = ImageLabels(class_map=class_map, score_map=np.ones((height, width), np.float32),
+                               classes=("Pedestrian",))
+    labels = label_points(points, image_labels, projection)
+    assert len(labels.instances) == 1
+    members = labels.instances[0].members
+    assert (members < len(person)).mean() > 0.9  # the person, not the wall
+    ground = np.array([(x, y, ground_z) for x in range(0, 12) for y in range(-2, 12)], float)
+    boxes = proposals(points, labels, ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"] and max(boxes[0].box.size[:2]) < 1.2
+
+
 def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
