@@ -22,6 +22,12 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
     "Car": (3.9, 1.6, 1.53), "Van": (5.1, 1.9, 2.2), "Truck": (10.0, 2.6, 3.3),
     "Pedestrian": (0.8, 0.6, 1.75), "Cyclist": (1.76, 0.6, 1.74),
 }
+# Spread of each class's (length, width, height), m: how far a visible extent may exceed the
+# typical size (a partial view is smaller, never larger), how far a height may stray, and how
+# much shorter than typical a face seen to end may be (more is a part of something hidden).
+SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.35, 0.5),
+            "Pedestrian": (0.3, 0.2, 0.2), "Cyclist": (0.3, 0.2, 0.2), "Tram": (5.0, 0.4, 0.5)}
+SEEN_END_MAX_STD = 2.0
 RIGID_CLASSES = ("Car", "Van", "Truck")
 PERSON_CLASSES = ("Pedestrian", "Cyclist")
 # a person-class's growth beyond its points along the ray, over the even split (0: even,
@@ -129,10 +135,14 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
             order = order[::-1]
     ray = 0.5 * (mins + maxs) - sensor
     along_ray = np.abs(ray) / max(float(np.linalg.norm(ray)), 1e-9)
-    for axis, target in zip(order, target_lw):
+    for axis, target, spread in zip(order, target_lw, SIZE_STD[cls][:2]):
         far_share = 1.0 if rigid else 0.5 + FAR_SHARE_ALONG_RAY.get(cls, 0.0) * float(along_ray[axis])
         low, high = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], far_share)
-        if rigid and view is not None and _ends_in_sight(axes, mins, maxs, axis, (low, high), sensor, view, z_span):
+        # a face seen to end far short of the class's size is a part of it showing past
+        # something the sight lines missed; the class's size is the better guess then
+        plausible = maxs[axis] - mins[axis] >= target - SEEN_END_MAX_STD * spread
+        if rigid and view is not None and plausible and _ends_in_sight(axes, mins, maxs, axis, (low, high), sensor,
+                                                                       view, z_span):
             continue
         mins[axis], maxs[axis] = low, high
     return mins, maxs

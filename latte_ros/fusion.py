@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from latte_ros.calibration import Calibration
-from latte_ros.boxfit import TYPICAL_SIZE
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
@@ -26,10 +26,6 @@ from latte_ros.oneclick import OneClickConfig, fit_cluster
 from latte_ros.segmentation import Detection, ImageLabels
 
 LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
-# Spread of each class's (length, width, height), m: how far a visible extent may exceed the
-# typical size (a partial view is smaller, never larger) and how far a height may stray.
-SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.35, 0.5),
-            "Pedestrian": (0.3, 0.2, 0.2), "Cyclist": (0.3, 0.2, 0.2), "Tram": (5.0, 0.4, 0.5)}
 # Any view of a vehicle shows at least about its width: a longest visible side below this is
 # unlikely for the class (m).
 MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
@@ -55,7 +51,8 @@ class FusionConfig:
     max_size_ratio: float = 2.0      # a proposal larger than this times its class's typical size is dropped
     vote_floor: float = 0.02         # image evidence for a class no pixel voted for
     proposal_overlap_iou: float = 0.1  # proposals overlapping more than this (BEV) are one object
-    min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs
+    min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs,
+    min_semantic_objectness: float = 0.93  # or mean probability of being any object (van or truck?)
     # A semantic instance holding less than this share of its LiDAR object's points is a patch
     # the model painted on a wall, a pole or a hedge; one holding more becomes the whole object
     # (a model paints half a truck).
@@ -177,9 +174,12 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     u = np.clip(projection.uv[visible, 0].astype(int), 0, width - 1)
     v = np.clip(projection.uv[visible, 1].astype(int), 0, height - 1)
     pixel_class, pixel_score = image_labels.class_map[v, u], image_labels.score_map[v, u]
+    objectness = image_labels.object_map if image_labels.object_map is not None else image_labels.score_map
+    pixel_objectness = objectness[v, u]
     _, blob_map = cv2.connectedComponents((image_labels.class_map >= 0).astype(np.uint8), connectivity=8)
     on_object = pixel_class >= 0
     members_all, classes, scores = visible[on_object], pixel_class[on_object], pixel_score[on_object]
+    object_scores = pixel_objectness[on_object]
     blob = blob_map[v[on_object], u[on_object]]
     # A LiDAR object extends beyond the image. Its share is counted within the image's columns,
     # so a pole's top above the image counts and a van leaving the view at the side is judged
@@ -204,7 +204,8 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             continue
         votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
         confidence = float(np.mean(scores[cluster]))
-        if confidence < config.min_semantic_confidence:
+        if confidence < config.min_semantic_confidence and \
+                float(np.mean(object_scores[cluster])) < config.min_semantic_objectness:
             continue  # a patch of wall or hedge the model was unsure about
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         winner = int(np.argmax(votes))

@@ -52,12 +52,15 @@ class Detection:
 @dataclass
 class ImageLabels:
     """What a model says about an image: detections, and for semantic models a per-pixel
-    annotation class index (into ``classes``, -1 for background) with its score."""
+    annotation class index (into ``classes``, -1 for background) with its score and the
+    probability that the pixel is any annotated object (a model torn between van and truck
+    is still sure it sees a vehicle)."""
 
     detections: list[Detection] = field(default_factory=list)
     class_map: np.ndarray | None = None
     score_map: np.ndarray | None = None
     classes: tuple[str, ...] = ()
+    object_map: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -337,7 +340,9 @@ class ImageModel:
         class_map = lookup[best]
         score = probability.max(axis=0)
         class_map[score < self.config.score_threshold] = -1
-        return ImageLabels(class_map=class_map, score_map=score.astype(np.float32), classes=classes)
+        objectness = probability[lookup >= 0].sum(axis=0)
+        return ImageLabels(class_map=class_map, score_map=score.astype(np.float32), classes=classes,
+                           object_map=objectness.astype(np.float32))
 
 
 def _suppress_across_classes(detections: list[Detection], iou: float) -> list[Detection]:

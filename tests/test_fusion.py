@@ -117,6 +117,38 @@ def test_semantic_adapter_and_class_map(tmp_path):
     out = model(np.zeros((80, 160, 3), np.uint8))  # twice the model's size: upsampled back
     assert out.class_map.shape == (80, 160)
     assert out.classes[out.class_map[40, 60]] == "Car" and out.class_map[5, 5] == -1
+    # a pixel torn between two object classes is still surely an object
+    logits[0, 1, 10:30, 20:40] = 10.0
+    (tmp_path / "torn.labels").write_text(labels_file.read_text())
+    model = ImageModel(SegmentationConfig(model_path=_constant_model(tmp_path / "torn.onnx", [1, 3, 40, 80],
+                                                                     {"logits": logits})))
+    out = model(np.zeros((80, 160, 3), np.uint8))
+    assert out.score_map[40, 60] == pytest.approx(0.5, abs=0.01)
+    assert out.object_map[40, 60] == pytest.approx(1.0, abs=0.01) and out.object_map[5, 5] < 0.05
+
+
+def test_a_vehicle_the_model_cannot_name_is_still_a_vehicle():
+    """A van 20 m ahead that a pixel model paints half Van, half Truck (each about 0.5): no
+    class is sure, but that it is an object is, so it is one instance and gets a box; a
+    patch the model doubts is an object at all is still dropped."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    rear = np.array([(20.0, y, z) for y in np.arange(-1.0, 1.0, 0.05) for z in np.arange(-1.6, 0.4, 0.05)])
+    projection = project(rear, calib, width, height)
+    painted = _painted_hull(projection, np.arange(len(rear)), (height, width))
+    columns = np.arange(width)[None, :].repeat(height, axis=0)
+    class_map = np.where(painted == 0, columns % 2, -1)  # alternate columns Van / Truck
+    score = np.full((height, width), 0.5, np.float32)
+    for objectness, instances in ((0.98, 1), (0.6, 0)):
+        image_labels = ImageLabels(class_map=class_map, score_map=score, classes=("Van", "Truck"),
+                                   object_map=np.full((height, width), objectness, np.float32))
+        labels = label_points(rear, image_labels, projection)
+        assert len(labels.instances) == instances
+    boxes = proposals(rear, label_points(rear, ImageLabels(class_map=class_map, score_map=score,
+                                                           classes=("Van", "Truck")), projection))
+    assert boxes == []  # without objectness (a model giving only scores), the old rule holds
 
 
 def test_bad_models_are_clear_errors(tmp_path):

@@ -127,3 +127,18 @@ def test_sight_along_a_line():
     # points lower than the object's bottom + min_height_m are ground clutter, not occluders
     assert view.sight((20.0, -1.0), (20.0, 1.0), -0.1, 1.0) is Sight.FREE
     assert ScanView(np.zeros((0, 3))).sight((5.0, 0.0), (5.0, 2.0), -1.0, 1.0) is Sight.UNKNOWN
+
+
+def test_a_sliver_seen_past_a_corner_is_completed_to_its_class():
+    """Half a metre of a car's rear seen past a truck's corner: its sight lines may miss what
+    hides the rest, and a car is not 0.5 m long, so the class's size wins over "seen to end"."""
+    size = np.array([4.2, 1.8, 1.4])
+    centre = np.array([28.0, -5.4, GROUND_Z + 0.7])
+    car = BoxPrimitive(centre, size / 2, 0.0)
+    points = _scan([car])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    rear = Box3D((25.9, -5.9, centre[2]), (0.4, 0.6, 1.4), 0.0)  # the rear face's right end
+    sliver = nonground[rear.contains(nonground, margin_m=0.05)]
+    assert 5 < len(sliver) and np.ptp(sliver[:, 1]) < 0.7
+    box, _ = fit_box(sliver, GROUND_Z, cls="Car", view=ScanView(nonground))
+    assert sorted(box.size[:2]) == pytest.approx([1.6, 3.9], abs=0.2)
