@@ -269,8 +269,10 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
             yaw += np.pi
     height = max(z_top - z_bottom, config.min_size_m[2])
     if config.complete_extent and label in RIGID_CLASSES:
-        # a roof above the top beam or hidden behind another object is still there
-        height = max(height, RIGID_MIN_HEIGHT_SHARE * TYPICAL_SIZE[label][2])
+        # a roof above the top beam or hidden behind another object is still there; above the
+        # top beam nothing of its height was seen, so it is the class's
+        share = 1.0 if view is not None and view.top_cut(points) else RIGID_MIN_HEIGHT_SHARE
+        height = max(height, share * TYPICAL_SIZE[label][2])
     box = Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + height / 2), (float(length), float(width),
                 float(height)), float(wrap_angle(yaw)))
     return box, label

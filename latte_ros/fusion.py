@@ -294,8 +294,10 @@ def suppress_overlaps(records: list[LabelRecord], iou: float) -> list[LabelRecor
 def most_likely_class(votes: dict[str, float], visible_lwh: tuple[float, float, float], floor: float) -> str:
     """argmax over classes of log(image vote share, floored) + log N(size | class): an extent
     larger than the class's typical one, or a height off it, costs; a smaller one does not
-    (a partial view), unless it is smaller than any view of the class (a 0.6 m "car"). A detector's one confident class stands unless the size rules it out
-    (an 8 m "car" is a truck); a semantic model's spread votes let the size decide."""
+    (a partial view), unless it is smaller than any view of the class (a 0.6 m "car"). A
+    detector's one confident class stands unless the size rules it out (an 8 m "car" is a
+    truck); a semantic model's spread votes let the size decide. (A height cut by the top
+    beam, counted a partial view, measured worse: vans the model calls trucks become them.)"""
     length, width = sorted(visible_lwh[:2], reverse=True)
     best, best_score = max(votes, key=votes.get), -np.inf
     # one confident class (a detector's) may only move within its kind: a vehicle's size, not a

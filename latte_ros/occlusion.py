@@ -34,6 +34,7 @@ class SightConfig:
     min_points: int = 2               # points in front of or on it that hide it
     min_height_m: float = 0.3         # above the object's bottom: lower points are ground clutter
     fov_gap_deg: float = 30.0         # a gap in azimuth this wide is the edge of a cropped scan
+    top_beam_tolerance_deg: float = 0.25  # a point this near the highest beam's elevation is on it
 
 
 class ScanView:
@@ -53,6 +54,24 @@ class ScanView:
         order = np.argsort(azimuth)
         azimuth = azimuth[order]
         return azimuth, points[order], _widest_gap(azimuth, np.deg2rad(self.config.fov_gap_deg))
+
+    @cached_property
+    def top_elevation(self) -> float:
+        """The highest beam's elevation (rad): the highest any point of the scan lies as seen
+        from the sensor."""
+        points = np.asarray(self.points_xyz)[:, :3]
+        elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
+        elevation = elevation[np.isfinite(elevation)]
+        return float(elevation.max()) if len(elevation) else np.inf
+
+    def top_cut(self, points_xyz: np.ndarray) -> bool:
+        """Whether the object's top lies beyond the highest beam: its highest points are where
+        that beam hit it, so how tall it is was not seen (a truck's roof from 20 m)."""
+        points = np.asarray(points_xyz)[:, :3]
+        if len(points) == 0:
+            return False
+        elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
+        return float(np.nanmax(elevation)) >= self.top_elevation - np.deg2rad(self.config.top_beam_tolerance_deg)
 
     def sight(self, start_xy, end_xy, z_low: float, z_high: float) -> Sight:
         """What lies along the segment ``start_xy`` -> ``end_xy`` (a face's continuation from

@@ -142,3 +142,24 @@ def test_a_sliver_seen_past_a_corner_is_completed_to_its_class():
     assert 5 < len(sliver) and np.ptp(sliver[:, 1]) < 0.7
     box, _ = fit_box(sliver, GROUND_Z, cls="Car", view=ScanView(nonground))
     assert sorted(box.size[:2]) == pytest.approx([1.6, 3.9], abs=0.2)
+
+
+def test_a_roof_above_the_top_beam_takes_the_class_height():
+    """A 3.4 m truck 20 m away rises above the highest beam (+2 deg: 0.7 m over the sensor),
+    so its height was not seen and is the class's (3.3 m), not the 0.9 share kept for a roof
+    hidden behind something; a car's roof, under the sensor, is seen and keeps its own."""
+    size = np.array([10.0, 2.5, 3.4])
+    centre = np.array([20.0, -8.0, GROUND_Z + size[2] / 2])
+    truck = BoxPrimitive(centre, size / 2, 0.3)
+    car_size = np.array([3.9, 1.6, 1.45])
+    car_centre = np.array([12.0, 5.0, GROUND_Z + car_size[2] / 2])
+    car = BoxPrimitive(car_centre, car_size / 2, 0.0)
+    points = _scan([truck, car])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    view = ScanView(nonground)
+    on_truck = nonground[Box3D(tuple(centre), tuple(size), 0.3).contains(nonground, margin_m=0.1)]
+    on_car = nonground[Box3D(tuple(car_centre), tuple(car_size), 0.0).contains(nonground, margin_m=0.1)]
+    assert view.top_cut(on_truck) and not view.top_cut(on_car)
+    assert fit_box(on_truck, GROUND_Z, cls="Truck", view=view)[0].size[2] == pytest.approx(3.3, abs=0.01)
+    assert fit_box(on_truck, GROUND_Z, cls="Truck")[0].size[2] == pytest.approx(0.9 * 3.3, abs=0.01)
+    assert fit_box(on_car, GROUND_Z, cls="Car", view=view)[0].size[2] == pytest.approx(1.45, abs=0.1)
