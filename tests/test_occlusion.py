@@ -20,9 +20,10 @@ def _trees(radius_m=45.0, every_deg=20.0):
 
 
 def _scan(primitives, azimuth_deg=(-180.0, 180.0), step_deg=0.2):
-    """A 64-beam scan (-24.8..+2 deg, like an HDL-64E) of the primitives and trees all round on
-    flat ground, LiDAR at the origin."""
-    primitives = list(primitives) + _trees()
+    """A 64-beam scan (-24.8..+2 deg, like an HDL-64E) of the primitives, trees all round and
+    a building across the street's end, on flat ground, LiDAR at the origin."""
+    building = BoxPrimitive(np.array([50.0, 0.0, GROUND_Z + 6.0]), np.array([2.0, 40.0, 6.0]), 0.0)
+    primitives = list(primitives) + _trees() + [building]
     azimuth = np.deg2rad(np.arange(*azimuth_deg, step_deg))
     elevation = np.deg2rad(np.linspace(-24.8, 2.0, 64))
     az, el = np.meshgrid(azimuth, elevation)
@@ -117,15 +118,19 @@ def test_a_rear_seen_head_on_still_completes_its_hidden_length():
 
 def test_sight_along_a_line():
     wall = np.column_stack([np.full(50, 10.0), np.linspace(-1.0, 1.0, 50), np.zeros(50)])
-    around = np.deg2rad(np.arange(0.0, 360.0, 10.0))
-    far = np.column_stack([60.0 * np.cos(around), 60.0 * np.sin(around), np.zeros(len(around))])
-    view = ScanView(np.vstack([wall, far]))  # the far ring: the scan looks all round
-    # a segment behind the wall is hidden, one in front of it free, a sliver too narrow to tell
+    around = np.deg2rad(np.arange(0.0, 360.0, 0.5))
+    far = np.column_stack([60.0 * np.cos(around), 60.0 * np.sin(around), np.full(len(around), 1.5)])
+    view = ScanView(np.vstack([wall, far]))  # a far wall all round, 1.5 m above the sensor
+    # a segment behind the wall is hidden, one in front of it seen through to the far wall
     assert view.sight((20.0, -1.0), (20.0, 1.0), -1.0, 1.0) is Sight.BLOCKED
     assert view.sight((5.0, 2.0), (5.0, 4.0), -1.0, 1.0) is Sight.FREE
+    # too narrow to tell, or rays that crossed it above the object's heights
     assert view.sight((20.0, 0.0), (20.05, 0.0), -1.0, 1.0) is Sight.UNKNOWN
+    assert view.sight((5.0, 2.0), (5.0, 4.0), -1.0, 0.0) is Sight.UNKNOWN
     # points lower than the object's bottom + min_height_m are ground clutter, not occluders
     assert view.sight((20.0, -1.0), (20.0, 1.0), -0.1, 1.0) is Sight.FREE
+    # nothing beyond: no ray says the space is empty
+    assert ScanView(wall).sight((5.0, 2.0), (5.0, 4.0), -1.0, 1.0) is Sight.UNKNOWN
     assert ScanView(np.zeros((0, 3))).sight((5.0, 0.0), (5.0, 2.0), -1.0, 1.0) is Sight.UNKNOWN
 
 
@@ -163,3 +168,17 @@ def test_a_roof_above_the_top_beam_takes_the_class_height():
     assert fit_box(on_truck, GROUND_Z, cls="Truck", view=view)[0].size[2] == pytest.approx(3.3, abs=0.01)
     assert fit_box(on_truck, GROUND_Z, cls="Truck")[0].size[2] == pytest.approx(0.9 * 3.3, abs=0.01)
     assert fit_box(on_car, GROUND_Z, cls="Car", view=view)[0].size[2] == pytest.approx(1.45, abs=0.1)
+
+
+def test_sight_lines_grazing_a_side_tell_nothing():
+    """A 5.3 m vehicle just ahead in the next lane shows its side at about 4 deg to the rays.
+    Rays that flat meet the side's line anywhere a heading error of a degree puts it, so the
+    free space past its end is not trusted: classed Truck, it is completed as without sight
+    lines (a truck's side seen so flat often ends where the beams stop catching it)."""
+    size = np.array([5.3, 2.1, 2.2])
+    centre = np.array([14.0, -1.8, GROUND_Z + size[2] / 2])
+    vehicle = BoxPrimitive(centre, size / 2, 0.0)
+    truth = Box3D(tuple(centre), tuple(size), 0.0)
+    points = _scan([vehicle])
+    assert _fit(points, truth, "Truck").size[0] == pytest.approx(_fit(points, truth, "Truck", seeing=False).size[0])
+    assert _fit(points, truth, "Truck").size[0] > 9.0
