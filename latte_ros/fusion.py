@@ -87,12 +87,15 @@ class Projection:
     uv: np.ndarray       # (N, 2) pixels
     depth: np.ndarray    # (N,) metres along the optical axis
     visible: np.ndarray  # (N,) in front of the camera and inside the image
+    width: int = 0       # the image's, pixels
+    height: int = 0
+    min_depth_m: float = 0.5
 
 
 def project(points_xyz: np.ndarray, calib: Calibration, width: int, height: int,
             min_depth_m: float = 0.5) -> Projection:
     uv, depth = calib.project_lidar(points_xyz[:, :3])
-    return Projection(uv, depth, calib.in_image(uv, depth, width, height, min_depth_m))
+    return Projection(uv, depth, calib.in_image(uv, depth, width, height, min_depth_m), width, height, min_depth_m)
 
 
 def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
@@ -103,8 +106,7 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
         _label_semantic(points_xyz, image_labels, projection, labels, config)
     # surest first: a point claimed by one detection is not another's
     for detection in sorted(image_labels.detections, key=lambda d: -d.score):
-        free = projection.visible & (labels.instance < 0)
-        members = _detection_points(points_xyz, detection, projection, free, config)
+        members = _detection_points(points_xyz, detection, projection, labels.instance < 0, config)
         if len(members) >= config.min_instance_points:
             _claim(labels, members, detection.cls, detection.score)
     return labels
@@ -118,9 +120,11 @@ def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,
     labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}))
 
 
-def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, free: np.ndarray,
+def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, unclaimed: np.ndarray,
                       config: FusionConfig) -> np.ndarray:
+    """The points of a detected object (``unclaimed``: not yet another's)."""
     u, v = projection.uv[:, 0], projection.uv[:, 1]
+    free = projection.visible & unclaimed
     if detection.mask is not None:
         height, width = detection.mask.shape
         inside = free.copy()
@@ -146,9 +150,29 @@ def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: 
     chosen = frustum[clusters[contenders[np.argmin(depth[contenders])]]]
     # the shrunk box keeps background out but cuts a person's arms and feet: the object is
     # the chosen points' connected component among the free points of the whole box
-    whole = np.flatnonzero(free & (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1))
+    in_box = free & (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1)
+    beyond = _beyond_edges(detection.box_xyxy, projection) & unclaimed
+    whole = np.flatnonzero(in_box | beyond)
     component = euclidean_labels(points_xyz[whole], eps_m=config.cluster_eps_m)
-    return whole[np.isin(component, component[np.isin(whole, chosen)])]
+    members = whole[np.isin(component, component[np.isin(whole, chosen)])]
+    # a car cut by the image's edge goes on beyond it; a wall it touches does not
+    in_view = members[in_box[members]]
+    return members if _within_class_length(points_xyz[members], detection.cls, config.max_size_ratio) else in_view
+
+
+def _beyond_edges(box_xyxy: np.ndarray, projection: Projection, edge_px: float = 2.0) -> np.ndarray:
+    """Points in front of the camera beyond the image edges a 2D box touches (none when it
+    touches none): where an object the image cuts goes on (a car beside the ego)."""
+    if not projection.width or not projection.height:
+        return np.zeros(len(projection.depth), dtype=bool)
+    x0, y0, x1, y1 = box_xyxy
+    u, v = projection.uv[:, 0], projection.uv[:, 1]
+    beyond = np.zeros(len(u), dtype=bool)
+    for touches, past in ((x0 <= edge_px, u < 0), (x1 >= projection.width - 1 - edge_px, u >= projection.width),
+                          (y0 <= edge_px, v < 0), (y1 >= projection.height - 1 - edge_px, v >= projection.height)):
+        if touches:
+            beyond |= past
+    return beyond & (projection.depth > projection.min_depth_m) & ~projection.visible
 
 
 def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:

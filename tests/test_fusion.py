@@ -310,6 +310,39 @@ def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
     assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((3.55, 5.45, -0.6), (5.1, 1.9, 2.2), 0.0)) > 0.8
 
 
+def test_a_detected_car_cut_by_the_image_edge_takes_its_part_beyond():
+    """A car beside the ego, its rear beyond the image's side edge: the detector's box touches
+    the edge, so the car is its LiDAR object in view and beyond (a box made from the part in
+    view alone is too short or sits too far forward); a box away from the edge takes nothing
+    beyond, and a wall along the street beyond the edge is not taken."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    side = np.array([(x, 3.2, z) for x in np.arange(2.6, 6.5, 0.05) for z in np.arange(ground_z + 0.3, ground_z + 1.5, 0.05)])
+    rear = np.array([(2.6, y, z) for y in np.arange(3.2, 4.8, 0.05) for z in np.arange(ground_z + 0.3, ground_z + 1.5, 0.05)])
+    car = np.vstack([side, rear])
+    wall = np.array([(x, 9.0, z) for x in np.arange(-5.0, 5.0, 0.1) for z in np.arange(ground_z + 0.2, ground_z + 2.0, 0.1)])
+    ground = np.array([(x, y, ground_z) for x in range(-2, 10) for y in range(0, 10)], float)
+    for points, car_count in ((car, len(car)), (np.vstack([car, wall]), len(car))):
+        projection = project(points, calib, width, height)
+        in_view = projection.visible[:car_count]
+        assert 0.2 < in_view.mean() < 0.9  # the car's rear is out of view
+        uv = projection.uv[:car_count][in_view]
+        touching = np.array([0.0, uv[:, 1].min(), uv[:, 0].max(), float(height)])  # left and bottom edges
+        labels = label_points(points, ImageLabels(detections=[Detection(touching, "Car", 0.9)]), projection)
+        assert len(labels.instances) == 1
+        members = labels.instances[0].members
+        assert set(members.tolist()) == set(range(car_count))
+        boxes = proposals(points, labels, ground)
+        assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((4.55, 4.0, -1.0), (3.9, 1.6, 1.5), 0.0)) > 0.75
+    # the same box off the edges: only the part in view
+    off_edge = touching + np.array([5.0, 0.0, 0.0, -5.0])
+    labels = label_points(car, ImageLabels(detections=[Detection(off_edge, "Car", 0.9)]), project(car, calib, width, height))
+    assert len(labels.instances) == 1 and project(car, calib, width, height).visible[labels.instances[0].members].all()
+
+
 def test_a_person_touching_a_wall_beyond_the_view_is_not_the_wall():
     """A pedestrian at the image's side edge leaning on a garden wall that runs on out of
     view: their LiDAR object is the wall too, 11 m long. A person takes only their own
