@@ -220,7 +220,8 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         for cluster in euclidean_clusters(shrink_along_ray(blob_xyz, ray, config.blob_radial_scale),
                                           eps_m=config.cluster_eps_m, min_points=config.min_instance_points):
             cluster = in_blob[cluster]
-            instances.append((cluster, np.unique(component_of[members_all[cluster]])))
+            instances.extend(_split_by_kind(cluster, component_of[members_all[cluster]], classes[cluster],
+                                            image_labels.classes, config.min_instance_points))
     claims = np.bincount(np.concatenate([c for _, c in instances]).astype(np.int64),
                          minlength=len(component_size)) if instances else np.zeros(0, np.int64)
     for cluster, components in instances:
@@ -238,6 +239,29 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
                                image_labels.classes[winner], config.max_size_ratio)
         _claim(labels, members, image_labels.classes[winner], confidence, shares)
+
+
+def _split_by_kind(cluster: np.ndarray, cluster_components: np.ndarray, cluster_classes: np.ndarray,
+                   class_names: tuple[str, ...], min_points: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(members, components) of one semantic instance, split where its LiDAR objects are of
+    different kinds by their pixels' majority: a cyclist 2 m behind a car is one blob whose
+    gap along the ray counts little, but two objects (one kind's objects stay one instance:
+    a truck's side seen at a grazing angle falls into columns metres apart)."""
+    components = np.unique(cluster_components)
+    if len(components) < 2:
+        return [(cluster, components)]
+    kind_of = {}
+    for component in components:
+        on = cluster_components == component
+        majority = class_names[int(np.bincount(cluster_classes[on]).argmax())]
+        kind_of[int(component)] = KIND.get(majority, majority)
+    groups = {}
+    for component, kind in kind_of.items():
+        groups.setdefault(kind, []).append(component)
+    parts = [np.isin(cluster_components, group) for group in groups.values()]
+    if len(parts) < 2 or min(int(part.sum()) for part in parts) < min_points:
+        return [(cluster, components)]
+    return [(cluster[part], np.array(group)) for part, group in zip(parts, groups.values())]
 
 
 def _adopted(points_xyz: np.ndarray, whole: np.ndarray, in_columns: np.ndarray, members: np.ndarray, cls: str,

@@ -343,6 +343,32 @@ def test_a_detected_car_cut_by_the_image_edge_takes_its_part_beyond():
     assert len(labels.instances) == 1 and project(car, calib, width, height).visible[labels.instances[0].members].all()
 
 
+def test_a_cyclist_behind_a_car_in_one_painted_blob_is_its_own_object():
+    """A cyclist 1.5 m behind a car's rear, overlapping it in the image: one blob of object
+    pixels, and along the ray their gap counts little (``blob_radial_scale``), but they are
+    two LiDAR objects whose pixels say vehicle and person: two instances, not a 'truck'."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    car = np.array([(10.0, y, z) for y in np.arange(-0.8, 0.8, 0.05) for z in np.arange(-1.6, -0.3, 0.05)])
+    cyclist = np.array([(11.5, y, z) for y in np.arange(0.5, 0.8, 0.05) for z in np.arange(-1.6, 0.0, 0.05)])
+    points = np.vstack([car, cyclist])
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    painted = np.full((height, width), -1, dtype=np.int32)
+    for members, cls in ((np.arange(len(car)), 0), (len(car) + np.arange(len(cyclist)), 1)):
+        hull = cv2.convexHull(projection.uv[members].astype(np.int32))
+        cv2.fillConvexPoly(painted, hull, cls)
+    class_map = painted.astype(np.int64)
+    image_labels = ImageLabels(class_map=class_map, score_map=np.ones((height, width), np.float32),
+                               classes=("Car", "Cyclist"))
+    assert cv2.connectedComponents((class_map >= 0).astype(np.uint8))[0] == 2  # background + one blob
+    labels = label_points(points, image_labels, projection)
+    found = {inst.cls: set(inst.members.tolist()) for inst in labels.instances}
+    assert found == {"Car": set(range(len(car))), "Cyclist": set(range(len(car), len(points)))}
+
+
 def test_a_person_touching_a_wall_beyond_the_view_is_not_the_wall():
     """A pedestrian at the image's side edge leaning on a garden wall that runs on out of
     view: their LiDAR object is the wall too, 11 m long. A person takes only their own
