@@ -21,6 +21,8 @@ from functools import cached_property
 
 import numpy as np
 
+from latte_ros.geometry import wrap_angle
+
 
 class Sight(Enum):
     FREE = "free"          # seen through: the object ends before it
@@ -60,20 +62,15 @@ class ScanView:
     @cached_property
     def top_elevation(self) -> float:
         """The highest beam's elevation (rad): the highest any point of the scan lies as seen
-        from the sensor."""
-        points = np.asarray(self.points_xyz)[:, :3]
-        elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
-        elevation = elevation[np.isfinite(elevation)]
-        return float(elevation.max()) if len(elevation) else np.inf
+        from the sensor; +inf for an empty scan, under which nothing is cut."""
+        highest = _highest_elevation(self.points_xyz)
+        return highest if np.isfinite(highest) else np.inf
 
     def top_cut(self, points_xyz: np.ndarray) -> bool:
         """Whether the object's top lies beyond the highest beam: its highest points are where
         that beam hit it, so how tall it is was not seen (a truck's roof from 20 m)."""
-        points = np.asarray(points_xyz)[:, :3]
-        if len(points) == 0:
-            return False
-        elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
-        return float(np.nanmax(elevation)) >= self.top_elevation - np.deg2rad(self.config.top_beam_tolerance_deg)
+        highest = _highest_elevation(points_xyz)
+        return bool(np.isfinite(highest)) and highest >= self.top_elevation - np.deg2rad(self.config.top_beam_tolerance_deg)
 
     def sight(self, start_xy, end_xy, z_low: float, z_high: float) -> Sight:
         """What lies along the segment ``start_xy`` -> ``end_xy`` (a face's continuation from
@@ -85,7 +82,7 @@ class ScanView:
             return Sight.UNKNOWN
         start = start + direction * (self.config.skip_m / length)
         a0, a1 = float(np.arctan2(start[1], start[0])), float(np.arctan2(end[1], end[0]))
-        span = _wrap(a1 - a0)
+        span = float(wrap_angle(a1 - a0))
         middle = 0.5 * (start + end)
         # |sin| of the angle between the line and the ray to its middle
         incidence = abs(direction[0] * middle[1] - direction[1] * middle[0]) / max(
@@ -119,8 +116,12 @@ class ScanView:
         return np.concatenate(chunks) if len(chunks) > 1 else chunks[0]
 
 
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+def _highest_elevation(points_xyz: np.ndarray) -> float:
+    """The largest elevation (rad) of the finite points as seen from the sensor (-inf: none)."""
+    points = np.asarray(points_xyz)[:, :3]
+    elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
+    elevation = elevation[np.isfinite(elevation)]
+    return float(elevation.max()) if len(elevation) else -np.inf
 
 
 def _range_on_line(points_xy: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np.ndarray:

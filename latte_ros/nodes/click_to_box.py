@@ -50,9 +50,9 @@ class ClickToBoxNode(Node):
         self.tolerance_ns = int(self.declare_parameter("stamp_tolerance_s", 0.05).value * 1e9)
         self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
                                      boxfit=declare_config(self, BoxFitConfig, "boxfit"))
-        self.nonground: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        # by stamp: frame id, points and their lines of sight (ordered at the frame's first click)
+        self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
-        self.views: dict[int, ScanView] = {}  # by stamp, made at a frame's first click
         self.next_id = 0
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
@@ -72,7 +72,7 @@ class ClickToBoxNode(Node):
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")
         if xyz is not None:
-            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz))
+            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, ScanView(xyz)))
 
     def on_ground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "ground")
@@ -95,14 +95,11 @@ class ClickToBoxNode(Node):
             known = f"{len(self.nonground)} frames held" if self.nonground else "no cloud received yet"
             return ClickAnswer(f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})",
                                stamp, point.header.frame_id)
-        frame_id, nonground = self.nonground[key]
+        frame_id, nonground, view = self.nonground[key]
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
             return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
-        self.views = {stamp: view for stamp, view in self.views.items() if stamp in self.nonground}
-        if key not in self.views:
-            self.views[key] = ScanView(nonground)
         try:
-            result = annotate_click(nonground, click, self.ground.get(key), self.config, view=self.views[key])
+            result = annotate_click(nonground, click, self.ground.get(key), self.config, view=view)
         except (ClickError, ValueError) as error:
             return ClickAnswer(str(error), key, frame_id)
         self.next_id += 1
