@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     prelabel.add_argument("--rectify", default="", choices=("", "auto", "yes", "no"),
                           help="rectify a bag's camera images to CameraInfo's P (default auto: raw topics of a "
                                "distorted camera)")
+    prelabel.add_argument("--per-frame", action="store_true",
+                          help="keep each frame's boxes as the tracker made them (no track consensus of class and size)")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
     prelabel.set_defaults(run=_prelabel)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")

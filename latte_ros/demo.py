@@ -19,6 +19,7 @@ from latte_ros.evaluation import format_table, fusion_summary
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.prelabel import print_summary, run_prelabel
 from latte_ros.recording import LabelStore
+from latte_ros.track_consensus import online
 
 
 def _clear_previous_demo(out: Path) -> None:
@@ -49,14 +50,17 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     if result.code:
         print(f"latte-ros demo: the pre-labelling run failed (code {result.code})", file=sys.stderr)
         return result.code
-    boxes_by_frame: dict[int, list] = {}
+    boxes_by_frame: dict[int, list] = {frame: [] for frame in range(result.frames_total)}
     for record in LabelStore(out).all_records():
-        boxes_by_frame.setdefault(record.frame, []).append(record)
-    for frame in range(result.frames_total):
-        boxes_by_frame.setdefault(frame, [])
-    report = evaluate_boxes(Synthetic(SyntheticConfig(frames=frames, seed=seed)), boxes_by_frame, "prelabel")
+        boxes_by_frame[record.frame].append(record)
+    dataset = Synthetic(SyntheticConfig(frames=frames, seed=seed))
+    report = evaluate_boxes(dataset, boxes_by_frame, "prelabel")
     print(format_table(report))
     print(fusion_summary(report))
+    per_frame = evaluate_boxes(dataset, {k: [online(r) for r in v] for k, v in boxes_by_frame.items()}, "prelabel")
+    print(f"demo: the tracker's per-frame boxes, before the track consensus of class and size: "
+          f"{per_frame['overall']['ops_per_instance']:.3f} operations per object "
+          f"(now {report['overall']['ops_per_instance']:.3f})")
     print(f"demo: open {out / 'bags'} (mcap) in Foxglove or Lichtblick: /latte/points/labeled coloured by "
           f"'label', boxes on /latte/tracker/boxes; labels in {out / 'labels'}")
     return 0

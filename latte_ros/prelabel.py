@@ -83,9 +83,12 @@ def _quiet_info(name: str, line: str) -> bool:
 def run_prelabel(source: str, out: str | Path, config: str | Path | None = None, model: str = "",
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
                  extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
-                 env: dict[str, str] | None = None, bag_options: dict[str, str] | None = None) -> PrelabelResult:
+                 env: dict[str, str] | None = None, bag_options: dict[str, str] | None = None,
+                 consensus: bool = True) -> PrelabelResult:
     """``bag_options``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
-    largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``)."""
+    largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``);
+    ``consensus``: once the graph is done, give each track one class and size over the run
+    (``track_consensus``; the per-frame originals stay in each box's ``extra.online``)."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
@@ -103,6 +106,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     started = time.monotonic()
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
+        _consolidate(store, consensus, stream)
         return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
     if start:
         print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
@@ -124,6 +128,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     progress.update(final=True)
     done_before = len(store.done)
     store = LabelStore(out)
+    _consolidate(store, consensus, stream)
     missing = [k for k in range(total) if not store.accounted(k)]
     if code == 0 and missing:
         print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
@@ -131,6 +136,14 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     code = _unreadable_code(code, store, stream)
     return PrelabelResult(code, total, len(store.done), len(store.done) - done_before, time.monotonic() - started,
                           store.summary())
+
+
+def _consolidate(store: LabelStore, enabled: bool, stream) -> None:
+    """The track consensus over every labelled frame (again after a resume: it starts from
+    the per-frame originals, so the result is the same)."""
+    if enabled and store.done:
+        changed = store.apply_consensus()
+        print(f"prelabel: track consensus: {changed} boxes took their track's class and size", file=stream)
 
 
 def _unreadable_code(code: int, store: LabelStore, stream) -> int:
@@ -162,7 +175,8 @@ def main_prelabel(options) -> int:
     try:
         result = run_prelabel(options.source, options.out, options.config, options.model or "",
                               options.max_frames, verbose=options.verbose,
-                              bag_options={option: getattr(options, option) for option in BAG_OPTIONS})
+                              bag_options={option: getattr(options, option) for option in BAG_OPTIONS},
+                              consensus=not options.per_frame)
     except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2

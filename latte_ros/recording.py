@@ -5,6 +5,7 @@ Layout under ``root``::
     labels/jsonl/000042.jsonl          one file per frame (the source of truth)
     labels/kitti_object/label_2/000042.txt   when a camera calibration is known
     labels/kitti_tracking/label_02/0000.txt  every frame of the run, rewritten as it grows
+    labels/calib.txt                   the camera calibration the KITTI files were written with
     progress.json                      frames done (index -> stamp), frames unreadable
                                        (index -> why), highest track id
     bags/prelabel_000.mcap ...         one output bag per (resumed) run
@@ -21,9 +22,10 @@ from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
-from latte_ros.calibration import Calibration
+from latte_ros.calibration import Calibration, CalibrationError, read_kitti_calib
 from latte_ros.io_util import write_text_atomic
 from latte_ros.labels import (LabelRecord, kitti_object_text, kitti_tracking_text, read_jsonl, write_jsonl)
+from latte_ros.track_consensus import ConsensusConfig, apply_consensus
 
 TRACKING_REWRITE_EVERY = 25  # frames; the per-frame JSON lines always hold everything
 
@@ -35,6 +37,7 @@ class LabelStore:
         self.kitti_dir = self.root / "labels" / "kitti_object" / "label_2"
         self.tracking_path = self.root / "labels" / "kitti_tracking" / "label_02" / "0000.txt"
         self.progress_path = self.root / "progress.json"
+        self.calib_path = self.root / "labels" / "calib.txt"
         self.done: dict[int, int] = {}
         self.unreadable: dict[int, str] = {}  # frames whose cloud could not be read: no labels, never lost
         self.max_track_id = 0
@@ -42,6 +45,9 @@ class LabelStore:
         self.source = ""
         if self.progress_path.is_file():
             self._load_progress()
+        self._saved_calib = ""
+        if self.calib_path.is_file():
+            self.calib = self._load_calib()
         self.records: dict[int, list[LabelRecord]] = {}
         self._unsaved_tracking = 0
 
@@ -57,6 +63,23 @@ class LabelStore:
                              "remove it to start over") from error
         # a frame whose label file is missing is not done (the progress file may be newer)
         self.done = {k: v for k, v in self.done.items() if (self.jsonl_dir / f"{k:06d}.jsonl").is_file()}
+
+    def _load_calib(self) -> Calibration | None:
+        try:
+            calib = read_kitti_calib(self.calib_path)
+        except CalibrationError as error:
+            raise ValueError(f"{self.calib_path}: {error}; remove it to start over") from error
+        self._saved_calib = self.calib_path.read_text()
+        words = next((line.split() for line in self._saved_calib.splitlines() if line.startswith("image_size:")), [])
+        return calib.with_image_size(int(words[1]), int(words[2])) if len(words) == 3 else calib
+
+    def _save_calib(self) -> None:
+        text = self.calib.to_kitti_text()
+        if self.calib.image_size is not None:
+            text += "image_size: {} {}\n".format(*self.calib.image_size)
+        if text != self._saved_calib:
+            write_text_atomic(self.calib_path, text)
+            self._saved_calib = text
 
     @property
     def next_frame(self) -> int:
@@ -76,16 +99,34 @@ class LabelStore:
     def write_frame(self, frame: int, stamp_ns: int, records: list[LabelRecord]) -> None:
         """Write one frame's labels; the frame is done when this returns."""
         records = [replace(r, frame=frame) for r in records if r.box is not None]
-        write_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl", records)
-        if self.calib is not None:
-            write_text_atomic(self.kitti_dir / f"{frame:06d}.txt", kitti_object_text(records, self.calib, True))
-        self.records[frame] = records
+        self._write_label_files(frame, records)
         self.done[frame] = stamp_ns
         self.max_track_id = max([self.max_track_id] + [r.track_id for r in records])
         self._unsaved_tracking += 1
         if self._unsaved_tracking >= TRACKING_REWRITE_EVERY:
             self.write_tracking()
         self._write_progress()
+
+    def _write_label_files(self, frame: int, records: list[LabelRecord]) -> None:
+        write_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl", records)
+        if self.calib is not None:
+            self._save_calib()
+            write_text_atomic(self.kitti_dir / f"{frame:06d}.txt", kitti_object_text(records, self.calib, True))
+        self.records[frame] = records
+
+    def apply_consensus(self, config: ConsensusConfig = ConsensusConfig()) -> int:
+        """Give every machine track of the run one class and size (``track_consensus``);
+        rewrites the frames that change, each atomically; returns how many boxes changed."""
+        self.all_records()
+        consolidated = apply_consensus({frame: self.records[frame] for frame in self.done}, config)
+        changed = 0
+        for frame, records in consolidated.items():
+            differing = sum(a != b or a.extra != b.extra for a, b in zip(records, self.records[frame]))
+            if differing:
+                self._write_label_files(frame, records)
+                changed += differing
+        self.write_tracking()
+        return changed
 
     def write_unreadable(self, frame: int, reason: str) -> None:
         """Record that ``frame`` could not be read, and why; it then counts as accounted for."""

@@ -143,6 +143,7 @@ class Track:
     last_confirmed_ns: int = 0
     measured_xy: tuple[float, float] | None = None  # centre of the latest measurement
     first_points: int = 0           # points of the measurement that started the track
+    measured_points: int = 0        # points of the latest measurement (0: not known)
 
     @property
     def cls(self) -> str:
@@ -270,7 +271,8 @@ class BoxTracker:
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
-                      first_points=int(record.extra.get("num_points", 0)))
+                      first_points=int(record.extra.get("num_points", 0)),
+                      measured_points=int(record.extra.get("num_points", 0)))
         self.next_id += 1
         return track
 
@@ -310,6 +312,7 @@ class BoxTracker:
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
         track.last_measured_ns = stamp_ns
+        track.measured_points = int(record.extra.get("num_points") or record.extra.get("refit_points") or 0)
         track.hits += 1
         track.source = record.source
         if record.source != "refit":
@@ -427,11 +430,12 @@ class BoxTracker:
         if T_world_from_sensor is not None:
             box = box.transformed(np.linalg.inv(T_world_from_sensor))
         speed = float(np.hypot(*track.velocity_xy))
+        extra = {"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3), "measured_by": track.source}
+        if not predicted and track.measured_points:
+            extra["num_points"] = track.measured_points  # what the box was measured from, for consensus
         return LabelRecord(frame=-1, cls=track.cls, box=box, track_id=track.track_id,
                            score=float(min(1.0, track.hits / 3.0)),
-                           source="predicted" if predicted else "tracker", stamp_ns=stamp_ns,
-                           extra={"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3),
-                                  "measured_by": track.source})
+                           source="predicted" if predicted else "tracker", stamp_ns=stamp_ns, extra=extra)
 
     def _reported_state(self, track: Track, stamp_ns: int) -> np.ndarray:
         if self.config.report_measured_position and track.last_measured_ns == stamp_ns and track.measured_xy:

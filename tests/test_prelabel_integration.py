@@ -26,6 +26,7 @@ from latte_ros.pipeline import PrelabelPipeline
 from latte_ros.prelabel import UNREADABLE_EXIT, run_prelabel
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
+from latte_ros.track_consensus import apply_consensus, online
 
 CONFIG = SyntheticConfig(frames=6, seed=7)
 
@@ -52,13 +53,20 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
     assert store.summary()["tracks"] >= 3
 
     pipeline = PrelabelPipeline(open_model("synthetic"))
-    for frame in Bag(synthetic_bag):
-        ours = sorted(pipeline.run_frame(frame), key=lambda r: r.track_id)
-        theirs = sorted(graph_labels[frame.index], key=lambda r: r.track_id)
-        assert [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs], frame.index
-        for a, b in zip(ours, theirs):
-            np.testing.assert_allclose(a.box.center, b.box.center, atol=1e-4)
-            np.testing.assert_allclose(a.box.size, b.box.size, atol=1e-4)
+    in_process = {frame.index: pipeline.run_frame(frame) for frame in Bag(synthetic_bag)}
+    # the graph's per-frame boxes (kept in each label's extra) are the pipeline's, and so is
+    # the track consensus the run applied to them
+    per_frame = {k: [online(r) for r in records] for k, records in graph_labels.items()}
+    for expected, written in ((in_process, per_frame), (apply_consensus(in_process), graph_labels)):
+        for index in in_process:
+            _assert_same_boxes(expected[index], written[index], index)
+    tracks: dict[int, set] = {}
+    for records in graph_labels.values():
+        for r in records:
+            tracks.setdefault(r.track_id, set()).add((r.cls, tuple(np.round(r.box.size, 4))))
+    assert all(len(shapes) == 1 for shapes in tracks.values()), tracks  # one class and size per track
+    assert any("online" in r.extra for records in graph_labels.values() for r in records)
+    assert "track consensus" in log.getvalue()
 
     report = evaluate_boxes(Synthetic(CONFIG), graph_labels, "prelabel")
     assert report["overall"]["recall"] > 0.3 and report["overall"]["precision"] > 0.2   # see the closing notes
@@ -70,6 +78,14 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
                   for t in ("/latte/points/labeled", "/latte/tracker/boxes")}
     assert {"/latte/points", "/latte/points/labeled", "/latte/tracker/boxes", "/latte/fusion/overlay"} <= topics
     assert counts["/latte/points/labeled"] == CONFIG.frames
+
+
+def _assert_same_boxes(expected: list, written: list, frame: int) -> None:
+    ours, theirs = (sorted(records, key=lambda r: r.track_id) for records in (expected, written))
+    assert [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs], frame
+    for a, b in zip(ours, theirs):
+        np.testing.assert_allclose(a.box.center, b.box.center, atol=1e-4)
+        np.testing.assert_allclose(a.box.size, b.box.size, atol=1e-4)
 
 
 def _pids_of(executable: str, domain_id: int) -> list[int]:
@@ -166,7 +182,8 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
 
     frames = list(Bag(bag_path))
     assert all("T_world_from_lidar" in f.extra for f in frames)
-    graph = [read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(drive.frames)]
+    graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")]
+             for k in range(drive.frames)]  # the tracker's per-frame boxes, before the track consensus
     with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
     assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph))
     assert not all(same(without.run_frame(replace_frame(f, extra={})), theirs) for f, theirs in zip(frames, graph))

@@ -1,0 +1,133 @@
+"""Offline: one class and one size per track, from every frame it was measured in.
+
+Online, a track's class and size are what the frames so far showed: a car first seen end-on
+is given the class's typical length, a cyclist half hidden behind a car shrinks to a
+walker's box. Once a whole sequence is labelled, each track takes its majority class and,
+per dimension, the median size of its measured boxes weighted by the points each was fitted
+to (a close, full view outweighs a far glimpse). Every box of the track is then resized
+about its corner nearest the sensor, the part of the object the LiDAR saw, bottom kept.
+
+Boxes a person made (any source but the machine's) are never changed. A box's machine
+original is kept in its ``extra["online"]``, and the consensus is always computed from the
+originals, so running it again (a resumed run) gives the same labels.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from latte_ros.boxfit import RIGID_CLASSES, SIZE_STD, TYPICAL_SIZE
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord
+
+MACHINE_SOURCES = ("tracker", "predicted")
+ONLINE_KEY = "online"
+
+
+@dataclass(frozen=True)
+class ConsensusConfig:
+    size: bool = True
+    cls: bool = True
+    sensor_xy: tuple[float, float] = (0.0, 0.0)  # where the LiDAR is in each box's frame, m
+    unknown_points_weight: float = 1.0           # a measured box whose point count is not known
+    # a track whose consensus length or width is more than this many of its class's std above
+    # the typical size is taken for a merge with a neighbour: its boxes keep their own sizes
+    max_size_std: float = 2.0
+
+
+@dataclass(frozen=True)
+class TrackShape:
+    cls: str
+    size_lwh: tuple[float, float, float] | None  # None: keep each box's own size
+
+
+def online(record: LabelRecord) -> LabelRecord:
+    """The record as the tracker made it (before any consensus)."""
+    original = record.extra.get(ONLINE_KEY)
+    if not original:
+        return record
+    box = record.box
+    restored = Box3D(tuple(original["center"]), tuple(original["size"]), float(original["yaw"]),
+                     box.frame_id if box is not None else "")
+    extra = {k: v for k, v in record.extra.items() if k != ONLINE_KEY}
+    return replace(record, cls=str(original["class"]), box=restored, extra=extra)
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+
+
+def track_shapes(records: list[LabelRecord], config: ConsensusConfig = ConsensusConfig()) -> dict[int, TrackShape]:
+    """Per track id, its class and size; ``records``: machine-made, online originals."""
+    by_track: dict[int, list[LabelRecord]] = defaultdict(list)
+    for record in records:
+        if record.track_id >= 0 and record.box is not None and record.source in MACHINE_SOURCES:
+            by_track[record.track_id].append(record)
+    shapes = {}
+    for track_id, members in by_track.items():
+        measured = [r for r in members if r.source == "tracker"] or members
+        votes = Counter(r.cls for r in measured)
+        cls = votes.most_common(1)[0][0]
+        size = None
+        if config.size:
+            sizes = np.array([r.box.size for r in measured])
+            weights = np.array([float(r.extra.get("num_points") or config.unknown_points_weight) for r in measured])
+            size = tuple(_weighted_median(sizes[:, k], weights) for k in range(3))
+            if not _plausible(cls, size, config.max_size_std):
+                size = None
+        shapes[track_id] = TrackShape(cls, size)
+    return shapes
+
+
+def _plausible(cls: str, size_lwh: tuple[float, float, float], max_std: float) -> bool:
+    if cls not in TYPICAL_SIZE or cls not in SIZE_STD:
+        return True
+    return all(size <= typical + max_std * std
+               for size, typical, std in zip(size_lwh[:2], TYPICAL_SIZE[cls][:2], SIZE_STD[cls][:2]))
+
+
+def resized_about_near_corner(box: Box3D, size_lwh: tuple[float, float, float],
+                              sensor_xy: tuple[float, float] = (0.0, 0.0)) -> Box3D:
+    """``box`` with ``size_lwh``, its BEV corner nearest ``sensor_xy`` and its bottom unchanged."""
+    corners = box.bev_corners()
+    k = int(np.argmin(np.hypot(*(corners - np.asarray(sensor_xy)).T)))
+    # the same corner of the new footprint (bev_corners' order) is put where the old one was
+    resized = Box3D((0.0, 0.0, 0.0), tuple(size_lwh), box.yaw).bev_corners()
+    centre_xy = corners[k] - resized[k]
+    z_centre = box.bottom_z + 0.5 * size_lwh[2]
+    return Box3D((float(centre_xy[0]), float(centre_xy[1]), float(z_centre)), tuple(float(v) for v in size_lwh),
+                 box.yaw, box.frame_id)
+
+
+def _same_kind(a: str, b: str) -> bool:
+    return (a in RIGID_CLASSES) == (b in RIGID_CLASSES)
+
+
+def apply_consensus(records_by_frame: dict[int, list[LabelRecord]],
+                    config: ConsensusConfig = ConsensusConfig()) -> dict[int, list[LabelRecord]]:
+    """Every frame's records with each machine track's consensus class and size."""
+    originals = {frame: [online(r) for r in records] for frame, records in records_by_frame.items()}
+    shapes = track_shapes([r for records in originals.values() for r in records], config)
+    return {frame: [_consolidated(r, shapes.get(r.track_id), config) for r in records]
+            for frame, records in originals.items()}
+
+
+def _consolidated(record: LabelRecord, shape: TrackShape | None, config: ConsensusConfig) -> LabelRecord:
+    if shape is None or record.source not in MACHINE_SOURCES or record.box is None:
+        return record
+    cls = shape.cls if config.cls and _same_kind(shape.cls, record.cls) else record.cls
+    box = record.box
+    if shape.size_lwh is not None and not np.allclose(shape.size_lwh, box.size, rtol=0.0, atol=1e-6):
+        box = resized_about_near_corner(box, shape.size_lwh, config.sensor_xy)
+    if cls != record.cls and not _plausible(cls, box.size, config.max_size_std):
+        cls = record.cls  # an 8 m box the track's majority calls a car stays the truck it looks like
+    if cls == record.cls and box == record.box:
+        return record
+    original = {"class": record.cls, "center": list(record.box.center), "size": list(record.box.size),
+                "yaw": record.box.yaw}
+    return replace(record, cls=cls, box=box, extra={**record.extra, ONLINE_KEY: original})

@@ -1,0 +1,141 @@
+"""Track consensus: one class and size per track, on sequences with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from latte_ros.geometry import Box3D
+from latte_ros.labels import LabelRecord
+from latte_ros.track_consensus import (ConsensusConfig, apply_consensus, online, resized_about_near_corner,
+                                       track_shapes)
+
+TRUE_SIZE = (4.6, 1.85, 1.5)
+
+
+def _car_frames() -> dict[int, list[LabelRecord]]:
+    """A car driving towards the sensor along y = 4: far and seen end-on (completed to the
+    typical 3.9 x 1.6 of a car, few points), then close and seen whole (many points). Each
+    box's corner nearest the sensor is where the true car's is."""
+    frames = {}
+    for frame in range(8):
+        x_near = 40.0 - 4.0 * frame           # the car's rear... its nearest end, m
+        far = frame < 3
+        size = (3.9, 1.6, 1.4) if far else TRUE_SIZE
+        # true near corner: (x_near, 4 - w/2); the box is built around it
+        centre = (x_near + size[0] / 2, 4.0 - TRUE_SIZE[1] / 2 + size[1] / 2, -1.0 + size[2] / 2)
+        record = LabelRecord(frame, "Van" if frame == 4 else "Car", Box3D(centre, size, 0.0), track_id=3,
+                             source="tracker", extra={"num_points": 25 if far else 400})
+        frames[frame] = [record]
+    return frames
+
+
+def test_far_completed_boxes_take_the_close_views_size_about_their_seen_corner():
+    consolidated = apply_consensus(_car_frames())
+    for frame, (record,) in consolidated.items():
+        assert record.cls == "Car", frame  # the one 'Van' frame is outvoted
+        np.testing.assert_allclose(record.box.size, TRUE_SIZE, atol=1e-9)
+        x_near = 40.0 - 4.0 * frame
+        truth = Box3D((x_near + TRUE_SIZE[0] / 2, 4.0, -1.0 + TRUE_SIZE[2] / 2), TRUE_SIZE, 0.0)
+        np.testing.assert_allclose(record.box.center, truth.center, atol=1e-9)
+
+
+def test_weighted_median_ignores_a_few_frames_of_glimpses():
+    # by count the far views are 3 of 8; by points they weigh 75 of 2075
+    shapes = track_shapes([r for records in _car_frames().values() for r in records])
+    assert shapes[3].size_lwh == pytest.approx(TRUE_SIZE)
+    # without point counts a plain median: 5 of 8 frames are the close view, still the true size
+    unweighted = {k: [LabelRecord(r.frame, r.cls, r.box, r.track_id, source=r.source) for r in v]
+                  for k, v in _car_frames().items()}
+    assert track_shapes([r for v in unweighted.values() for r in v])[3].size_lwh == pytest.approx(TRUE_SIZE)
+
+
+def test_the_corner_nearest_the_sensor_and_the_bottom_stay():
+    box = Box3D((10.0, -5.0, -0.8), (3.9, 1.6, 1.4), np.deg2rad(30))
+    resized = resized_about_near_corner(box, (4.8, 1.9, 1.7))
+    nearest = min(box.bev_corners(), key=lambda c: np.hypot(*c))
+    assert min(np.hypot(*(resized.bev_corners() - nearest).T)) < 1e-9
+    assert resized.bottom_z == pytest.approx(box.bottom_z)
+    assert resized.yaw == pytest.approx(box.yaw) and resized.size == pytest.approx((4.8, 1.9, 1.7))
+    # the box grew away from the sensor: its centre is farther
+    assert np.hypot(*resized.center[:2]) > np.hypot(*box.center[:2])
+
+
+def test_consensus_is_idempotent_and_keeps_the_originals():
+    frames = _car_frames()
+    once = apply_consensus(frames)
+    twice = apply_consensus(once)
+    for frame in frames:
+        assert [(r.cls, r.box, r.extra) for r in once[frame]] == [(r.cls, r.box, r.extra) for r in twice[frame]]
+        restored = online(once[frame][0])
+        original = frames[frame][0]
+        assert restored.cls == original.cls and restored.box == original.box
+        assert restored.extra == original.extra
+
+
+def test_kinds_never_mix_and_a_persons_boxes_stay():
+    frames = _car_frames()
+    person = Box3D((8.0, -2.0, -0.9), (0.8, 0.6, 1.75), 0.0)
+    hand = Box3D((20.0, 6.0, -0.2), (4.0, 1.7, 1.6), 0.1)
+    for frame, records in frames.items():
+        records.append(LabelRecord(frame, "Pedestrian" if frame else "Car", person, track_id=9, source="tracker"))
+        records.append(LabelRecord(frame, "Car", hand, track_id=3, source="correction"))
+    consolidated = apply_consensus(frames)
+    for frame, records in consolidated.items():
+        walker = next(r for r in records if r.track_id == 9)
+        # a person's track stays a person's even if a frame called it a car; one size already
+        assert walker.cls == ("Pedestrian" if frame else "Car") and walker.box == person
+        corrected = next(r for r in records if r.source == "correction")
+        assert corrected.box == hand and "online" not in corrected.extra
+
+
+def test_switches_turn_each_part_off():
+    frames = _car_frames()
+    only_class = apply_consensus(frames, ConsensusConfig(size=False))
+    assert only_class[0][0].box == frames[0][0].box and only_class[4][0].cls == "Car"
+    only_size = apply_consensus(frames, ConsensusConfig(cls=False))
+    assert only_size[4][0].cls == "Van" and only_size[0][0].box.size == pytest.approx(TRUE_SIZE)
+
+
+def test_label_store_rewrites_its_files_once_and_keeps_the_calibration(tmp_path):
+    from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+    from latte_ros.labels import read_jsonl
+    from latte_ros.recording import LabelStore
+
+    calib = Synthetic(SyntheticConfig(frames=1))[0].calib
+    store = LabelStore(tmp_path)
+    store.calib = calib
+    for frame, records in _car_frames().items():
+        store.write_frame(frame, 1000 * frame, records)
+    kitti_before = (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text()
+    reopened = LabelStore(tmp_path)  # as prelabel does once the graph is done: no camera topic
+    assert reopened.calib is not None and reopened.calib.image_size == calib.image_size
+    assert reopened.apply_consensus() == 4  # 3 far boxes resized, 1 'Van' renamed
+    assert LabelStore(tmp_path).apply_consensus() == 0  # a rerun (resume) changes nothing
+    assert read_jsonl(tmp_path / "labels" / "jsonl" / "000000.jsonl")[0].box.size == pytest.approx(TRUE_SIZE)
+    assert (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text() != kitti_before
+    tracking = (tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt").read_text().splitlines()
+    assert len(tracking) == 8 and all(line.split()[2] == "Car" for line in tracking)
+
+
+def test_a_track_too_wide_for_its_class_keeps_its_boxes_sizes():
+    # close up, the car's cluster took the cyclist riding beside it: 2.4 m wide in most frames
+    frames = _car_frames()
+    for frame in range(3, 8):
+        record = frames[frame][0]
+        frames[frame] = [LabelRecord(frame, "Car", Box3D(record.box.center, (4.6, 2.4, 1.5), 0.0), track_id=3,
+                                     source="tracker", extra={"num_points": 400})]
+    shapes = track_shapes([r for records in frames.values() for r in records])
+    assert shapes[3].cls == "Car" and shapes[3].size_lwh is None
+    consolidated = apply_consensus(frames)
+    assert all(consolidated[k][0].box == frames[k][0].box for k in frames)
+    assert track_shapes([r for v in frames.values() for r in v], ConsensusConfig(max_size_std=5.0))[3].size_lwh \
+        == pytest.approx((4.6, 2.4, 1.5))
+
+
+def test_a_box_too_big_for_the_tracks_class_keeps_its_own():
+    frames = _car_frames()
+    frames[7] = [LabelRecord(7, "Truck", Box3D(frames[7][0].box.center, (8.0, 2.3, 2.4), 0.0), track_id=3,
+                             source="tracker", extra={"num_points": 10})]
+    consolidated = apply_consensus(frames, ConsensusConfig(size=False))
+    assert consolidated[7][0].cls == "Truck" and consolidated[4][0].cls == "Car"
