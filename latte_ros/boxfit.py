@@ -232,7 +232,10 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
             prior_yaw: float | None = None, cls: str | None = None,
             sensor_xy: tuple[float, float] = (0.0, 0.0), view: ScanView | None = None) -> tuple[Box3D, str]:
     """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m);
-    ``view``: the scan around it, to tell a face's true end from a hidden one."""
+    ``view``: the scan around it, to tell a face's true end from a hidden one (its sensor
+    position then overrides ``sensor_xy``)."""
+    if view is not None:
+        sensor_xy = view.sensor_xy
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:

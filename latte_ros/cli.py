@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 
@@ -32,6 +33,18 @@ def _evaluate(options: argparse.Namespace, ros_args: list[str]) -> int:
     from latte_ros.evaluation_cli import run_evaluate
 
     return run_evaluate(options)
+
+
+def _sensor_xyz(text: str) -> tuple[float, float, float] | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: three numbers X,Y,Z in metres, or 'none'")
+    return values  # type: ignore[return-value]
 
 
 def _prelabel(options: argparse.Namespace, ros_args: list[str]) -> int:
@@ -98,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     prelabel.add_argument("--rectify", default="", choices=("", "auto", "yes", "no"),
                           help="rectify a bag's camera images to CameraInfo's P (default auto: raw topics of a "
                                "distorted camera)")
+    prelabel.add_argument("--sensor-xyz", type=_sensor_xyz, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
+                          help="where the LiDAR is in the cloud's frame, m (default 0,0,0: a cloud in the LiDAR's "
+                               "own frame); 'none' for a cloud merged from several LiDARs")
     prelabel.add_argument("--per-frame", action="store_true",
                           help="keep each frame's boxes as the tracker made them (no track consensus of class and size)")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")

@@ -305,7 +305,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
     (``ground.ground_under``), of which an instance uses its own points'."""
     out = []
     grounded = ground is not None or ground_under_points is not None
-    view = ScanView(points_xyz)
+    view = ScanView(points_xyz, config.oneclick.sight)
     for index, instance in enumerate(point_labels.instances):
         members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:

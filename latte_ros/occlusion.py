@@ -9,8 +9,11 @@ when something stands in front of it (or on it: the same object split into two c
 with no rays through it (nothing behind, too grazing, outside a cropped scan's view) there
 is no telling.
 
-Everything is in the sensor's frame, the sensor at the origin; angles are azimuths
-(atan2(y, x), rad), ranges are horizontal (m).
+Points and questions are in the cloud's frame; the sensor is at ``SightConfig.sensor_xyz``
+there (the origin for a cloud in the LiDAR's own frame; e.g. (1.2, 0, 1.9) for one published
+in ``base_link``). Angles are azimuths about the sensor (rad), ranges horizontal from it (m).
+A cloud merged from several LiDARs has no one sensor: ``enabled=False`` answers "no telling"
+to every question, so boxes are completed as if nothing were seen.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ class SightConfig:
     min_points: int = 2               # points in front of or on it that hide it
     min_height_m: float = 0.3         # above the object's bottom: lower points are ground clutter
     top_beam_tolerance_deg: float = 0.25  # a point this near the highest beam's elevation is on it
+    sensor_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the LiDAR in the cloud's frame, m
+    enabled: bool = True
 
 
 class ScanView:
@@ -48,11 +53,16 @@ class ScanView:
     def __init__(self, points_xyz: np.ndarray, config: SightConfig = SightConfig()) -> None:
         self.points_xyz = points_xyz
         self.config = config
+        self.sensor = np.asarray(config.sensor_xyz, dtype=float)
+
+    @property
+    def sensor_xy(self) -> tuple[float, float]:
+        return float(self.sensor[0]), float(self.sensor[1])
 
     @cached_property
     def _ordered(self) -> tuple[np.ndarray, np.ndarray]:
-        """(sorted azimuths, the points in that order)."""
-        points = np.asarray(self.points_xyz)[:, :3]
+        """(sorted azimuths, the points in that order), about the sensor."""
+        points = np.asarray(self.points_xyz)[:, :3] - self.sensor
         points = points[np.all(np.isfinite(points), axis=1)]
         azimuth = np.arctan2(points[:, 1], points[:, 0])
         order = np.argsort(azimuth)
@@ -63,19 +73,24 @@ class ScanView:
     def top_elevation(self) -> float:
         """The highest beam's elevation (rad): the highest any point of the scan lies as seen
         from the sensor; +inf for an empty scan, under which nothing is cut."""
-        highest = _highest_elevation(self.points_xyz)
+        highest = _highest_elevation(np.asarray(self.points_xyz)[:, :3] - self.sensor)
         return highest if np.isfinite(highest) else np.inf
 
     def top_cut(self, points_xyz: np.ndarray) -> bool:
         """Whether the object's top lies beyond the highest beam: its highest points are where
         that beam hit it, so how tall it is was not seen (a truck's roof from 20 m)."""
-        highest = _highest_elevation(points_xyz)
+        if not self.config.enabled:
+            return False
+        highest = _highest_elevation(np.asarray(points_xyz)[:, :3] - self.sensor)
         return bool(np.isfinite(highest)) and highest >= self.top_elevation - np.deg2rad(self.config.top_beam_tolerance_deg)
 
     def sight(self, start_xy, end_xy, z_low: float, z_high: float) -> Sight:
         """What lies along the segment ``start_xy`` -> ``end_xy`` (a face's continuation from
-        the object's last point) between heights ``z_low`` and ``z_high``."""
-        start, end = np.asarray(start_xy, dtype=float), np.asarray(end_xy, dtype=float)
+        the object's last point) between heights ``z_low`` and ``z_high`` (cloud frame)."""
+        if not self.config.enabled:
+            return Sight.UNKNOWN
+        start, end = np.asarray(start_xy, dtype=float) - self.sensor[:2], np.asarray(end_xy, dtype=float) - self.sensor[:2]
+        z_low, z_high = z_low - self.sensor[2], z_high - self.sensor[2]
         direction = end - start
         length = float(np.linalg.norm(direction))
         if length <= self.config.skip_m:

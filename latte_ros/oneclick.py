@@ -15,7 +15,7 @@ from latte_ros.boxfit import RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_pr
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
-from latte_ros.occlusion import ScanView
+from latte_ros.occlusion import ScanView, SightConfig
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,7 @@ class OneClickConfig:
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     boxfit: BoxFitConfig = field(default_factory=BoxFitConfig)
     footprint_min_height_m: float = 0.15  # cluster points lower than this above ground don't shape the box
+    sight: SightConfig = field(default_factory=SightConfig)
 
 
 @dataclass
@@ -32,6 +33,7 @@ class PreparedFrame:
 
     points_xyz: np.ndarray
     ground: GroundResult
+    sight: SightConfig = field(default_factory=SightConfig)
 
     @property
     def nonground_xyz(self) -> np.ndarray:
@@ -40,7 +42,7 @@ class PreparedFrame:
     @cached_property
     def view(self) -> ScanView:
         """The non-ground scan's lines of sight, made once for all of the frame's clicks."""
-        return ScanView(self.nonground_xyz)
+        return ScanView(self.nonground_xyz, self.sight)
 
 
 @dataclass
@@ -53,7 +55,7 @@ class ClickResult:
 def prepare(points_xyz: np.ndarray, config: OneClickConfig = OneClickConfig()) -> PreparedFrame:
     points = np.asarray(points_xyz, dtype=np.float64)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
-    return PreparedFrame(points, segment_ground(points, config.ground))
+    return PreparedFrame(points, segment_ground(points, config.ground), config.sight)
 
 
 def local_ground_z(ground_xyz: np.ndarray, x: float, y: float, radius_m: float = 3.0) -> float | None:
@@ -72,12 +74,12 @@ def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
 
     ``ground``: the frame's ground planes, or its ground points (N, 3), or None (the box
     bottom is then the cluster's lowest point). ``view``: the non-ground scan's lines of
-    sight (``ScanView(nonground_xyz)``; made here when not given)."""
+    sight (``ScanView(nonground_xyz, config.sight)``; made here when not given)."""
     indices = cluster_from_click(nonground_xyz, click_xyz, config.cluster)
     cluster = np.asarray(nonground_xyz)[indices, :3]
     if len(cluster) < 2:
         raise ClickError(f"the clicked object has only {len(cluster)} point(s)")
-    view = view if view is not None else ScanView(nonground_xyz)
+    view = view if view is not None else ScanView(nonground_xyz, config.sight)
     box, label = fit_cluster(cluster, ground, config, cls=cls, prior_yaw=prior_yaw, view=view)
     return ClickResult(box, label, cluster)
 

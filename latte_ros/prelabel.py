@@ -19,6 +19,7 @@ from pathlib import Path
 from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.recording import LabelStore
+from latte_ros.track_consensus import ConsensusConfig
 
 UNREADABLE_EXIT = 6  # every frame accounted for, some of them unreadable (listed in progress.json)
 
@@ -84,11 +85,14 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
                  extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
                  env: dict[str, str] | None = None, bag_options: dict[str, str] | None = None,
-                 consensus: bool = True) -> PrelabelResult:
+                 consensus: bool = True, sensor_xyz: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+                 ) -> PrelabelResult:
     """``bag_options``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
     largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``);
     ``consensus``: once the graph is done, give each track one class and size over the run
-    (``track_consensus``; the per-frame originals stay in each box's ``extra.online``)."""
+    (``track_consensus``; the per-frame originals stay in each box's ``extra.online``);
+    ``sensor_xyz``: where the LiDAR is in the cloud's frame (m), for the lines of sight of box
+    completion; None for a cloud merged from several LiDARs (no lines of sight)."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
@@ -106,7 +110,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     started = time.monotonic()
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
-        _consolidate(store, consensus, stream)
+        _consolidate(store, consensus, sensor_xyz, stream)
         return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
     if start:
         print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
@@ -114,7 +118,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
         "player": {"source": source_key, "start": start, "max_frames": total - start,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
                    **{player_parameter(k): v for k, v in bag_options.items()}},
-        "image_fusion": {"model_path": model},
+        "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None,
+                         "sight.sensor_xyz": [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]},
         "box_tracker": {"first_track_id": store.max_track_id + 1},
         "label_recorder": {"out_dir": str(out), "source": source_key},
     }
@@ -128,7 +133,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     progress.update(final=True)
     done_before = len(store.done)
     store = LabelStore(out)
-    _consolidate(store, consensus, stream)
+    _consolidate(store, consensus, sensor_xyz, stream)
     missing = [k for k in range(total) if not store.accounted(k)]
     if code == 0 and missing:
         print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
@@ -138,11 +143,12 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                           store.summary())
 
 
-def _consolidate(store: LabelStore, enabled: bool, stream) -> None:
+def _consolidate(store: LabelStore, enabled: bool, sensor_xyz, stream) -> None:
     """The track consensus over every labelled frame (again after a resume: it starts from
     the per-frame originals, so the result is the same)."""
     if enabled and store.done:
-        changed = store.apply_consensus()
+        sensor_xy = tuple(sensor_xyz[:2]) if sensor_xyz is not None else (0.0, 0.0)
+        changed = store.apply_consensus(ConsensusConfig(sensor_xy=sensor_xy))
         print(f"prelabel: track consensus: {changed} boxes took their track's class and size", file=stream)
 
 
@@ -176,7 +182,7 @@ def main_prelabel(options) -> int:
         result = run_prelabel(options.source, options.out, options.config, options.model or "",
                               options.max_frames, verbose=options.verbose,
                               bag_options={option: getattr(options, option) for option in BAG_OPTIONS},
-                              consensus=not options.per_frame)
+                              consensus=not options.per_frame, sensor_xyz=options.sensor_xyz)
     except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2

@@ -128,11 +128,14 @@ def test_image_fusion_takes_fusion_config_parameters(ros_context):
 
     node = ImageFusionNode(context=ros_context, parameter_overrides=[
         Parameter("min_component_share", Parameter.Type.DOUBLE, 0.55),
-        Parameter("adopt_component", Parameter.Type.BOOL, False)])
+        Parameter("adopt_component", Parameter.Type.BOOL, False),
+        Parameter("sight.sensor_xyz", Parameter.Type.DOUBLE_ARRAY, [1.2, 0.0, 1.9])])
     try:
         assert node.config.min_component_share == 0.55 and node.config.adopt_component is False
         assert node.config.max_size_ratio == FusionConfig().max_size_ratio
         assert node.has_parameter("min_semantic_confidence")
+        # lines of sight from the LiDAR where a base_link cloud has it (prelabel --sensor-xyz)
+        assert node.config.oneclick.sight.sensor_xyz == (1.2, 0.0, 1.9) and node.config.oneclick.sight.enabled
     finally:
         node.destroy_node()
 

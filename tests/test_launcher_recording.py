@@ -145,3 +145,15 @@ def test_shipped_graphs_load_and_name_installed_nodes():
             assert shutil.which(node.executable) or (Path(sys.executable).parent / node.executable).is_file(), node
         trackers = [n for n in graph.nodes if n.executable == "latte-ros-box-tracker"]
         assert all(n.parameters.get("odom_topic") == "/latte/odom" for n in trackers), path  # the player's poses
+
+
+def test_prelabel_sensor_position_option():
+    from latte_ros.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["prelabel", "x.mcap", "--out", "o"]).sensor_xyz == (0.0, 0.0, 0.0)
+    assert parse(["prelabel", "x.mcap", "--out", "o", "--sensor-xyz", "1.2,0,1.9"]).sensor_xyz == (1.2, 0.0, 1.9)
+    assert parse(["prelabel", "x.mcap", "--out", "o", "--sensor-xyz", "none"]).sensor_xyz is None
+    for bad in ("1,2", "a,b,c", "1,2,nan"):
+        with pytest.raises(SystemExit):
+            parse(["prelabel", "x.mcap", "--out", "o", "--sensor-xyz", bad])

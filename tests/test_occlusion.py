@@ -182,3 +182,32 @@ def test_sight_lines_grazing_a_side_tell_nothing():
     points = _scan([vehicle])
     assert _fit(points, truth, "Truck").size[0] == pytest.approx(_fit(points, truth, "Truck", seeing=False).size[0])
     assert _fit(points, truth, "Truck").size[0] > 9.0
+
+
+def test_a_cloud_in_base_link_gives_the_same_boxes_with_the_sensors_position():
+    """The van-called-truck scene and the tall truck published in a ``base_link`` frame, the
+    LiDAR 1.2 m ahead of its origin and 1.9 m above: told where the sensor is, the sight lines
+    and the boxes are those of the sensor's own frame, moved. Switched off (a cloud merged from
+    several LiDARs), no question has an answer."""
+    from latte_ros.occlusion import SightConfig
+
+    offset = np.array([1.2, 0.0, 1.9])
+    van, van_truth = _van()
+    size = np.array([10.0, 2.5, 3.4])
+    centre = np.array([20.0, 8.0, GROUND_Z + size[2] / 2])
+    truck, truck_truth = BoxPrimitive(centre, size / 2, -0.3), Box3D(tuple(centre), tuple(size), -0.3)
+    points = _scan([van, truck])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    moved = nonground + offset
+    told = ScanView(moved, SightConfig(sensor_xyz=tuple(offset)))
+    for truth, cls in ((van_truth, "Truck"), (truck_truth, "Truck")):
+        cluster = nonground[truth.contains(nonground, margin_m=0.1)]
+        own, _ = fit_box(cluster, GROUND_Z, cls=cls, view=ScanView(nonground))
+        based, _ = fit_box(cluster + offset, GROUND_Z + offset[2], cls=cls, view=told)
+        np.testing.assert_allclose(np.subtract(based.center, own.center), offset, atol=1e-6)
+        assert based.size == pytest.approx(own.size) and based.yaw == pytest.approx(own.yaw)
+    on_truck = moved[Box3D(tuple(centre + offset), tuple(size), -0.3).contains(moved, margin_m=0.1)]
+    assert told.top_cut(on_truck)
+    off = ScanView(moved, SightConfig(sensor_xyz=tuple(offset), enabled=False))
+    assert not off.top_cut(on_truck)
+    assert off.sight((20.0, 2.0), (20.0, 4.0), -1.0, 1.0) is Sight.UNKNOWN

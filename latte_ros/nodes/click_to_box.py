@@ -2,8 +2,9 @@
 
 Keeps the last ``history_size`` non-ground (and ground) clouds by stamp, so a click on an
 earlier frame is answered against that frame. Parameters: ``history_size``,
-``stamp_tolerance_s`` (a click's stamp matches a cloud within this), the cluster and box-fit
-parameters under ``cluster.*`` and ``boxfit.*``.
+``stamp_tolerance_s`` (a click's stamp matches a cloud within this), the cluster, box-fit and
+line-of-sight parameters under ``cluster.*``, ``boxfit.*`` and ``sight.*`` (``sight.sensor_xyz``:
+the LiDAR's position in the cloud's frame).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
-from latte_ros.occlusion import ScanView
+from latte_ros.occlusion import ScanView, SightConfig
 from latte_ros.oneclick import OneClickConfig, annotate_click
 
 
@@ -49,7 +50,8 @@ class ClickToBoxNode(Node):
         self.history_size = self.declare_parameter("history_size", 20).value
         self.tolerance_ns = int(self.declare_parameter("stamp_tolerance_s", 0.05).value * 1e9)
         self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
-                                     boxfit=declare_config(self, BoxFitConfig, "boxfit"))
+                                     boxfit=declare_config(self, BoxFitConfig, "boxfit"),
+                                     sight=declare_config(self, SightConfig, "sight"))
         # by stamp: frame id, points and their lines of sight (ordered at the frame's first click)
         self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -72,7 +74,8 @@ class ClickToBoxNode(Node):
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")
         if xyz is not None:
-            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, ScanView(xyz)))
+            view = ScanView(xyz, self.config.sight)
+            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, view))
 
     def on_ground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "ground")

@@ -13,7 +13,8 @@ latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the playe
 dataset's). Parameters: ``model_path`` (empty: fusion is off, proposals stay empty),
 ``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, and
 ``rectify_images`` (the image topic is a driver's raw, distorted one: remap each image to the
-camera info's P first; the player's images are rectified already).
+camera info's P first; the player's images are rectified already), the ``FusionConfig`` fields
+and ``sight.*`` (``SightConfig``: where the LiDAR is in the cloud's frame, for box completion).
 A missing camera, stamps too far apart, or a model that cannot be used: a log line, and the
 node keeps going (a frame without fusion still gets its, empty, proposals).
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import sys
 from collections import OrderedDict
+from dataclasses import replace
 
 import numpy as np
 from rclpy.node import Node
@@ -39,6 +41,7 @@ from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
+from latte_ros.occlusion import SightConfig
 from latte_ros.segmentation import ModelError, open_model
 
 
@@ -52,6 +55,8 @@ class ImageFusionNode(Node):
         self.crop_margin = declare("crop_margin", 0.15).value
         self.history = declare("history_size", 10).value
         self.config = declare_config(self, FusionConfig)  # min_component_share, max_size_ratio, ...
+        self.config = replace(self.config, oneclick=replace(self.config.oneclick,
+                                                            sight=declare_config(self, SightConfig, "sight")))
         self.model = None
         if model_path:
             try:
