@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="where the LiDAR is in the cloud's frame, m (default 0,0,0: a cloud in the LiDAR's "
                                "own frame); 'none' for a cloud merged from several LiDARs")
     prelabel.add_argument("--per-frame", action="store_true",
-                          help="keep each frame's boxes as the tracker made them (no track consensus of class and size)")
+                          help="keep each frame's boxes as the tracker made them (no track consensus of class and size, "
+                               "no tracks carried back before their first frame)")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
     prelabel.set_defaults(run=_prelabel)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")

@@ -19,6 +19,7 @@ from latte_ros.evaluation import format_table, fusion_summary
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.prelabel import print_summary, run_prelabel
 from latte_ros.recording import LabelStore
+from latte_ros.track_backfill import without_backfill
 from latte_ros.track_consensus import online
 
 
@@ -57,8 +58,9 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     report = evaluate_boxes(dataset, boxes_by_frame, "prelabel")
     print(format_table(report))
     print(fusion_summary(report))
-    per_frame = evaluate_boxes(dataset, {k: [online(r) for r in v] for k, v in boxes_by_frame.items()}, "prelabel")
-    print(f"demo: the tracker's per-frame boxes, before the track consensus of class and size: "
+    tracker_boxes = {k: [online(r) for r in v] for k, v in without_backfill(boxes_by_frame).items()}
+    per_frame = evaluate_boxes(dataset, tracker_boxes, "prelabel")
+    print(f"demo: the tracker's per-frame boxes, before the track consensus and backfill: "
           f"{per_frame['overall']['ops_per_instance']:.3f} operations per object "
           f"(now {report['overall']['ops_per_instance']:.3f})")
     print(f"demo: open {out / 'bags'} (mcap) in Foxglove or Lichtblick: /latte/points/labeled coloured by "

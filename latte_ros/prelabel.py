@@ -16,9 +16,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter
+import numpy as np
+
+from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter, points_at
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
+from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.recording import LabelStore
+from latte_ros.track_backfill import BackfillConfig, needed_frames
 from latte_ros.track_consensus import ConsensusConfig
 
 UNREADABLE_EXIT = 6  # every frame accounted for, some of them unreadable (listed in progress.json)
@@ -90,7 +94,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     """``bag_options``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
     largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``);
     ``consensus``: once the graph is done, give each track one class and size over the run
-    (``track_consensus``; the per-frame originals stay in each box's ``extra.online``);
+    (``track_consensus``; the per-frame originals stay in each box's ``extra.online``) and
+    carry it back over the frames before its first box (``track_backfill``);
     ``sensor_xyz``: where the LiDAR is in the cloud's frame (m), for the lines of sight of box
     completion; None for a cloud merged from several LiDARs (no lines of sight)."""
     stream = stream or sys.stderr
@@ -108,9 +113,11 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
         total = min(total, max_frames)
     start = store.next_frame
     started = time.monotonic()
+    options = {"frames": synthetic_frames, "seed": synthetic_seed} if source == "synthetic" else bag_options
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
-        _consolidate(store, consensus, sensor_xyz, stream)
+        if consensus:
+            _refine(store, sensor_xyz, source_key, options, stream)
         return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
     if start:
         print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
@@ -133,7 +140,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     progress.update(final=True)
     done_before = len(store.done)
     store = LabelStore(out)
-    _consolidate(store, consensus, sensor_xyz, stream)
+    if consensus:
+        _refine(store, sensor_xyz, source_key, options, stream)
     missing = [k for k in range(total) if not store.accounted(k)]
     if code == 0 and missing:
         print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
@@ -143,13 +151,30 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                           store.summary())
 
 
-def _consolidate(store: LabelStore, enabled: bool, sensor_xyz, stream) -> None:
-    """The track consensus over every labelled frame (again after a resume: it starts from
-    the per-frame originals, so the result is the same)."""
-    if enabled and store.done:
-        sensor_xy = tuple(sensor_xyz[:2]) if sensor_xyz is not None else (0.0, 0.0)
-        changed = store.apply_consensus(ConsensusConfig(sensor_xy=sensor_xy))
-        print(f"prelabel: track consensus: {changed} boxes took their track's class and size", file=stream)
+def _refine(store: LabelStore, sensor_xyz, source: str, options: dict, stream) -> None:
+    """The track consensus and backfill over every labelled frame (again after a resume: both
+    start from what the tracker wrote, so the result is the same). The backfill reads the
+    points of the frames it looks at from ``source``; a source that cannot be read then is
+    reported, and the consensus is made alone."""
+    if not store.done:
+        return
+    store.all_records()
+    wanted = needed_frames({frame: store.records[frame] for frame in store.done})
+    try:
+        clouds = points_at(open_dataset(source, **options), sorted(wanted)) if wanted else {}
+    except DatasetError as error:
+        print(f"prelabel: no backfill: {error}", file=stream)
+        clouds = {}
+    sensor_xy = tuple(sensor_xyz[:2]) if sensor_xyz is not None else (0.0, 0.0)
+    changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig(),
+                                  lambda frame: _finite_xyz(clouds[frame]) if frame in clouds else None)
+    print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or were "
+          f"added, {added} of them carried back before a track's first frame", file=stream)
+
+
+def _finite_xyz(points: np.ndarray) -> np.ndarray:
+    xyz = xyz_array(points, np.float64) if len(points) else np.zeros((0, 3))
+    return xyz[np.all(np.isfinite(xyz), axis=1)]
 
 
 def _unreadable_code(code: int, store: LabelStore, stream) -> int:

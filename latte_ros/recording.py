@@ -21,10 +21,14 @@ import json
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from typing import Callable
+
+import numpy as np
 
 from latte_ros.calibration import Calibration, CalibrationError, read_kitti_calib
 from latte_ros.io_util import write_text_atomic
 from latte_ros.labels import (LabelRecord, kitti_object_text, kitti_tracking_text, read_jsonl, write_jsonl)
+from latte_ros.track_backfill import BACKFILL_SOURCE, BackfillConfig, backfill, without_backfill
 from latte_ros.track_consensus import ConsensusConfig, apply_consensus
 
 TRACKING_REWRITE_EVERY = 25  # frames; the per-frame JSON lines always hold everything
@@ -114,19 +118,32 @@ class LabelStore:
             write_text_atomic(self.kitti_dir / f"{frame:06d}.txt", kitti_object_text(records, self.calib, True))
         self.records[frame] = records
 
-    def apply_consensus(self, config: ConsensusConfig = ConsensusConfig()) -> int:
-        """Give every machine track of the run one class and size (``track_consensus``);
-        rewrites the frames that change, each atomically; returns how many boxes changed."""
+    def refine(self, consensus: ConsensusConfig | None = ConsensusConfig(),
+               backfill_config: BackfillConfig | None = None,
+               points_of: Callable[[int], np.ndarray | None] | None = None) -> tuple[int, int]:
+        """Once a run is done: every machine track gets one class and size (``track_consensus``),
+        then is carried back over the frames before its first box (``track_backfill``; needs
+        ``points_of(frame)``, the frame's finite xyz). Both start from what the tracker wrote,
+        so running this again gives the same labels. Rewrites the frames that change, each
+        atomically; returns (boxes that changed, boxes carried back)."""
         self.all_records()
-        consolidated = apply_consensus({frame: self.records[frame] for frame in self.done}, config)
+        current = {frame: self.records[frame] for frame in self.done}
+        refined = without_backfill(current)
+        if consensus is not None:
+            refined = apply_consensus(refined, consensus)
+        if backfill_config is not None and points_of is not None:
+            refined = backfill(refined, points_of, backfill_config, self.done)
         changed = 0
-        for frame, records in consolidated.items():
-            differing = sum(a != b or a.extra != b.extra for a, b in zip(records, self.records[frame]))
+        for frame, records in refined.items():
+            differing = abs(len(records) - len(current[frame])) + sum(
+                a != b or a.extra != b.extra for a, b in zip(records, current[frame]))
             if differing:
                 self._write_label_files(frame, records)
                 changed += differing
         self.write_tracking()
-        return changed
+        added = sum(r.source == BACKFILL_SOURCE and r not in current[frame]
+                    for frame, records in refined.items() for r in records)
+        return changed, added
 
     def write_unreadable(self, frame: int, reason: str) -> None:
         """Record that ``frame`` could not be read, and why; it then counts as accounted for."""

@@ -381,3 +381,20 @@ def test_real_ros1_bag_clouds_decode():
         assert frame.points.dtype.names == ("x", "y", "z", "intensity")
         assert 0 < len(frame.points) <= 541 and np.all(np.isfinite(xyz_array(frame.points)))
     assert frames[0].lidar_frame and frames[-1].stamp_ns > frames[0].stamp_ns
+
+
+def test_bag_points_at_reads_the_chosen_clouds_alone(tmp_path):
+    from latte_ros.datasets import points_at
+    from latte_ros.datasets.bag import Bag
+    from latte_ros.datasets.bag_writer import write_bag
+    from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+
+    synthetic = Synthetic(SyntheticConfig(frames=4, seed=3))
+    bag = Bag(write_bag(synthetic, tmp_path / "s.mcap", "mcap"))
+    chosen = points_at(bag, [3, 1])
+    assert sorted(chosen) == [1, 3]
+    for index, frame in enumerate(bag):
+        if index in chosen:
+            assert np.array_equal(chosen[index], frame.points)
+    assert sorted(points_at(synthetic, [0, 2, 9])) == [0, 2]  # any dataset; out of range left out
+    assert points_at(bag, []) == {}

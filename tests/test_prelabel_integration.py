@@ -22,10 +22,12 @@ from latte_ros.datasets.bag_writer import write_bag
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.labels import read_jsonl
+from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.pipeline import PrelabelPipeline
 from latte_ros.prelabel import UNREADABLE_EXIT, run_prelabel
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
+from latte_ros.track_backfill import backfill, without_backfill
 from latte_ros.track_consensus import apply_consensus, online
 
 CONFIG = SyntheticConfig(frames=6, seed=7)
@@ -53,11 +55,14 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
     assert store.summary()["tracks"] >= 3
 
     pipeline = PrelabelPipeline(open_model("synthetic"))
-    in_process = {frame.index: pipeline.run_frame(frame) for frame in Bag(synthetic_bag)}
-    # the graph's per-frame boxes (kept in each label's extra) are the pipeline's, and so is
-    # the track consensus the run applied to them
-    per_frame = {k: [online(r) for r in records] for k, records in graph_labels.items()}
-    for expected, written in ((in_process, per_frame), (apply_consensus(in_process), graph_labels)):
+    frames = list(Bag(synthetic_bag))
+    in_process = {frame.index: pipeline.run_frame(frame) for frame in frames}
+    # the graph's per-frame boxes (kept in each label's extra) are the pipeline's, and so are
+    # the track consensus and backfill the run applied to them
+    per_frame = {k: [online(r) for r in records] for k, records in without_backfill(graph_labels).items()}
+    points = {f.index: xyz_array(f.points, np.float64) for f in frames}
+    refined = backfill(apply_consensus(in_process), lambda k: points[k][np.all(np.isfinite(points[k]), axis=1)])
+    for expected, written in ((in_process, per_frame), (refined, graph_labels)):
         for index in in_process:
             _assert_same_boxes(expected[index], written[index], index)
     tracks: dict[int, set] = {}
@@ -66,7 +71,7 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
             tracks.setdefault(r.track_id, set()).add((r.cls, tuple(np.round(r.box.size, 4))))
     assert all(len(shapes) == 1 for shapes in tracks.values()), tracks  # one class and size per track
     assert any("online" in r.extra for records in graph_labels.values() for r in records)
-    assert "track consensus" in log.getvalue()
+    assert "track consensus and backfill" in log.getvalue()
 
     report = evaluate_boxes(Synthetic(CONFIG), graph_labels, "prelabel")
     assert report["overall"]["recall"] > 0.3 and report["overall"]["precision"] > 0.2   # see the closing notes
@@ -182,8 +187,8 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
 
     frames = list(Bag(bag_path))
     assert all("T_world_from_lidar" in f.extra for f in frames)
-    graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")]
-             for k in range(drive.frames)]  # the tracker's per-frame boxes, before the track consensus
+    graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
+             for k in range(drive.frames)]  # the tracker's per-frame boxes, before the consensus and backfill
     with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
     assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph))
     assert not all(same(without.run_frame(replace_frame(f, extra={})), theirs) for f, theirs in zip(frames, graph))

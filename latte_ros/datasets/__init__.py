@@ -45,3 +45,11 @@ def open_dataset(source: str | Path, **options):
     if (path / "velodyne_points").is_dir():
         return KittiRaw(path, **options)
     raise DatasetError(f"{path}: not a bag, KITTI object/raw/tracking folder")
+
+
+def points_at(dataset, indices) -> dict:
+    """Frame index -> structured points, for the frames ``indices`` of any dataset (a bag
+    reads its clouds alone)."""
+    if hasattr(dataset, "points_at"):
+        return dataset.points_at(indices)
+    return {index: dataset[index].points for index in indices if 0 <= index < len(dataset)}

@@ -216,6 +216,29 @@ class Bag:
         finally:
             reader.close()
 
+    def points_at(self, indices) -> dict[int, np.ndarray]:
+        """The clouds (structured points) of the frames ``indices``, reading no images; a cloud
+        that cannot be decoded is left out."""
+        wanted = set(indices)
+        out: dict[int, np.ndarray] = {}
+        if not wanted:
+            return out
+        reader = _open_reader(self.path)
+        try:
+            clouds = [c for c in reader.connections if c.topic == self.cloud_conn.topic]
+            for index, (connection, _, raw) in enumerate(reader.messages(connections=clouds)):
+                if index in wanted:
+                    try:
+                        out[index] = np.array(decode_cloud(reader.deserialize(raw, connection.msgtype),
+                                                           skip_nans=self.skip_nans))
+                    except MalformedMessageError:
+                        pass
+                    if len(out) == len(wanted) or index >= max(wanted):
+                        break
+        finally:
+            reader.close()
+        return out
+
     def _frames(self, reader) -> Iterator[Frame]:
         pairing = [self._paired_image_index(t) for t in self.cloud_times]
         needed = {j for j in pairing if j is not None}

@@ -1,0 +1,102 @@
+"""Offline: carry each track back over the frames before the tracker first saw it.
+
+Online, a track starts at the first frame the image model proposed its object; in the
+frames before, the object was often there already (a pedestrian the model missed at 30 m,
+a car still half hidden), but nothing was proposed. Once a run is labelled, each track of
+at least ``min_track_frames`` frames is predicted backwards from its first two boxes, at
+constant velocity in the cloud's frame, and re-fitted on that earlier frame's points (as
+the tracker re-fits a coasting track: ``tracking_refit``). It goes on, frame by frame, while
+the re-fit finds the object's points and lands on no other box, up to ``max_frames``.
+
+Short tracks are left alone: a false track carried back would only be more false boxes.
+Added boxes have source ``backfill``; they are derived again from the other labels on
+every run, so a resumed run gives the same result.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.labels import LabelRecord
+from latte_ros.oneclick import PreparedFrame, prepare
+from latte_ros.tracking_refit import RefitConfig, refit_uncovered
+
+BACKFILL_SOURCE = "backfill"
+
+
+@dataclass(frozen=True)
+class BackfillConfig:
+    max_frames: int = 5          # at most this many frames before a track's first box
+    min_track_frames: int = 5    # tracks with fewer boxes are not carried back
+    max_overlap_iou: float = 0.1  # a re-fit overlapping another box (BEV) is that object's
+    near_m: float = 2.0          # a re-fit within this of another box of the frame is not made
+    refit: RefitConfig = field(default_factory=RefitConfig)
+
+
+def without_backfill(records_by_frame: dict[int, list[LabelRecord]]) -> dict[int, list[LabelRecord]]:
+    return {frame: [r for r in records if r.source != BACKFILL_SOURCE] for frame, records in records_by_frame.items()}
+
+
+def needed_frames(records_by_frame: dict[int, list[LabelRecord]], config: BackfillConfig = BackfillConfig()) -> set[int]:
+    """The frames whose points a backfill may ask for."""
+    return {first - k for first in _starts(records_by_frame, config).values()
+            for k in range(1, config.max_frames + 1) if first - k in records_by_frame}
+
+
+def _starts(records_by_frame, config: BackfillConfig) -> dict[int, int]:
+    """Track id -> its first frame, for tracks long enough to carry back."""
+    frames_of: dict[int, list[int]] = defaultdict(list)
+    for frame, records in records_by_frame.items():
+        for record in records:
+            if record.track_id >= 0 and record.box is not None and record.source != BACKFILL_SOURCE:
+                frames_of[record.track_id].append(frame)
+    return {track: min(frames) for track, frames in frames_of.items()
+            if len(frames) >= config.min_track_frames and min(frames) + 1 in frames}
+
+
+def backfill(records_by_frame: dict[int, list[LabelRecord]], points_of: Callable[[int], np.ndarray | None],
+             config: BackfillConfig = BackfillConfig(), stamps: dict[int, int] | None = None
+             ) -> dict[int, list[LabelRecord]]:
+    """``records_by_frame`` plus the boxes carried back; ``points_of(frame)``: that frame's
+    finite (N, 3) points in the cloud's frame, or None when they cannot be had; ``stamps``:
+    each frame's stamp (ns), for the added boxes."""
+    out = without_backfill(records_by_frame)
+    prepared: dict[int, PreparedFrame | None] = {}
+    for track_id, first in sorted(_starts(out, config).items()):
+        later = {r.track_id: r for r in out[first + 1]}[track_id]
+        anchor = next(r for r in out[first] if r.track_id == track_id)
+        step = np.subtract(later.box.center, anchor.box.center)
+        for frame in range(first - 1, first - 1 - config.max_frames, -1):
+            if frame not in out:
+                break  # before the run, or a frame that could not be read
+            if frame not in prepared:
+                points = points_of(frame)
+                prepared[frame] = prepare(points, config.refit.oneclick) if points is not None and len(points) else None
+            carried = _carried(anchor, step, prepared[frame], out[frame], frame, config)
+            if carried is not None and stamps:
+                carried = replace(carried, stamp_ns=int(stamps.get(frame, 0)))
+            if carried is None:
+                break
+            out[frame].append(carried)
+            anchor = carried  # the velocity stays the measured one: a re-fit's wobble does not steer it
+    return out
+
+
+def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, others: list[LabelRecord],
+             frame: int, config: BackfillConfig) -> LabelRecord | None:
+    if scan is None:
+        return None
+    guess = replace(anchor, box=Box3D(tuple(np.subtract(anchor.box.center, step)), anchor.box.size, anchor.box.yaw,
+                                      anchor.box.frame_id))
+    fitted = refit_uncovered([guess], scan.nonground_xyz, others, config.near_m, config.refit, scan.ground)
+    if not fitted or any(bev_iou(fitted[0].box, other.box) > config.max_overlap_iou for other in others):
+        return None
+    box = fitted[0].box
+    extra = {"num_points": int(fitted[0].extra.get("refit_points", 0))}
+    return LabelRecord(frame, anchor.cls, Box3D(box.center, box.size, box.yaw, anchor.box.frame_id),
+                       anchor.track_id, anchor.score, BACKFILL_SOURCE, stamp_ns=0, extra=extra)

@@ -1,0 +1,119 @@
+"""Backfill: tracks carried back over the frames before their first box, on synthetic scans
+with exact ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.geometry import bev_iou
+from latte_ros.labels import LabelRecord
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.track_backfill import BACKFILL_SOURCE, BackfillConfig, backfill, needed_frames
+
+FIRST = 6  # the tracker "first saw" the objects here
+
+
+@pytest.fixture(scope="module")
+def scene():
+    dataset = Synthetic(SyntheticConfig(frames=12, seed=7))
+    frames = [dataset[k] for k in range(len(dataset))]
+    points = {f.index: _xyz(f.points) for f in frames}
+    return frames, points
+
+
+def _xyz(points) -> np.ndarray:
+    xyz = xyz_array(points, np.float64)
+    return xyz[np.all(np.isfinite(xyz), axis=1)]
+
+
+def _moving_objects(frames, points) -> list[int]:
+    """GT tracks that move and hold many points in every frame: each could be carried back."""
+    first, last = frames[0].gt, frames[-1].gt
+    ids = []
+    for r in first:
+        later = next((g for g in last if g.track_id == r.track_id), None)
+        if later is None or np.hypot(*np.subtract(later.box.center[:2], r.box.center[:2])) < 2.0:
+            continue
+        if all(next(g for g in f.gt if g.track_id == r.track_id).box.contains(points[f.index]).sum() >= 50
+               for f in frames):
+            ids.append(r.track_id)
+    return ids
+
+
+def _tracker_labels(frames, ids, first=FIRST) -> dict[int, list[LabelRecord]]:
+    """Boxes as a tracker that found the objects at frame ``first`` reports them: GT boxes."""
+    return {f.index: [LabelRecord(f.index, r.cls, r.box, track_id=100 + r.track_id, source="tracker")
+                      for r in f.gt if r.track_id in ids and f.index >= first] for f in frames}
+
+
+def test_moving_objects_are_carried_back_onto_their_true_boxes(scene):
+    frames, points = scene
+    ids = _moving_objects(frames, points)
+    assert ids, "the scene should have moving objects"
+    labels = _tracker_labels(frames, ids)
+    assert needed_frames(labels) == set(range(FIRST - 5, FIRST))
+    filled = backfill(labels, points.get)
+    for f in frames[FIRST - 5:FIRST]:
+        added = [r for r in filled[f.index] if r.source == BACKFILL_SOURCE]
+        # at constant velocity from the first two boxes: an object that speeds up or turns is
+        # lost after a few frames, never followed off its points
+        assert len(added) == len(ids) if f.index >= FIRST - 3 else len(added) >= 0.8 * len(ids), f.index
+        for record in added:
+            truth = next(g for g in f.gt if g.track_id == record.track_id - 100)
+            assert record.cls == truth.cls and bev_iou(record.box, truth.box) > 0.5, (f.index, record)
+            assert record.extra["num_points"] >= 5
+    assert not any(r.source == BACKFILL_SOURCE for f in frames[:FIRST - 5] for r in filled[f.index])  # max_frames
+    # every box the tracker made is still there, unchanged
+    assert all(set(labels[k]) <= set(filled[k]) for k in labels)
+
+
+def test_again_gives_the_same_labels(scene):
+    frames, points = scene
+    labels = _tracker_labels(frames, _moving_objects(frames, points))
+    once = backfill(labels, points.get)
+    assert backfill(once, points.get) == once
+
+
+def test_short_tracks_and_frames_without_points_are_not_carried_back(scene):
+    frames, points = scene
+    ids = _moving_objects(frames, points)
+    short = _tracker_labels(frames, ids, first=len(frames) - 3)  # 3 frames: below min_track_frames
+    assert not needed_frames(short)
+    assert backfill(short, points.get) == short
+    labels = _tracker_labels(frames, ids)
+    no_points = backfill(labels, lambda frame: np.zeros((0, 3)))
+    assert no_points == labels
+    # the points of frame FIRST-2 cannot be read: the track is carried back one frame only
+    partly = backfill(labels, lambda frame: None if frame == FIRST - 2 else points[frame])
+    assert {k for k, v in partly.items() if any(r.source == BACKFILL_SOURCE for r in v)} == {FIRST - 1}
+
+
+def test_a_box_is_not_carried_onto_another_objects_box(scene):
+    frames, points = scene
+    ids = _moving_objects(frames, points)
+    labels = _tracker_labels(frames, ids)
+    # another object's box already stands where the first track would be carried to
+    target = FIRST - 1
+    truth = next(g for g in frames[target].gt if g.track_id == ids[0])
+    labels[target] = [LabelRecord(target, truth.cls, truth.box, track_id=7, source="tracker")]
+    filled = backfill(labels, points.get, BackfillConfig())
+    assert [r.track_id for r in filled[target] if r.source == BACKFILL_SOURCE] == [100 + i for i in ids[1:]]
+
+
+def test_label_store_refine_writes_the_carried_boxes_once(tmp_path, scene):
+    from latte_ros.labels import read_jsonl
+    from latte_ros.recording import LabelStore
+
+    frames, points = scene
+    ids = _moving_objects(frames, points)
+    store = LabelStore(tmp_path)
+    for frame, records in _tracker_labels(frames, ids).items():
+        store.write_frame(frame, 1000 * frame, records)
+    changed, added = LabelStore(tmp_path).refine(points_of=points.get, backfill_config=BackfillConfig())
+    assert added >= 4.5 * len(ids) and changed >= added
+    written = read_jsonl(tmp_path / "labels" / "jsonl" / f"{FIRST - 1:06d}.jsonl")
+    assert sum(r.source == BACKFILL_SOURCE for r in written) == len(ids)
+    assert all(r.stamp_ns == 1000 * (FIRST - 1) for r in written)
+    assert LabelStore(tmp_path).refine(points_of=points.get, backfill_config=BackfillConfig()) == (0, 0)
