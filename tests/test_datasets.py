@@ -327,6 +327,8 @@ def test_an_unclosed_mcap_bag_gives_every_whole_frame(tmp_path, small_synthetic,
         frames = list(open_dataset(tmp_path / "cut"))
     assert 1 <= len(frames) < len(written)  # what was written whole is read, nothing after it
     _same_frames(frames, written)
+    # asked for chosen clouds (a backfill), it gives those it can read, without an exception
+    assert sorted(open_dataset(tmp_path / "cut").points_at(range(len(written)))) == list(range(len(frames)))
     assert "did not close" in caplog.text and "partly written" in caplog.text
     # the recorder killed before it wrote metadata.yaml; or the storage file handed over alone
     (tmp_path / "cut" / "metadata.yaml").unlink()

@@ -218,7 +218,7 @@ class Bag:
 
     def points_at(self, indices) -> dict[int, np.ndarray]:
         """The clouds (structured points) of the frames ``indices``, reading no images; a cloud
-        that cannot be decoded is left out."""
+        that cannot be decoded, or lies past where a truncated bag can be read, is left out."""
         wanted = set(indices)
         out: dict[int, np.ndarray] = {}
         if not wanted:
@@ -233,8 +233,11 @@ class Bag:
                                                            skip_nans=self.skip_nans))
                     except MalformedMessageError:
                         pass
-                    if len(out) == len(wanted) or index >= max(wanted):
+                    if index >= max(wanted):
                         break
+        except Exception as error:  # rosbags raises several reader errors; the rest of the bag is lost
+            LOG.warning("%s: clouds unreadable after %d of the %d asked for (%s: %s)", self.path, len(out),
+                        len(wanted), type(error).__name__, error)
         finally:
             reader.close()
         return out
