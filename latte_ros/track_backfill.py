@@ -77,9 +77,8 @@ def backfill(records_by_frame: dict[int, list[LabelRecord]], points_of: Callable
             if frame not in prepared:
                 points = points_of(frame)
                 prepared[frame] = prepare(points, config.refit.oneclick) if points is not None and len(points) else None
-            carried = _carried(anchor, step, prepared[frame], out[frame], frame, config)
-            if carried is not None and stamps:
-                carried = replace(carried, stamp_ns=int(stamps.get(frame, 0)))
+            carried = _carried(anchor, step, prepared[frame], out[frame], frame, int((stamps or {}).get(frame, 0)),
+                               config)
             if carried is None:
                 break
             out[frame].append(carried)
@@ -88,7 +87,8 @@ def backfill(records_by_frame: dict[int, list[LabelRecord]], points_of: Callable
 
 
 def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, others: list[LabelRecord],
-             frame: int, config: BackfillConfig) -> LabelRecord | None:
+             frame: int, stamp_ns: int, config: BackfillConfig) -> LabelRecord | None:
+    """The anchor's box one ``step`` (m) back, re-fitted on ``scan``, or None."""
     if scan is None:
         return None
     guess = replace(anchor, box=Box3D(tuple(np.subtract(anchor.box.center, step)), anchor.box.size, anchor.box.yaw,
@@ -99,4 +99,4 @@ def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, 
     box = fitted[0].box
     extra = {"num_points": int(fitted[0].extra.get("refit_points", 0))}
     return LabelRecord(frame, anchor.cls, Box3D(box.center, box.size, box.yaw, anchor.box.frame_id),
-                       anchor.track_id, anchor.score, BACKFILL_SOURCE, stamp_ns=0, extra=extra)
+                       anchor.track_id, anchor.score, BACKFILL_SOURCE, stamp_ns=stamp_ns, extra=extra)

@@ -23,7 +23,7 @@ from latte_ros.boxfit import RIGID_CLASSES, SIZE_STD, TYPICAL_SIZE
 from latte_ros.geometry import Box3D
 from latte_ros.labels import LabelRecord
 
-MACHINE_SOURCES = ("tracker", "predicted")
+TRACKER_SOURCES = ("tracker", "predicted")  # the tracker's own boxes: measured, coasting
 ONLINE_KEY = "online"
 
 
@@ -66,7 +66,7 @@ def track_shapes(records: list[LabelRecord], config: ConsensusConfig = Consensus
     """Per track id, its class and size; ``records``: machine-made, online originals."""
     by_track: dict[int, list[LabelRecord]] = defaultdict(list)
     for record in records:
-        if record.track_id >= 0 and record.box is not None and record.source in MACHINE_SOURCES:
+        if record.track_id >= 0 and record.box is not None and record.source in TRACKER_SOURCES:
             by_track[record.track_id].append(record)
     shapes = {}
     for track_id, members in by_track.items():
@@ -118,7 +118,7 @@ def apply_consensus(records_by_frame: dict[int, list[LabelRecord]],
 
 
 def _consolidated(record: LabelRecord, shape: TrackShape | None, config: ConsensusConfig) -> LabelRecord:
-    if shape is None or record.source not in MACHINE_SOURCES or record.box is None:
+    if shape is None or record.source not in TRACKER_SOURCES or record.box is None:
         return record
     cls = shape.cls if config.cls and _same_kind(shape.cls, record.cls) else record.cls
     box = record.box
