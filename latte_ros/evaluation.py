@@ -45,6 +45,7 @@ class InstanceResult:
     center_error_m: float | None = None    # tracking: propagated box vs GT
     baseline_error_m: float | None = None  # tracking: constant-position baseline vs GT
     track_key: tuple | None = None         # tracking: which GT trajectory
+    proposed_cls: str | None = None        # detecting modes: the matched box's class
 
 
 @dataclass
@@ -61,7 +62,16 @@ class ClassSummary:
                 "iou_ge_0_7": float((bev >= 0.7).mean()), "iou_ge_0_5": float((bev >= 0.5).mean()),
                 "precision": None, "recall": None,
                 "ops_per_instance": float(np.mean([x.ops for x in r])),
-                "seconds_per_instance": float(np.mean([x.seconds for x in r])), **self._tracking_keys()}
+                "seconds_per_instance": float(np.mean([x.seconds for x in r])), **self._tracking_keys(),
+                **self._class_keys()}
+
+    def _class_keys(self) -> dict:
+        """Matched boxes of another class (a van boxed right but called a car): free in the
+        operations count, which counts geometry, but a fix an annotator still makes."""
+        named = [x for x in self.results if x.proposed_cls is not None]
+        if not named:
+            return {}
+        return {"class_error_rate": float(np.mean([x.proposed_cls != x.cls for x in named]))}
 
     def _tracking_keys(self) -> dict:
         tracked = [x for x in self.results if x.center_error_m is not None]
@@ -161,6 +171,7 @@ def format_table(report: dict) -> str:
 def fusion_summary(report: dict) -> str:
     rows = [f"{cls:<12} precision {_fmt(v.get('precision'))} recall {_fmt(v.get('recall'))} "
             f"mean matched BEV IoU {_fmt(v.get('mean_matched_bev_iou'))} false proposals {v.get('false_proposals', 0)}"
+            + (f" wrong class {_fmt(v['class_error_rate'])}" if "class_error_rate" in v else "")
             for cls, v in [*report["classes"].items(), ("overall", report["overall"])]]
     points = report.get("point_label_accuracy", {})
     if points.get("points_inside"):

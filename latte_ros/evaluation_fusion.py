@@ -108,9 +108,11 @@ def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_clas
     for g, record in enumerate(gt):
         summary = per_class.setdefault(record.cls, ClassSummary())
         if g in matched_gt:
-            box = boxes[matched_gt[g][0]].box
-            summary.results.append(InstanceResult(frame_index, record.cls, matched_gt[g][1], iou_3d(box, record.box),
-                                                  operations_to_fix(box, record.box), seconds_per_box, True))
+            proposal = boxes[matched_gt[g][0]]
+            summary.results.append(InstanceResult(frame_index, record.cls, matched_gt[g][1],
+                                                  iou_3d(proposal.box, record.box),
+                                                  operations_to_fix(proposal.box, record.box), seconds_per_box, True,
+                                                  proposed_cls=proposal.cls))
         else:
             summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, miss_ops(record),
                                                   seconds_per_box, False))

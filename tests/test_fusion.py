@@ -504,3 +504,20 @@ def test_shipped_synthetic_model_runs_fusion_on_synthetic_frames():
     truth = frame.extra["point_class"][~prepared.ground.ground] >= 10  # actor classes
     on_object = labels.label > 0
     assert (on_object & truth).sum() / max(truth[projection.visible].sum(), 1) > 0.8  # objectness recall
+
+
+def test_a_matched_box_of_another_class_is_counted_as_a_class_error():
+    """A van boxed right but called a car costs no geometric operation, yet it is a fix."""
+    from latte_ros.evaluation import ClassSummary, report
+    from latte_ros.evaluation_fusion import FusionTally, score_boxes
+    from latte_ros.labels import LabelRecord
+
+    van = LabelRecord(0, "Van", Box3D((12.0, 3.0, -0.6), (5.1, 1.9, 2.2), 0.0))
+    car = LabelRecord(0, "Car", Box3D((20.0, -3.0, -0.9), (3.9, 1.6, 1.5), 0.0))
+    boxes = [LabelRecord(0, "Car", van.box, source="tracker"), LabelRecord(0, "Car", car.box, source="tracker")]
+    per_class: dict[str, ClassSummary] = {}
+    score_boxes(0, [van, car], [], boxes, per_class, FusionTally())
+    result = report("fusion", "test", 1, per_class)
+    assert result["classes"]["Van"]["class_error_rate"] == 1.0 and result["classes"]["Van"]["ops_per_instance"] == 0
+    assert result["classes"]["Car"]["class_error_rate"] == 0.0
+    assert result["overall"]["class_error_rate"] == 0.5
