@@ -31,6 +31,8 @@ def graph_rate(model: str) -> None:
         print(f"graph, {label:<16} {result.frames_done} frames in {result.seconds:5.1f} s incl. start-up; "
               f"steady state: {progress.split('frames  ')[1].split('ETA')[0].strip() if 'frames/s' in progress else '?'}"
               f" (code {result.code})")
+        refine = next((line for line in log.getvalue().splitlines() if "track consensus and backfill" in line), "")
+        print(f"graph, {label:<16} then {refine.removeprefix('prelabel: ')}")
 
 
 def per_node(model) -> None:

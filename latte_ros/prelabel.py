@@ -158,6 +158,7 @@ def _refine(store: LabelStore, sensor_xyz, source: str, options: dict, stream) -
     reported, and the consensus is made alone."""
     if not store.done:
         return
+    started = time.monotonic()
     store.all_records()
     wanted = needed_frames({frame: store.records[frame] for frame in store.done})
     try:
@@ -169,7 +170,8 @@ def _refine(store: LabelStore, sensor_xyz, source: str, options: dict, stream) -
     changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig(),
                                   lambda frame: _finite_xyz(clouds[frame]) if frame in clouds else None)
     print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or were "
-          f"added, {added} of them carried back before a track's first frame", file=stream)
+          f"added, {added} of them carried back before a track's first frame ({time.monotonic() - started:.1f} s)",
+          file=stream)
 
 
 def _finite_xyz(points: np.ndarray) -> np.ndarray:
