@@ -3,9 +3,11 @@ contexts with their own domain id, small synthetic sequences."""
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import random
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -63,14 +65,31 @@ def distorted_view(image, K, D):
     return cv2.remap(image, ideal[..., 0], ideal[..., 1], cv2.INTER_LINEAR)
 
 
-def next_domain_id() -> int:
-    """A ROS domain id no other test of this run uses (0..232 are valid)."""
-    return 1 + (next(_domain_ids) % 200)
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "latte_ros_test_domains"
+
+
+def next_domain_id() -> tuple[int, object]:
+    """(a ROS domain id no other test uses, its lock): ids 1..200 (0..232 are valid) are taken
+    in turn, skipping those another test run on this machine holds, so two suites run at once
+    (two CI jobs, or a developer's and CI's) never see each other's nodes."""
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    for _ in range(200):
+        candidate = 1 + (next(_domain_ids) % 200)
+        lock = open(DOMAIN_LOCKS / f"{candidate}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return candidate, lock
+    raise RuntimeError(f"every ROS domain id 1..200 is held by other test runs ({DOMAIN_LOCKS})")
 
 
 @pytest.fixture
-def domain_id() -> int:
-    return next_domain_id()
+def domain_id():
+    candidate, lock = next_domain_id()
+    yield candidate
+    lock.close()  # releases the id
 
 
 @pytest.fixture
