@@ -168,15 +168,10 @@ def _refine(store: LabelStore, sensor_xyz, source: str, options: dict, stream) -
         clouds = {}
     sensor_xy = tuple(sensor_xyz[:2]) if sensor_xyz is not None else (0.0, 0.0)
     changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig(),
-                                  lambda frame: _finite_xyz(clouds[frame]) if frame in clouds else None)
+                                  lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
     print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or were "
           f"added, {added} of them carried back before a track's first frame ({time.monotonic() - started:.1f} s)",
           file=stream)
-
-
-def _finite_xyz(points: np.ndarray) -> np.ndarray:
-    xyz = xyz_array(points, np.float64) if len(points) else np.zeros((0, 3))
-    return xyz[np.all(np.isfinite(xyz), axis=1)]
 
 
 def _unreadable_code(code: int, store: LabelStore, stream) -> int:

@@ -63,7 +63,8 @@ def backfill(records_by_frame: dict[int, list[LabelRecord]], points_of: Callable
              config: BackfillConfig = BackfillConfig(), stamps: dict[int, int] | None = None
              ) -> dict[int, list[LabelRecord]]:
     """``records_by_frame`` plus the boxes carried back; ``points_of(frame)``: that frame's
-    finite (N, 3) points in the cloud's frame, or None when they cannot be had; ``stamps``:
+    (N, 3) points in the cloud's frame (non-finite ones are dropped, as ``prepare`` does), or
+    None when they cannot be had; ``stamps``:
     each frame's stamp (ns), for the added boxes."""
     out = without_backfill(records_by_frame)
     prepared: dict[int, PreparedFrame | None] = {}
@@ -97,6 +98,6 @@ def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, 
     if not fitted or any(bev_iou(fitted[0].box, other.box) > config.max_overlap_iou for other in others):
         return None
     box = fitted[0].box
-    extra = {"num_points": int(fitted[0].extra.get("refit_points", 0))}
+    extra = {"num_points": int(fitted[0].extra.get("num_points", 0))}
     return LabelRecord(frame, anchor.cls, Box3D(box.center, box.size, box.yaw, anchor.box.frame_id),
                        anchor.track_id, anchor.score, BACKFILL_SOURCE, stamp_ns=stamp_ns, extra=extra)

@@ -271,7 +271,8 @@ class BoxTracker:
         votes = Counter({record.cls: self._vote(record)})
         track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
-                      first_points=int(record.extra.get("num_points", 0)),
+                      # a re-fit of a lost track is no fresh sighting: it waits for min_hits
+                      first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
                       measured_points=int(record.extra.get("num_points", 0)))
         self.next_id += 1
         return track
@@ -312,7 +313,7 @@ class BoxTracker:
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
         track.last_measured_ns = stamp_ns
-        track.measured_points = int(record.extra.get("num_points") or record.extra.get("refit_points") or 0)
+        track.measured_points = int(record.extra.get("num_points", 0))
         track.hits += 1
         track.source = record.source
         if record.source != "refit":

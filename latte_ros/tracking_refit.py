@@ -59,7 +59,7 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
     fitted, _ = fit_cluster(cluster, ground, config.oneclick, cls=prediction.cls, prior_yaw=box.yaw,
                             prior_box=box if keep_size else None)
     return replace(prediction, box=fitted, source="refit",
-                   extra={**prediction.extra, "refit_points": int(len(cluster))})
+                   extra={**prediction.extra, "num_points": int(len(cluster))})
 
 
 def refit_uncovered(predictions: list[LabelRecord], nonground_xyz: np.ndarray, measured: list[LabelRecord],
