@@ -63,6 +63,7 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     print(f"demo: the tracker's per-frame boxes, before the track consensus and backfill: "
           f"{per_frame['overall']['ops_per_instance']:.3f} operations per object "
           f"(now {report['overall']['ops_per_instance']:.3f})")
-    print(f"demo: open {out / 'bags'} (mcap) in Foxglove or Lichtblick: /latte/points/labeled coloured by "
-          f"'label', boxes on /latte/tracker/boxes; labels in {out / 'labels'}")
+    print(f"demo: open {out / 'bags' / 'prelabel_000'} with {out / 'bags' / 'labels'} (mcap) in Foxglove or "
+          f"Lichtblick: /latte/points/labeled coloured by 'label', the final labels on /latte/labels "
+          f"(the graph's per-frame boxes on /latte/tracker/boxes); label files in {out / 'labels'}")
     return 0

@@ -1,10 +1,13 @@
-"""Small file helpers shared by writers: atomic replacement, so a crash never leaves half a file."""
+"""Small file helpers shared by writers: atomic replacement, so a crash never leaves half a file
+or half a folder."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
@@ -21,4 +24,23 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
         raise
+    return path
+
+
+def replace_dir_atomic(path: str | Path, build: Callable[[Path], object]) -> Path:
+    """Build a new directory with ``build(new_path)`` (``new_path`` does not exist yet) beside
+    ``path``, then rename it over ``path``. A crash while building leaves ``path`` as it was;
+    leftovers of an earlier crash (``.NAME.*`` beside it) are removed first."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".{path.name}.*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        build(work / "new")
+        if path.exists():
+            os.replace(path, work / "old")
+        os.replace(work / "new", path)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     return path

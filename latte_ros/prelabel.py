@@ -13,12 +13,14 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from latte_ros.config_params import config_from_parameters
 from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter, points_at
+from latte_ros.ground import GroundConfig
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.recording import LabelStore
@@ -97,7 +99,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     (``track_consensus``; the per-frame originals stay in each box's ``extra.online``) and
     carry it back over the frames before its first box (``track_backfill``);
     ``sensor_xyz``: where the LiDAR is in the cloud's frame (m), for the lines of sight of box
-    completion; None for a cloud merged from several LiDARs (no lines of sight)."""
+    completion; None for a cloud merged from several LiDARs (no lines of sight). Last, the
+    labels bag (``bags/labels``) is written from the label files, with or without ``consensus``."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
@@ -114,13 +117,6 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     start = store.next_frame
     started = time.monotonic()
     options = {"frames": synthetic_frames, "seed": synthetic_seed} if source == "synthetic" else bag_options
-    if start >= total:
-        print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
-        if consensus:
-            _refine(store, sensor_xyz, source_key, options, stream)
-        return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
-    if start:
-        print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
@@ -133,6 +129,14 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     for node, params in (extra or {}).items():
         overrides.setdefault(node, {}).update(params)
     graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
+    refine = Refine(source_key, options, sensor_xyz, _node_config(graph, "ground_segmentation", GroundConfig),
+                    consensus)
+    if start >= total:
+        print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
+        refine.run(store, stream)
+        return PrelabelResult(_unreadable_code(0, store, stream), total, len(store.done), 0, 0.0, store.summary())
+    if start:
+        print(f"prelabel: resuming at frame {start} ({len(store.done)} done)", file=stream)
     run = GraphRun(graph, out=stream, env=env, log_filter=None if verbose else _quiet_info)
     progress = Progress(out, total, len(store.done), stream)
     run.start()
@@ -140,8 +144,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     progress.update(final=True)
     done_before = len(store.done)
     store = LabelStore(out)
-    if consensus:
-        _refine(store, sensor_xyz, source_key, options, stream)
+    refine.run(store, stream)
     missing = [k for k in range(total) if not store.accounted(k)]
     if code == 0 and missing:
         print(f"prelabel: the graph ended with {len(missing)} frames unlabelled (first {missing[0]})", file=stream)
@@ -151,27 +154,61 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                           store.summary())
 
 
-def _refine(store: LabelStore, sensor_xyz, source: str, options: dict, stream) -> None:
-    """The track consensus and backfill over every labelled frame (again after a resume: both
-    start from what the tracker wrote, so the result is the same). The backfill reads the
-    points of the frames it looks at from ``source``; a source that cannot be read then is
-    reported, and the consensus is made alone."""
-    if not store.done:
-        return
-    started = time.monotonic()
-    store.all_records()
-    wanted = needed_frames({frame: store.records[frame] for frame in store.done})
+def _node_config(graph, node_name: str, config_type: type):
+    """``config_type`` as ``node_name`` of ``graph`` runs with it (its parameters in the graph
+    file and the overrides)."""
+    node = next((n for n in graph.nodes if n.name == node_name), None)
     try:
-        clouds = points_at(open_dataset(source, **options), sorted(wanted)) if wanted else {}
-    except DatasetError as error:
-        print(f"prelabel: no backfill: {error}", file=stream)
-        clouds = {}
-    sensor_xy = tuple(sensor_xyz[:2]) if sensor_xyz is not None else (0.0, 0.0)
-    changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig(),
-                                  lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
-    print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or were "
-          f"added, {added} of them carried back before a track's first frame ({time.monotonic() - started:.1f} s)",
-          file=stream)
+        return config_from_parameters(config_type, node.parameters if node else {})
+    except ValueError as error:
+        raise GraphError(f"{node_name}: {error}") from error
+
+
+@dataclass(frozen=True)
+class Refine:
+    """What runs after the graph: the track consensus and backfill (unless ``consensus`` is
+    off), then the labels bag, so that it shows what the label files now hold. The backfill
+    segments the ground with ``ground``, the graph's ground_segmentation settings."""
+
+    source: str
+    options: dict
+    sensor_xyz: tuple[float, float, float] | None
+    ground: GroundConfig
+    consensus: bool = True
+
+    def run(self, store: LabelStore, stream) -> None:
+        if self.consensus:
+            self._consensus_and_backfill(store, stream)
+        try:
+            store.write_labels_bag()
+        except (OSError, DatasetError) as error:
+            print(f"prelabel: could not write {store.labels_bag_path}: {error} (the label files are complete)",
+                  file=stream)
+
+    def _consensus_and_backfill(self, store: LabelStore, stream) -> None:
+        """Over every labelled frame (again after a resume: both start from what the tracker
+        wrote, so the result is the same). The backfill reads the points of the frames it
+        looks at from the source; a source that cannot be read then is reported, and the
+        consensus is made alone."""
+        if not store.done:
+            return
+        started = time.monotonic()
+        store.all_records()
+        wanted = needed_frames({frame: store.records[frame] for frame in store.done})
+        try:
+            clouds = points_at(open_dataset(self.source, **self.options), sorted(wanted)) if wanted else {}
+        except DatasetError as error:
+            print(f"prelabel: no backfill: {error}", file=stream)
+            clouds = {}
+        sensor_xy = tuple(self.sensor_xyz[:2]) if self.sensor_xyz is not None else (0.0, 0.0)
+        default = BackfillConfig()
+        oneclick = replace(default.refit.oneclick, ground=self.ground)
+        backfill_config = replace(default, refit=replace(default.refit, oneclick=oneclick))
+        changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), backfill_config,
+                                      lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
+        print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or "
+              f"were added, {added} of them carried back before a track's first frame "
+              f"({time.monotonic() - started:.1f} s)", file=stream)
 
 
 def _unreadable_code(code: int, store: LabelStore, stream) -> int:

@@ -8,7 +8,9 @@ Layout under ``root``::
     labels/calib.txt                   the camera calibration the KITTI files were written with
     progress.json                      frames done (index -> stamp), frames unreadable
                                        (index -> why), highest track id
-    bags/prelabel_000.mcap ...         one output bag per (resumed) run
+    bags/prelabel_000/ ...             one output bag per (resumed) run: the graph's topics
+    bags/labels/                       the final labels (MarkerArray per frame), rewritten
+                                       with the label files after the run
 
 Every file is written atomically (temp file, fsync, rename) and a frame counts as done only
 once its label files are on disk, so a run killed at any moment resumes after its last
@@ -28,6 +30,7 @@ import numpy as np
 from latte_ros.calibration import Calibration, CalibrationError, read_kitti_calib
 from latte_ros.io_util import write_text_atomic
 from latte_ros.labels import (LabelRecord, kitti_object_text, kitti_tracking_text, read_jsonl, write_jsonl)
+from latte_ros.labels_bag import write_labels_bag
 from latte_ros.track_backfill import BACKFILL_SOURCE, BackfillConfig, backfill, without_backfill
 from latte_ros.track_consensus import ConsensusConfig, apply_consensus
 
@@ -144,6 +147,17 @@ class LabelStore:
         added = sum(r.source == BACKFILL_SOURCE and r not in current[frame]
                     for frame, records in refined.items() for r in records)
         return changed, added
+
+    @property
+    def labels_bag_path(self) -> Path:
+        return self.root / "bags" / "labels"
+
+    def write_labels_bag(self) -> Path | None:
+        """(Re)write ``bags/labels``: every done frame's labels as they are in the files now."""
+        if not self.done:
+            return None
+        self.all_records()
+        return write_labels_bag(self.labels_bag_path, {frame: self.records[frame] for frame in self.done}, self.done)
 
     def write_unreadable(self, frame: int, reason: str) -> None:
         """Record that ``frame`` could not be read, and why; it then counts as accounted for."""

@@ -157,3 +157,29 @@ def test_prelabel_sensor_position_option():
     for bad in ("1,2", "a,b,c", "1,2,nan"):
         with pytest.raises(SystemExit):
             parse(["prelabel", "x.mcap", "--out", "o", "--sensor-xyz", bad])
+
+
+def test_work_after_the_graph_takes_the_graph_files_node_settings(tmp_path):
+    """The backfill's ground segmentation runs with the ground_segmentation node's parameters
+    of the graph file and the overrides, named as the nodes declare them."""
+    from latte_ros.config_params import config_from_parameters
+    from latte_ros.ground import GroundConfig
+    from latte_ros.prelabel import _node_config
+    from latte_ros.tracking import TrackerConfig
+
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text("nodes:\n  - name: player\n    executable: latte-ros-player\n"
+                          "  - name: ground_segmentation\n    executable: latte-ros-ground-segmentation\n"
+                          "    parameters: {distance_threshold_m: 0.25, range_edges_m: [0, 10, 200], sectors: 24}\n")
+    ground = _node_config(load_graph(graph_file, {"ground_segmentation": {"sectors": 32}}), "ground_segmentation",
+                          GroundConfig)
+    assert ground == GroundConfig(distance_threshold_m=0.25, range_edges_m=(0.0, 10.0, 200.0), sectors=32)
+    assert _node_config(load_graph(graph_file), "no_such_node", GroundConfig) == GroundConfig()
+    with pytest.raises(GraphError, match="ground_segmentation: parameter sectors: expected a number"):
+        _node_config(load_graph(graph_file, {"ground_segmentation": {"sectors": "many"}}), "ground_segmentation",
+                     GroundConfig)
+    tracker = config_from_parameters(TrackerConfig, {"gate_m.Car": 3, "noise.Car.jerk_std": 2, "min_hits": 3,
+                                                     "step_topic": "/x"})
+    default = TrackerConfig()
+    assert tracker.gate_m["Car"] == 3.0 and tracker.gate_m["Pedestrian"] == default.gate_m["Pedestrian"]
+    assert tracker.noise["Car"].jerk_std == 2.0 and tracker.min_hits == 3

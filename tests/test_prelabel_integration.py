@@ -22,6 +22,7 @@ from latte_ros.datasets.bag_writer import write_bag
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_boxes
 from latte_ros.labels import read_jsonl
+from latte_ros.labels_bag import read_labels_bag
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.pipeline import PrelabelPipeline
 from latte_ros.prelabel import UNREADABLE_EXIT, run_prelabel
@@ -83,6 +84,14 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
                   for t in ("/latte/points/labeled", "/latte/tracker/boxes")}
     assert {"/latte/points", "/latte/points/labeled", "/latte/tracker/boxes", "/latte/fusion/overlay"} <= topics
     assert counts["/latte/points/labeled"] == CONFIG.frames
+    # the labels bag shows what the label files hold (after the consensus and backfill), at the
+    # stamps of the recorded clouds
+    final = read_labels_bag(out / "bags" / "labels")
+    assert list(final) == [store.done[k] for k in range(CONFIG.frames)]
+    for index, stamp in enumerate(final):
+        _assert_same_boxes(graph_labels[index], final[stamp], index)
+    assert any(r.source == "backfill" for records in final.values() for r in records) == \
+        any(r.source == "backfill" for records in graph_labels.values() for r in records)
 
 
 def _assert_same_boxes(expected: list, written: list, frame: int) -> None:
@@ -146,6 +155,7 @@ def test_killed_node_fails_the_run_and_a_rerun_resumes(tmp_path, synthetic_bag, 
                  for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")}
     assert not later_ids & first_ids or not first_ids  # ids of the resumed run do not collide
     assert len(sorted((out / "bags").glob("prelabel_*"))) == 2
+    assert len(read_labels_bag(out / "bags" / "labels")) == CONFIG.frames  # both runs' frames
 
 
 def test_prelabel_records_an_unreadable_frame_and_labels_the_rest(tmp_path, synthetic_bag, domain_id):
