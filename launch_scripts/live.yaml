@@ -11,6 +11,13 @@ nodes:
       source: synthetic
       mode: rate
       wait_for_subscribers: true
+      wait_timeout_s: 120.0
+      # start only when every stage listens: volatile topics do not replay, so a stage that
+      # matched late would miss the first frames (a sensor driver, not the player, starts when it will)
+      ready_topics: [/latte/points:ground_segmentation, /latte/points/nonground:image_fusion,
+                     /latte/points/nonground:click_to_box, /latte/points/nonground:box_tracker,
+                     /latte/fusion/proposals:box_tracker, /latte/player/frame:label_recorder,
+                     /latte/tracker/boxes:label_recorder, /latte/points/labeled:label_recorder]
   - name: ground_segmentation
     executable: latte-ros-ground-segmentation
   - name: image_fusion

@@ -183,3 +183,23 @@ def test_work_after_the_graph_takes_the_graph_files_node_settings(tmp_path):
     default = TrackerConfig()
     assert tracker.gate_m["Car"] == 3.0 and tracker.gate_m["Pedestrian"] == default.gate_m["Pedestrian"]
     assert tracker.noise["Car"].jerk_std == 2.0 and tracker.min_hits == 3
+
+
+def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
+    """live.yaml plays at the sensor's rate, where nothing is sent again: the player starts only
+    once every stage listens, so frame 0 is labelled too (before, the first frames went out
+    while the recorder was still starting, and were lost)."""
+    from latte_ros.launcher import LAUNCH_DIR
+
+    out = tmp_path / "live"
+    graph = load_graph(LAUNCH_DIR / "live.yaml", {"player": {"synthetic_frames": 6},
+                                                  "image_fusion": {"model_path": "synthetic"},
+                                                  "label_recorder": {"out_dir": str(out)}})
+    log = io.StringIO()
+    run = GraphRun(graph, out=log, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
+    run.start()
+    assert run.wait() == 0, log.getvalue()
+    store = LabelStore(out)
+    assert sorted(store.done) == list(range(6)), log.getvalue()
+    assert sorted(store.done.values()) == [k * 100_000_000 for k in range(6)]  # each frame under its own stamp
+    assert "no frame index" not in log.getvalue()
