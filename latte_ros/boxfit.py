@@ -28,6 +28,9 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
 SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.35, 0.5),
             "Pedestrian": (0.3, 0.2, 0.2), "Cyclist": (0.3, 0.2, 0.2), "Tram": (5.0, 0.4, 0.5)}
 SEEN_END_MAX_STD = 2.0
+# a face ends where the sensor saw through the stretch right past its last point; whatever
+# stands in front of the continuation farther on (a pole 2 m along) does not make it go on
+END_PROBE_M = 1.0
 RIGID_CLASSES = ("Car", "Van", "Truck")
 PERSON_CLASSES = ("Pedestrian", "Cyclist")
 # a person-class's growth beyond its points along the ray, over the even split (0: even,
@@ -129,10 +132,7 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
     extent = maxs - mins
     order = np.argsort(-extent)  # longer axis gets the length target
     if rigid and extent[order[0]] <= 1.25 * target_lw[1]:
-        # no side longer than a width: the side nearer the typical width is the width (the rear
-        # or front), the other a glimpse of the length
-        if abs(extent[order[0]] - target_lw[1]) < abs(extent[order[1]] - target_lw[1]):
-            order = order[::-1]
+        order = _length_axis_first(axes, mins, maxs, order, cls, sensor, view, z_span)
     ray = 0.5 * (mins + maxs) - sensor
     along_ray = np.abs(ray) / max(float(np.linalg.norm(ray)), 1e-9)
     for axis, target, spread in zip(order, target_lw, SIZE_STD[cls][:2]):
@@ -141,32 +141,73 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
         # a face seen to end far short of the class's size is a part of it showing past
         # something the sight lines missed; the class's size is the better guess then
         plausible = maxs[axis] - mins[axis] >= target - SEEN_END_MAX_STD * spread
-        if rigid and view is not None and plausible and _ends_in_sight(axes, mins, maxs, axis, (low, high), sensor,
-                                                                       view, z_span):
-            continue
+        if rigid and view is not None and _ends_in_sight(axes, mins, maxs, axis, (low, high), sensor, view, z_span):
+            # seen to end on its far side: what is missing is on the near side, if something
+            # in front hides the face's end there (a car's rear behind the truck beside it)
+            near = _grow_extent(mins[axis], maxs[axis], target, sensor[axis], 0.0)
+            if _hidden_past_end(axes, mins, maxs, axis, near, sensor, view, z_span):
+                low, high = near
+            elif plausible:
+                continue
         mins[axis], maxs[axis] = low, high
     return mins, maxs
+
+
+def _length_axis_first(axes, mins, maxs, order, cls: str, sensor, view: ScanView | None,
+                       z_span: tuple[float, float]) -> np.ndarray:
+    """The axes (length first) of a rigid cluster with no side longer than a width: the side
+    nearer the typical width is the width (the rear or front), the other a glimpse of the
+    length. Both sides near a width (a car's rear face and its roof seen from behind) make
+    that a coin toss; the scan settles it when it saw free space where one choice's length
+    would go on and not where the other's would."""
+    width = TYPICAL_SIZE[cls][1]
+    extent = maxs - mins
+    nearer = order[::-1] if abs(extent[order[0]] - width) < abs(extent[order[1]] - width) else order
+    if view is None:
+        return nearer
+
+    def length_seen_to_end(candidate: np.ndarray) -> bool:
+        axis = candidate[0]
+        grown = _grow_extent(mins[axis], maxs[axis], TYPICAL_SIZE[cls][0], sensor[axis], 1.0)
+        return _ends_in_sight(axes, mins, maxs, axis, grown, sensor, view, z_span)
+
+    other = nearer[::-1]
+    return other if length_seen_to_end(nearer) and not length_seen_to_end(other) else nearer
 
 
 def _ends_in_sight(axes, mins, maxs, axis: int, grown: tuple[float, float], sensor, view: ScanView,
                    z_span: tuple[float, float]) -> bool:
     """Whether the sensor saw free space where a rigid box's face would go on when grown
-    along ``axis`` to ``grown``: only a face it looks along (the sensor outside the box's
-    slab across the other axis) can show that; growth straight away from it is hidden."""
+    along ``axis`` to ``grown``."""
+    segment = _past_end(mins, maxs, axis, grown, sensor)
+    return segment is not None and view.sight(*(segment @ axes), *z_span) is Sight.FREE
+
+
+def _hidden_past_end(axes, mins, maxs, axis: int, grown: tuple[float, float], sensor, view: ScanView,
+                     z_span: tuple[float, float]) -> bool:
+    """Whether something in front of the face hides where it would go on when grown so."""
+    segment = _past_end(mins, maxs, axis, grown, sensor)
+    return segment is not None and view.hidden_in_front(*(segment @ axes), *z_span)
+
+
+def _past_end(mins, maxs, axis: int, grown: tuple[float, float], sensor) -> np.ndarray | None:
+    """The stretch (2 x 2, box axes) just past the end of a rigid box's near face, where it
+    would go on when grown along ``axis`` to ``grown``; None where that cannot be seen: only
+    a face the sensor looks along (outside the box's slab across the other axis) shows it,
+    and growth straight away from the sensor is hidden."""
     other = 1 - axis
     if mins[other] <= sensor[other] <= maxs[other]:
-        return False
+        return None
     near = mins[other] if sensor[other] < mins[other] else maxs[other]
     if grown[1] > maxs[axis]:
-        along = (maxs[axis], grown[1])
+        along = (maxs[axis], min(grown[1], maxs[axis] + END_PROBE_M))
     elif grown[0] < mins[axis]:
-        along = (mins[axis], grown[0])
+        along = (mins[axis], max(grown[0], mins[axis] - END_PROBE_M))
     else:
-        return False
+        return None
     ends = np.zeros((2, 2))
     ends[:, axis], ends[:, other] = along, near
-    start_xy, end_xy = ends @ axes  # local (u, v) -> sensor-frame xy
-    return view.sight(start_xy, end_xy, *z_span) is Sight.FREE
+    return ends  # local (u, v); @ axes gives the sensor-frame xy of its two ends
 
 
 def _grow_extent(low: float, high: float, target: float, sensor: float, far_share: float) -> tuple[float, float]:

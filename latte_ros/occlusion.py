@@ -87,14 +87,41 @@ class ScanView:
     def sight(self, start_xy, end_xy, z_low: float, z_high: float) -> Sight:
         """What lies along the segment ``start_xy`` -> ``end_xy`` (a face's continuation from
         the object's last point) between heights ``z_low`` and ``z_high`` (cloud frame)."""
-        if not self.config.enabled:
+        rays = self._rays_across(start_xy, end_xy, z_low, z_high)
+        if rays is None:
             return Sight.UNKNOWN
+        ranges, seg_range, crossing_z, low, high = rays
+        in_band = (crossing_z >= low) & (crossing_z <= high)
+        hiding = in_band & (ranges < seg_range + self.config.on_line_m)
+        if int(hiding.sum()) >= self.config.min_points:
+            return Sight.BLOCKED
+        # a ray that hit something beyond crossed the line at this height: there it saw through
+        seen_through = (ranges > seg_range + self.config.on_line_m) & in_band
+        return Sight.FREE if int(seen_through.sum()) >= self.config.min_points else Sight.UNKNOWN
+
+    def hidden_in_front(self, start_xy, end_xy, z_low: float, z_high: float) -> bool:
+        """Whether something clearly nearer than the segment (by more than ``on_line_m``, so
+        not the object's own points beside it) stands between it and the sensor."""
+        rays = self._rays_across(start_xy, end_xy, z_low, z_high)
+        if rays is None:
+            return False
+        ranges, seg_range, crossing_z, low, high = rays
+        in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high)
+        return int(in_front.sum()) >= self.config.min_points
+
+    def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
+        """The scan's points whose rays cross the segment: (their ranges, the segment's range
+        along each ray, the height each ray crosses it at (a point in front: its own), the
+        height band) in sensor-centred coordinates; None when no ray can tell (off, too short,
+        too narrow, too grazing)."""
+        if not self.config.enabled:
+            return None
         start, end = np.asarray(start_xy, dtype=float) - self.sensor[:2], np.asarray(end_xy, dtype=float) - self.sensor[:2]
         z_low, z_high = z_low - self.sensor[2], z_high - self.sensor[2]
         direction = end - start
         length = float(np.linalg.norm(direction))
         if length <= self.config.skip_m:
-            return Sight.UNKNOWN
+            return None
         start = start + direction * (self.config.skip_m / length)
         a0, a1 = float(np.arctan2(start[1], start[0])), float(np.arctan2(end[1], end[0]))
         span = float(wrap_angle(a1 - a0))
@@ -103,21 +130,16 @@ class ScanView:
         incidence = abs(direction[0] * middle[1] - direction[1] * middle[0]) / max(
             length * float(np.linalg.norm(middle)), 1e-9)
         if abs(span) < np.deg2rad(self.config.min_angle_deg) or incidence < np.sin(np.deg2rad(self.config.min_incidence_deg)):
-            return Sight.UNKNOWN  # a ray grazing the line meets it anywhere along a small heading error
+            return None  # a ray grazing the line meets it anywhere along a small heading error
         candidates = self._between(a0, span)
         seg_range = _range_on_line(candidates[:, :2], start, direction)
         ranges = np.hypot(candidates[:, 0], candidates[:, 1])
-        low, high = z_low + self.config.min_height_m, z_high
-        in_band = (candidates[:, 2] >= low) & (candidates[:, 2] <= high)
-        hiding = in_band & (ranges < seg_range + self.config.on_line_m)
-        if int(hiding.sum()) >= self.config.min_points:
-            return Sight.BLOCKED
-        # a ray that hit something beyond crossed the line at this height: there it saw through
-        beyond = ranges > seg_range + self.config.on_line_m
+        # a point in front of the line or on it is judged by its own height; a ray that went
+        # beyond by the height it crossed the line at
         with np.errstate(divide="ignore", invalid="ignore"):
-            crossing_z = candidates[:, 2] * seg_range / ranges
-        seen_through = beyond & (crossing_z >= low) & (crossing_z <= high)
-        return Sight.FREE if int(seen_through.sum()) >= self.config.min_points else Sight.UNKNOWN
+            crossing_z = np.where(ranges > seg_range + self.config.on_line_m,
+                                  candidates[:, 2] * seg_range / ranges, candidates[:, 2])
+        return ranges, seg_range, crossing_z, z_low + self.config.min_height_m, z_high
 
     def _between(self, a0: float, span: float) -> np.ndarray:
         low, high = (a0, a0 + span) if span >= 0 else (a0 + span, a0)

@@ -211,3 +211,52 @@ def test_a_cloud_in_base_link_gives_the_same_boxes_with_the_sensors_position():
     off = ScanView(moved, SightConfig(sensor_xyz=tuple(offset), enabled=False))
     assert not off.top_cut(on_truck)
     assert off.sight((20.0, 2.0), (20.0, 4.0), -1.0, 1.0) is Sight.UNKNOWN
+
+
+def _box_on_ground(center_xy, size, yaw=0.0):
+    size = np.array(size, dtype=float)
+    centre = np.array([*center_xy, GROUND_Z + size[2] / 2])
+    return BoxPrimitive(centre, size / 2, yaw), Box3D(tuple(centre), tuple(size), yaw)
+
+
+def test_a_rear_and_a_glimpse_of_its_side_take_the_length_the_scan_did_not_see_end():
+    """A car's rear (1.9 m) and 1.7 m of its side past a post: both look like a width, and the
+    size alone makes the side the width, the car 90 deg off. The scan saw free space where
+    the rear face would go on as a side, and not past the side's hidden end: the length runs
+    along the side."""
+    car_primitive, truth = _box_on_ground((20.0, -8.0), (4.25, 1.88, 1.25))
+    post, _ = _box_on_ground((11.0, -3.5), (0.4, 0.7, 2.5))  # hides the side's front part
+    points = _scan([car_primitive, post])
+    blind, seeing = _fit(points, truth, "Car", seeing=False), _fit(points, truth, "Car")
+    assert bev_iou(blind, truth) < 0.4                     # the size alone: 90 deg off
+    assert abs(np.sin(seeing.yaw)) < 0.05 and bev_iou(seeing, truth) > 0.8
+
+
+def test_a_face_seen_to_end_far_from_the_sensor_and_hidden_near_it_grows_near_it():
+    """A car's rear whose near part a truck beside it hides: its far end is seen to end in
+    free space, so what is missing of its width lies on the near side, behind the truck."""
+    car_primitive, truth = _box_on_ground((22.0, -5.0), (4.25, 1.88, 1.25))
+    truck, _ = _box_on_ground((18.0, -1.8), (9.7, 2.47, 3.0))
+    points = _scan([car_primitive, truck])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    seen = nonground[truth.contains(nonground, margin_m=0.1)]
+    box = _fit(points, truth, "Car")
+    far_side, near_side = truth.center[1] - 0.94, truth.center[1] + 0.94
+    assert seen[:, 1].min() == pytest.approx(far_side, abs=0.1) and seen[:, 1].max() < near_side - 0.4
+    lowest_y = box.center[1] - 0.5 * box.size[1]   # yaw 0: the far side
+    assert lowest_y == pytest.approx(seen[:, 1].min(), abs=0.05)   # not grown past where it was seen to end
+    assert bev_iou(box, truth) > 0.75
+    assert bev_iou(_fit(points, truth, "Car", seeing=False), truth) < 0.65  # grown into the free side
+
+
+def test_a_pole_in_front_of_the_continuation_farther_on_does_not_make_the_face_go_on():
+    """The van's side is seen to end in free space just past its front; a pole 3 m farther
+    along, in front of where a truck's side would go on, does not hide that end."""
+    primitive, truth = _van()
+    u, v = 5.5, 1.0  # along the continuation, 2.9 m past the front, on the near face
+    c, s = np.cos(0.3), np.sin(0.3)
+    on_line = np.array(truth.center[:2]) + np.array([u * c - v * s, u * s + v * c])
+    pole_xy = 0.7 * on_line  # between the sensor and the continuation
+    pole = CylinderPrimitive(float(pole_xy[0]), float(pole_xy[1]), 0.15, GROUND_Z, GROUND_Z + 3.0)
+    box = _fit(_scan([primitive, pole]), truth, "Truck")
+    assert box.size[0] == pytest.approx(5.2, abs=0.4) and bev_iou(box, truth) > 0.7
