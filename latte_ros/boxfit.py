@@ -28,8 +28,9 @@ TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
 SIZE_STD = {"Car": (0.5, 0.2, 0.2), "Van": (0.7, 0.25, 0.25), "Truck": (3.0, 0.35, 0.5),
             "Pedestrian": (0.3, 0.2, 0.2), "Cyclist": (0.3, 0.2, 0.2), "Tram": (5.0, 0.4, 0.5)}
 SEEN_END_MAX_STD = 2.0
-# a face ends where the sensor saw through the stretch right past its last point; whatever
-# stands in front of the continuation farther on (a pole 2 m along) does not make it go on
+# a face ends where the sensor saw through the stretch right past its last point, however
+# little is missing (a narrow car's 0.15 m short of the typical width); whatever stands in
+# front of the continuation farther on (a pole 2 m along) does not make it go on
 END_PROBE_M = 1.0
 RIGID_CLASSES = ("Car", "Van", "Truck")
 PERSON_CLASSES = ("Pedestrian", "Cyclist")
@@ -200,9 +201,9 @@ def _past_end(mins, maxs, axis: int, grown: tuple[float, float], sensor) -> np.n
         return None
     near = mins[other] if sensor[other] < mins[other] else maxs[other]
     if grown[1] > maxs[axis]:
-        along = (maxs[axis], min(grown[1], maxs[axis] + END_PROBE_M))
+        along = (maxs[axis], maxs[axis] + END_PROBE_M)
     elif grown[0] < mins[axis]:
-        along = (mins[axis], max(grown[0], mins[axis] - END_PROBE_M))
+        along = (mins[axis], mins[axis] - END_PROBE_M)
     else:
         return None
     ends = np.zeros((2, 2))

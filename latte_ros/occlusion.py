@@ -90,14 +90,18 @@ class ScanView:
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
             return Sight.UNKNOWN
-        ranges, seg_range, crossing_z, low, high = rays
+        ranges, seg_range, crossing_z, low, high, along = rays
         in_band = (crossing_z >= low) & (crossing_z <= high)
         hiding = in_band & (ranges < seg_range + self.config.on_line_m)
-        if int(hiding.sum()) >= self.config.min_points:
-            return Sight.BLOCKED
         # a ray that hit something beyond crossed the line at this height: there it saw through
         seen_through = (ranges > seg_range + self.config.on_line_m) & in_band
-        return Sight.FREE if int(seen_through.sum()) >= self.config.min_points else Sight.UNKNOWN
+        # the rays nearest the segment's start tell: free space right past a face's end ends
+        # it, whatever stands in front farther along
+        evidence = np.flatnonzero(hiding | seen_through)
+        nearest = evidence[np.argsort(along[evidence], kind="stable")[:2 * self.config.min_points]]
+        if int(hiding[nearest].sum()) >= self.config.min_points:
+            return Sight.BLOCKED
+        return Sight.FREE if int(seen_through[nearest].sum()) >= self.config.min_points else Sight.UNKNOWN
 
     def hidden_in_front(self, start_xy, end_xy, z_low: float, z_high: float) -> bool:
         """Whether something clearly nearer than the segment (by more than ``on_line_m``, so
@@ -105,15 +109,16 @@ class ScanView:
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
             return False
-        ranges, seg_range, crossing_z, low, high = rays
+        ranges, seg_range, crossing_z, low, high, _ = rays
         in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high)
         return int(in_front.sum()) >= self.config.min_points
 
     def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
         """The scan's points whose rays cross the segment: (their ranges, the segment's range
         along each ray, the height each ray crosses it at (a point in front: its own), the
-        height band) in sensor-centred coordinates; None when no ray can tell (off, too short,
-        too narrow, too grazing)."""
+        height band, where along the segment each ray crosses it (m from its start)) in
+        sensor-centred coordinates; None when no ray can tell (off, too short, too narrow,
+        too grazing)."""
         if not self.config.enabled:
             return None
         start, end = np.asarray(start_xy, dtype=float) - self.sensor[:2], np.asarray(end_xy, dtype=float) - self.sensor[:2]
@@ -139,7 +144,11 @@ class ScanView:
         with np.errstate(divide="ignore", invalid="ignore"):
             crossing_z = np.where(ranges > seg_range + self.config.on_line_m,
                                   candidates[:, 2] * seg_range / ranges, candidates[:, 2])
-        return ranges, seg_range, crossing_z, z_low + self.config.min_height_m, z_high
+        unit = direction / length
+        with np.errstate(invalid="ignore"):
+            crossing_xy = candidates[:, :2] / np.maximum(ranges, 1e-9)[:, None] * seg_range[:, None]
+        along = (crossing_xy - start) @ unit
+        return ranges, seg_range, crossing_z, z_low + self.config.min_height_m, z_high, along
 
     def _between(self, a0: float, span: float) -> np.ndarray:
         low, high = (a0, a0 + span) if span >= 0 else (a0 + span, a0)

@@ -260,3 +260,27 @@ def test_a_pole_in_front_of_the_continuation_farther_on_does_not_make_the_face_g
     pole = CylinderPrimitive(float(pole_xy[0]), float(pole_xy[1]), 0.15, GROUND_Z, GROUND_Z + 3.0)
     box = _fit(_scan([primitive, pole]), truth, "Truck")
     assert box.size[0] == pytest.approx(5.2, abs=0.4) and bev_iou(box, truth) > 0.7
+
+
+@pytest.mark.parametrize("center_xy", [(20.0, -6.0), (25.0, 6.0), (15.0, -4.0)])
+def test_a_narrow_car_seen_whole_keeps_its_width(center_xy):
+    """A 1.42 m wide car is 0.18 m short of the typical width: however little is missing, the
+    free space seen right past its faces' ends keeps the width it showed (an annotator fixes
+    any width over 10 % off)."""
+    primitive, truth = _box_on_ground(center_xy, (3.8, 1.42, 1.5), 0.05)
+    points = _scan([primitive])
+    assert _fit(points, truth, "Car", seeing=False).size[1] == pytest.approx(1.6, abs=0.01)
+    seeing = _fit(points, truth, "Car")
+    assert abs(seeing.size[1] - 1.42) < 0.1 * 1.42 and bev_iou(seeing, truth) > 0.9
+
+
+def test_the_rays_nearest_a_faces_end_tell_whether_it_ends_there():
+    """Something in front of the far part of the stretch past a face's end does not hide the
+    end; something in front of its near part does."""
+    far = np.deg2rad(np.arange(0.0, 360.0, 0.1))
+    wall = np.column_stack([60.0 * np.cos(far), 60.0 * np.sin(far), np.full(len(far), 0.0)])
+    # a post 5 m out, in front of the stretch from y = 1.6 to 2.0 at x = 10
+    post = np.column_stack([np.full(20, 5.0), np.linspace(0.8, 1.0, 20), np.zeros(20)])
+    view = ScanView(np.vstack([wall, post]))
+    assert view.sight((10.0, 0.0), (10.0, 2.0), -1.0, 1.0) is Sight.FREE      # the post hides its far part
+    assert view.sight((10.0, 1.9), (10.0, 0.4), -1.0, 1.0) is Sight.BLOCKED   # ... and here its near part
