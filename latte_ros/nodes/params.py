@@ -6,10 +6,11 @@ Scalars and tuples map to one parameter each; a dict field maps to one parameter
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from rclpy.node import Node
+
+from latte_ros.config_params import build_config
 
 
 def _declare(node: Node, name: str, default: Any) -> Any:
@@ -19,18 +20,7 @@ def _declare(node: Node, name: str, default: Any) -> Any:
 
 
 def declare_config(node: Node, config_type: type, prefix: str = "", defaults: Any = None) -> Any:
-    """``config_type`` built from parameters ``prefix.field`` (defaults = the dataclass's)."""
-    defaults = config_type() if defaults is None else defaults
-    values = {}
-    for field in dataclasses.fields(config_type):
-        default = getattr(defaults, field.name)
-        name = f"{prefix}.{field.name}" if prefix else field.name
-        if dataclasses.is_dataclass(default):
-            continue
-        if isinstance(default, dict):
-            values[field.name] = {
-                key: declare_config(node, type(item), f"{name}.{key}", item) if dataclasses.is_dataclass(item)
-                else _declare(node, f"{name}.{key}", item) for key, item in default.items()}
-        else:
-            values[field.name] = _declare(node, name, default)
-    return dataclasses.replace(defaults, **values)
+    """``config_type`` built from parameters ``prefix.field`` (defaults = the dataclass's);
+    nested dataclass fields keep their defaults."""
+    return build_config(config_type, lambda name, default: _declare(node, name, default), prefix, defaults,
+                        nested=False)
