@@ -192,10 +192,10 @@ def _hidden_past_end(axes, mins, maxs, axis: int, grown: tuple[float, float], se
 
 
 def _past_end(mins, maxs, axis: int, grown: tuple[float, float], sensor) -> np.ndarray | None:
-    """The stretch (2 x 2, box axes) just past the end of a rigid box's near face, where it
-    would go on when grown along ``axis`` to ``grown``; None where that cannot be seen: only
-    a face the sensor looks along (outside the box's slab across the other axis) shows it,
-    and growth straight away from the sensor is hidden."""
+    """The first ``END_PROBE_M`` (2 x 2, box axes) past the end of a rigid box's near face, on
+    the side ``grown`` (the box grown along ``axis``) extends it to; None where that cannot
+    be seen: only a face the sensor looks along (outside the box's slab across the other
+    axis) shows it, and growth straight away from the sensor is hidden."""
     other = 1 - axis
     if mins[other] <= sensor[other] <= maxs[other]:
         return None

@@ -7,7 +7,8 @@ truck's 10 m makes a box twice too long. Free space is seen, not assumed: rays t
 something beyond the face's continuation crossed it at the object's height. It is hidden
 when something stands in front of it (or on it: the same object split into two clusters);
 with no rays through it (nothing behind, too grazing, outside a cropped scan's view) there
-is no telling.
+is no telling. The rays nearest the face's end decide: something in front of the
+continuation farther along does not hide an end seen free.
 
 Points and questions are in the cloud's frame; the sensor is at ``SightConfig.sensor_xyz``
 there (the origin for a cloud in the LiDAR's own frame; e.g. (1.2, 0, 1.9) for one published
@@ -86,7 +87,8 @@ class ScanView:
 
     def sight(self, start_xy, end_xy, z_low: float, z_high: float) -> Sight:
         """What lies along the segment ``start_xy`` -> ``end_xy`` (a face's continuation from
-        the object's last point) between heights ``z_low`` and ``z_high`` (cloud frame)."""
+        the object's last point) between heights ``z_low`` and ``z_high`` (cloud frame), as
+        the 2 x ``min_points`` telling rays nearest ``start_xy`` show it."""
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
             return Sight.UNKNOWN
@@ -116,7 +118,8 @@ class ScanView:
     def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
         """The scan's points whose rays cross the segment: (their ranges, the segment's range
         along each ray, the height each ray crosses it at (a point in front: its own), the
-        height band, where along the segment each ray crosses it (m from its start)) in
+        height band, where along the segment each ray crosses it (m past the skipped
+        ``skip_m``)) in
         sensor-centred coordinates; None when no ray can tell (off, too short, too narrow,
         too grazing)."""
         if not self.config.enabled:
