@@ -171,18 +171,21 @@ class GraphRun:
             return 130
 
     def stop(self) -> None:
-        running = [p for p in self.processes.values() if p.poll() is None]
-        for process in running:
+        running = {name: p for name, p in self.processes.items() if p.poll() is None}
+        for process in running.values():
             process.send_signal(signal.SIGINT)  # nodes close their files on SIGINT
         deadline = time.monotonic() + self.stop_timeout_s
-        for process in running:
+        for name, process in running.items():
             try:
                 process.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                # said, because a node cut short may leave a file unfinished (a bag without its index)
+                self._say(f"node {name} did not stop within {self.stop_timeout_s:g} s of SIGINT: terminating it")
                 process.terminate()
                 try:
                     process.wait(timeout=3)
                 except subprocess.TimeoutExpired:
+                    self._say(f"node {name} did not stop on SIGTERM: killing it")
                     process.kill()
         for thread in self.threads:
             thread.join(timeout=2)

@@ -74,6 +74,20 @@ def test_the_ending_node_stops_the_others(tmp_path):
     assert run.processes["sleeper"].poll() is not None
 
 
+def test_a_node_that_ignores_sigint_is_stopped_and_named(tmp_path):
+    """A node cut short may leave a file unfinished: the run says which one it had to end."""
+    stubborn = _script(tmp_path / "stubborn.sh", "trap '' INT; while true; do sleep 0.1; done")
+    player = _script(tmp_path / "player.sh", "sleep 0.3; echo done")
+    out = io.StringIO()
+    run = GraphRun(load_graph(_graph(tmp_path, [{"name": "stubborn", "executable": stubborn},
+                                                {"name": "player", "executable": player, "ends_run": True}])),
+                   out=out, stop_timeout_s=0.5)
+    run.start()
+    assert run.wait() == 0
+    assert run.processes["stubborn"].poll() is not None
+    assert "node stubborn did not stop within 0.5 s of SIGINT: terminating it" in out.getvalue()
+
+
 def test_dds_profile_is_used_by_default(tmp_path, monkeypatch):
     monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
     graph = load_graph(os.path.join(os.path.dirname(__file__), "..", "launch_scripts", "prelabel.yaml"))

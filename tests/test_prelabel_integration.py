@@ -77,6 +77,7 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
     report = evaluate_boxes(Synthetic(CONFIG), graph_labels, "prelabel")
     assert report["overall"]["recall"] > 0.3 and report["overall"]["precision"] > 0.2   # see the closing notes
 
+    assert "did not stop" not in log.getvalue(), log.getvalue()   # a recorder cut short leaves its bag unfinished
     bags = sorted((out / "bags").glob("prelabel_*"))
     with AnyReader(bags) as reader:
         topics = {c.topic for c in reader.connections}
