@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -193,18 +193,14 @@ class Refine:
         if not store.done:
             return
         started = time.monotonic()
-        store.all_records()
-        wanted = needed_frames({frame: store.records[frame] for frame in store.done})
+        wanted = needed_frames(store.by_frame())
         try:
             clouds = points_at(open_dataset(self.source, **self.options), sorted(wanted)) if wanted else {}
         except DatasetError as error:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}
         sensor_xy = tuple(self.sensor_xyz[:2]) if self.sensor_xyz is not None else (0.0, 0.0)
-        default = BackfillConfig()
-        oneclick = replace(default.refit.oneclick, ground=self.ground)
-        backfill_config = replace(default, refit=replace(default.refit, oneclick=oneclick))
-        changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), backfill_config,
+        changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
                                       lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
         print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or "
               f"were added, {added} of them carried back before a track's first frame "

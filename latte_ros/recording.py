@@ -129,8 +129,7 @@ class LabelStore:
         ``points_of(frame)``, the frame's finite xyz). Both start from what the tracker wrote,
         so running this again gives the same labels. Rewrites the frames that change, each
         atomically; returns (boxes that changed, boxes carried back)."""
-        self.all_records()
-        current = {frame: self.records[frame] for frame in self.done}
+        current = self.by_frame()
         refined = without_backfill(current)
         if consensus is not None:
             refined = apply_consensus(refined, consensus)
@@ -156,8 +155,7 @@ class LabelStore:
         """(Re)write ``bags/labels``: every done frame's labels as they are in the files now."""
         if not self.done:
             return None
-        self.all_records()
-        return write_labels_bag(self.labels_bag_path, {frame: self.records[frame] for frame in self.done}, self.done)
+        return write_labels_bag(self.labels_bag_path, self.by_frame(), self.done)
 
     def write_unreadable(self, frame: int, reason: str) -> None:
         """Record that ``frame`` could not be read, and why; it then counts as accounted for."""
@@ -175,6 +173,11 @@ class LabelStore:
             if frame not in self.records:
                 self.records[frame] = read_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl")
         return [r for frame in sorted(self.done) for r in self.records[frame]]
+
+    def by_frame(self) -> dict[int, list[LabelRecord]]:
+        """Every done frame's labels, by frame index (read from the files once)."""
+        self.all_records()
+        return {frame: self.records[frame] for frame in self.done}
 
     def write_tracking(self) -> None:
         if self.calib is not None and self.done:

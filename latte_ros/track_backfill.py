@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 
 from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.ground import GroundConfig
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import PreparedFrame, prepare
 from latte_ros.tracking_refit import RefitConfig, refit_uncovered
@@ -36,6 +37,11 @@ class BackfillConfig:
     max_overlap_iou: float = 0.1  # a re-fit overlapping another box (BEV) is that object's
     near_m: float = 2.0          # a re-fit within this of another box of the frame is not made
     refit: RefitConfig = field(default_factory=RefitConfig)
+
+    def with_ground(self, ground: GroundConfig) -> "BackfillConfig":
+        """This config with its re-fits' ground segmentation set (the graph's)."""
+        oneclick = replace(self.refit.oneclick, ground=ground)
+        return replace(self, refit=replace(self.refit, oneclick=oneclick))
 
 
 def without_backfill(records_by_frame: dict[int, list[LabelRecord]]) -> dict[int, list[LabelRecord]]:

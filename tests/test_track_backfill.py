@@ -122,15 +122,12 @@ def test_label_store_refine_writes_the_carried_boxes_once(tmp_path, scene):
 def test_the_backfill_segments_the_ground_as_its_config_says(scene):
     """The re-fits stand on the ground segmentation the run was configured with: a threshold
     that calls everything up to 2.5 m above the road ground leaves no object points to fit."""
-    from dataclasses import replace
-
     from latte_ros.ground import GroundConfig
 
     frames, points = scene
     labels = _tracker_labels(frames, _moving_objects(frames, points))
     default = BackfillConfig()
-    flat = replace(default, refit=replace(default.refit, oneclick=replace(
-        default.refit.oneclick, ground=GroundConfig(distance_threshold_m=2.5))))
+    flat = default.with_ground(GroundConfig(distance_threshold_m=2.5))
     count = lambda filled: sum(r.source == BACKFILL_SOURCE for records in filled.values() for r in records)  # noqa: E731
     assert count(backfill(labels, points.get, default)) >= 5
     assert count(backfill(labels, points.get, flat)) == 0
