@@ -35,6 +35,10 @@ MAX_PERSON_HEIGHT_M = 2.2
 # a person's box runs from the ground to the top of its points: below this it is a bollard,
 # a hydrant or a bin (the lowest in KITTI tracking 0000-0010: a 1.50 m pedestrian)
 MIN_PERSON_HEIGHT_M = 1.0
+# a LiDAR object the image painted only a few person pixels on is taken for a person when
+# it is no wider than a cyclist is long and its lowest point this near the ground (m)
+GLIMPSE_MAX_FOOTPRINT_M = 1.5
+GLIMPSE_MAX_LIFT_M = 0.4
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
 
@@ -58,6 +62,7 @@ class FusionConfig:
     # (a model paints half a truck).
     min_component_share: float = 0.3
     adopt_component: bool = True
+    min_glimpse_points: int = 2
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
 
 
@@ -80,6 +85,7 @@ class Instance:
     cls: str
     score: float
     votes: dict[str, float]
+    glimpse: bool = False  # named by a few person pixels only (see ``_person_glimpses``)
 
 
 @dataclass
@@ -113,11 +119,11 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
 
 
 def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,
-           votes: dict[str, float] | None = None) -> None:
+           votes: dict[str, float] | None = None, glimpse: bool = False) -> None:
     labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
     labels.instance[members] = len(labels.instances)
     labels.score[members] = score
-    labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}))
+    labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}, glimpse))
 
 
 def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, unclaimed: np.ndarray,
@@ -239,6 +245,51 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
                                image_labels.classes[winner], config.max_size_ratio)
         _claim(labels, members, image_labels.classes[winner], confidence, shares)
+    for glimpse, component in _person_glimpses(points_xyz, instances, members_all, classes, component_of,
+                                               image_labels.classes, config):
+        votes = np.bincount(classes[glimpse], weights=scores[glimpse], minlength=len(image_labels.classes))
+        shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
+        _claim(labels, np.flatnonzero(component_of == component), image_labels.classes[int(np.argmax(votes))],
+               float(np.mean(scores[glimpse])), shares, glimpse=True)
+
+
+def _person_glimpses(points_xyz: np.ndarray, instances: list, members_all: np.ndarray, classes: np.ndarray,
+                     component_of: np.ndarray, class_names: tuple[str, ...], config: FusionConfig) -> list:
+    """(its person-labelled points as indices into ``members_all``, component id) for each
+    LiDAR object no instance holds, of a person's footprint, of which the image model labelled
+    only a few points as a person (a dark pedestrian against a dark wall, painted by its head
+    alone): too few for an instance, but the LiDAR object may be the person. ``proposals``
+    keeps it only when its box shows a whole person (``_whole_person``)."""
+    if config.min_glimpse_points <= 0:
+        return []
+    taken = np.zeros(len(members_all), bool)
+    for cluster, _ in instances:
+        taken[cluster] = True
+    person = np.array([KIND.get(name) == "person" for name in class_names])[classes] & ~taken
+    claimed = {int(c) for _, comps in instances for c in comps}
+    out = []
+    for component in np.unique(component_of[members_all[person]]):
+        if component < 0 or int(component) in claimed:
+            continue
+        glimpse = np.flatnonzero(person & (component_of[members_all] == component))
+        whole = np.flatnonzero(component_of == component)
+        if len(glimpse) < config.min_glimpse_points or len(whole) < config.min_instance_points:
+            continue
+        xyz = points_xyz[whole, :3]
+        if np.ptp(xyz[:, 0]) > GLIMPSE_MAX_FOOTPRINT_M or np.ptp(xyz[:, 1]) > GLIMPSE_MAX_FOOTPRINT_M:
+            continue
+        out.append((glimpse, int(component)))
+    return out
+
+
+def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView) -> bool:
+    """Whether a person's box holds a LiDAR object seen from its feet to its top, and as tall
+    as one (within 2 std of the class's height): a pole cut by the highest beam, a tree's
+    crown (nothing under it) or a bush is not a person."""
+    if KIND.get(cls) != "person" or view.top_cut(cluster_xyz):
+        return False
+    lowest_height = TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]
+    return float(cluster_xyz[:, 2].min()) - box.bottom_z <= GLIMPSE_MAX_LIFT_M and box.size[2] >= lowest_height
 
 
 def _split_by_kind(cluster: np.ndarray, cluster_components: np.ndarray, cluster_classes: np.ndarray,
@@ -323,6 +374,8 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             continue
         if not plausible(box, cls, config.max_size_ratio, grounded=grounded):
             continue  # a pole or a wall the image model took for a person or a car
+        if instance.glimpse and not (grounded and _whole_person(cluster, box, cls, view)):
+            continue  # a pole's cut top, a tree's crown or a bush with a few person pixels on it
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
     return suppress_overlaps(out, config.proposal_overlap_iou)

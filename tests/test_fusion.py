@@ -399,6 +399,48 @@ def test_a_person_touching_a_wall_beyond_the_view_is_not_the_wall():
     assert [b.cls for b in boxes] == ["Pedestrian"] and max(boxes[0].box.size[:2]) < 1.2
 
 
+def _upright(x: float, y: float, half_width_m: float, z_from: float, z_to: float) -> np.ndarray:
+    """Points on the sensor-facing surface of an upright object (a person, a pole, a bush)."""
+    return np.array([(x + 0.1 * abs(dy), y + dy, z) for dy in np.arange(-half_width_m, half_width_m + 1e-9, 0.05)
+                     for z in np.arange(z_from, z_to, 0.04)])
+
+
+def test_a_person_the_model_painted_only_a_head_of_is_still_a_person():
+    """A semantic model that paints only a few pixels of a dark pedestrian 25 m ahead (their
+    head) finds too few points for an instance; the LiDAR object under those pixels is a
+    person seen from feet to top, and becomes one. The same few person pixels on a pole whose
+    top the highest beam cut, on a 1.1 m bush and on a tree's crown (nothing under it) make
+    no person."""
+    from latte_ros.fusion import FusionConfig
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    objects = [_upright(25.0, 0.0, 0.2, ground_z + 0.05, ground_z + 1.75),  # the pedestrian
+               _upright(25.0, 3.0, 0.05, ground_z + 0.05, ground_z + 2.0),  # a pole up to the highest beam
+               _upright(25.0, -3.0, 0.5, ground_z + 0.05, ground_z + 1.1),  # a bush
+               _upright(25.0, 6.0, 0.6, ground_z + 1.1, ground_z + 1.7)]    # a tree's crown
+    points = np.vstack(objects)
+    starts = np.cumsum([0] + [len(o) for o in objects])
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    class_map = np.full((height, width), -1, dtype=np.int64)
+    for start, obj in zip(starts, objects):
+        top = start + np.argsort(-obj[:, 2])[:4]  # the model painted the top four points' pixels
+        uv = projection.uv[top].astype(int)
+        class_map[uv[:, 1], uv[:, 0]] = 0
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.9, np.float32),
+                               classes=("Pedestrian",))
+    ground = np.array([(x, y, ground_z) for x in np.arange(20, 30, 0.5) for y in np.arange(-5, 9, 0.5)])
+    boxes = proposals(points, label_points(points, image_labels, projection), ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]
+    assert boxes[0].box.contains(objects[0]).mean() > 0.95 and 1.6 < boxes[0].box.size[2] < 1.9
+    # a glimpse is not an instance without the rule: the person is lost
+    off = FusionConfig(min_glimpse_points=0)
+    assert proposals(points, label_points(points, image_labels, projection, off), ground, config=off) == []
+
+
 def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
