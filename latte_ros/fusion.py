@@ -39,6 +39,11 @@ MIN_PERSON_HEIGHT_M = 1.0
 # it is no wider than a cyclist is long and its lowest point this near the ground (m)
 GLIMPSE_MAX_FOOTPRINT_M = 1.5
 GLIMPSE_MAX_LIFT_M = 0.4
+# a person-class instance that is a small share of its LiDAR object may be a person beside
+# the rest of it: this share of its points lie within half the class's length plus this
+# reach (m) of their median, and nothing of the object rises this far over its top
+PERSON_BODY_SHARE = 0.7
+PERSON_REACH_M = 0.2
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
 
@@ -85,7 +90,9 @@ class Instance:
     cls: str
     score: float
     votes: dict[str, float]
-    glimpse: bool = False  # named by a few person pixels only (see ``_person_glimpses``)
+    # kept only if its box shows a whole person: named by a few person pixels only
+    # (``_person_glimpses``), or a person beside a hedge (``_person_beside``)
+    whole_person: bool = False
 
 
 @dataclass
@@ -119,11 +126,11 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
 
 
 def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,
-           votes: dict[str, float] | None = None, glimpse: bool = False) -> None:
+           votes: dict[str, float] | None = None, whole_person: bool = False) -> None:
     labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
     labels.instance[members] = len(labels.instances)
     labels.score[members] = score
-    labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}, glimpse))
+    labels.instances.append(Instance(members, cls, score, votes or {cls: 1.0}, whole_person))
 
 
 def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: Projection, unclaimed: np.ndarray,
@@ -231,16 +238,24 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     claims = np.bincount(np.concatenate([c for _, c in instances]).astype(np.int64),
                          minlength=len(component_size)) if instances else np.zeros(0, np.int64)
     for cluster, components in instances:
-        if len(cluster) < config.min_component_share * component_size[components].sum():
-            continue
         votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
+        winner = int(np.argmax(votes))
+        members = members_all[cluster]
+        standing = None
+        if len(cluster) < config.min_component_share * component_size[components].sum():
+            # a small share of its LiDAR object: a patch painted on it, or a person beside it
+            standing = _person_beside(points_xyz, members, np.isin(component_of, components),
+                                      image_labels.classes[winner], config.min_instance_points)
+            if standing is None:
+                continue
         confidence = float(np.mean(scores[cluster]))
         if confidence < config.min_semantic_confidence and \
                 float(np.mean(object_scores[cluster])) < config.min_semantic_objectness:
             continue  # a patch of wall or hedge the model was unsure about
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
-        winner = int(np.argmax(votes))
-        members = members_all[cluster]
+        if standing is not None:
+            _claim(labels, standing, image_labels.classes[winner], confidence, shares, whole_person=True)
+            continue
         if config.adopt_component and np.all(claims[components] == 1):
             members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
                                image_labels.classes[winner], config.max_size_ratio)
@@ -250,7 +265,7 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         votes = np.bincount(classes[glimpse], weights=scores[glimpse], minlength=len(image_labels.classes))
         shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         _claim(labels, np.flatnonzero(component_of == component), image_labels.classes[int(np.argmax(votes))],
-               float(np.mean(scores[glimpse])), shares, glimpse=True)
+               float(np.mean(scores[glimpse])), shares, whole_person=True)
 
 
 def _person_glimpses(points_xyz: np.ndarray, instances: list, members_all: np.ndarray, classes: np.ndarray,
@@ -290,6 +305,28 @@ def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView)
         return False
     lowest_height = TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]
     return float(cluster_xyz[:, 2].min()) - box.bottom_z <= GLIMPSE_MAX_LIFT_M and box.size[2] >= lowest_height
+
+
+def _person_beside(points_xyz: np.ndarray, members: np.ndarray, whole: np.ndarray, cls: str,
+                   min_points: int) -> np.ndarray | None:
+    """The points of a person-class instance that stand as a person beside the rest of their
+    LiDAR object (mask ``whole``; a walker brushing a hedge is one object with it), or None.
+    They stand so when most of them lie within the class's footprint of their median (the
+    model's paint bleeds onto the hedge) and nothing of the object stands over them (a
+    person-sized patch painted on a wall has the wall above it). ``proposals`` then keeps
+    them only if their box shows a whole person (``_whole_person``)."""
+    if KIND.get(cls) != "person" or cls not in TYPICAL_SIZE:
+        return None
+    xy = points_xyz[members, :2]
+    near = np.hypot(*(xy - np.median(xy, axis=0)).T) <= 0.5 * TYPICAL_SIZE[cls][0] + PERSON_REACH_M
+    body = members[near]
+    if len(body) < max(min_points, PERSON_BODY_SHARE * len(members)):
+        return None
+    low, high = points_xyz[body, :2].min(axis=0) - 0.1, points_xyz[body, :2].max(axis=0) + 0.1
+    rest = points_xyz[np.setdiff1d(np.flatnonzero(whole), body)]
+    over = np.all((rest[:, :2] >= low) & (rest[:, :2] <= high), axis=1) & \
+        (rest[:, 2] > points_xyz[body, 2].max() + PERSON_REACH_M)
+    return None if over.any() else body
 
 
 def _split_by_kind(cluster: np.ndarray, cluster_components: np.ndarray, cluster_classes: np.ndarray,
@@ -374,8 +411,8 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             continue
         if not plausible(box, cls, config.max_size_ratio, grounded=grounded):
             continue  # a pole or a wall the image model took for a person or a car
-        if instance.glimpse and not (grounded and _whole_person(cluster, box, cls, view)):
-            continue  # a pole's cut top, a tree's crown or a bush with a few person pixels on it
+        if instance.whole_person and not (grounded and _whole_person(cluster, box, cls, view)):
+            continue  # a pole's cut top, a tree's crown or a bush with person pixels on it
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
                                stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
     return suppress_overlaps(out, config.proposal_overlap_iou)

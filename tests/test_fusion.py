@@ -441,6 +441,49 @@ def test_a_person_the_model_painted_only_a_head_of_is_still_a_person():
     assert proposals(points, label_points(points, image_labels, projection, off), ground, config=off) == []
 
 
+def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
+    """A pedestrian walks 0.1 m in front of a hedge: one LiDAR object with it, of which the
+    person is a small share, and the model's paint bleeds onto the hedge beside them. Their
+    points stand as a person (nothing of the hedge over them), so they become one, without
+    the hedge. A person-sized patch the model painted on a 3 m wall is as small a share of
+    its object, but the wall stands over it: no person."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    walker = _upright(20.0, 4.45, 0.2, ground_z + 0.05, ground_z + 1.75)
+    hedge = np.array([(x, 4.75, z) for x in np.arange(15.0, 25.0, 0.05) for z in np.arange(ground_z + 0.05, ground_z + 1.2, 0.05)])
+    azimuth = np.arctan2(hedge[:, 1], hedge[:, 0])
+    walker_azimuth = np.arctan2(walker[:, 1], walker[:, 0])
+    hedge = hedge[(azimuth < walker_azimuth.min()) | (azimuth > walker_azimuth.max())]  # hidden by the walker
+    wall = np.array([(x, -6.0, z) for x in np.arange(15.0, 25.0, 0.05) for z in np.arange(ground_z + 0.05, ground_z + 3.0, 0.05)])
+    points = np.vstack([walker, hedge, wall])
+    on_walker = np.arange(len(walker))
+    patch = len(walker) + len(hedge) + np.flatnonzero((np.abs(wall[:, 0] - 20.0) < 0.25) & (wall[:, 2] < ground_z + 1.7))
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    # the paint bleeds onto the hedge just beside the walker (0.4 deg of azimuth)
+    hedge_azimuth = np.arctan2(hedge[:, 1], hedge[:, 0])
+    bleed = len(walker) + np.flatnonzero((hedge_azimuth > walker_azimuth.max())
+                                         & (hedge_azimuth < walker_azimuth.max() + np.deg2rad(0.4)))
+    assert len(bleed) >= 10
+    painted = np.maximum(_painted_hull(projection, on_walker, (height, width)), _painted_hull(projection, patch, (height, width)))
+    uv = projection.uv[bleed].astype(int)
+    painted[uv[:, 1], uv[:, 0]] = 0
+    class_map = painted
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.95, np.float32),
+                               classes=("Pedestrian",))
+    labels = label_points(points, image_labels, projection)
+    ground = np.array([(x, y, ground_z) for x in np.arange(12, 28, 0.5) for y in np.arange(-8, 8, 0.5)])
+    boxes = proposals(points, labels, ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]
+    box = boxes[0].box
+    assert box.contains(walker).mean() > 0.95 and max(box.size[:2]) < 1.0
+    person = next(i for i in labels.instances if np.isin(on_walker, i.members).all())
+    assert np.isin(person.members, np.concatenate([on_walker, bleed])).all()  # not the hedge
+
+
 def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
