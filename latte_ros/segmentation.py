@@ -22,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
+from scipy.special import expit
 
 from latte_ros.geometry import image_box_area, image_box_intersection
 
@@ -267,7 +268,7 @@ class ImageModel:
         logits = raw.mask_coefficients @ protos.reshape(count, -1)
         masks = []
         for box, logit in zip(raw.boxes, logits):
-            full = cv2.resize((1 / (1 + np.exp(-logit))).reshape(mh, mw).astype(np.float32), (w, h))
+            full = cv2.resize(expit(logit).reshape(mh, mw).astype(np.float32), (w, h))
             dx, dy = pad
             content = full[dy:dy + int(round(crop_hw[0] * scale)), dx:dx + int(round(crop_hw[1] * scale))]
             mask = cv2.resize(content, (crop_hw[1], crop_hw[0])) > 0.5
