@@ -7,11 +7,7 @@ heading and placement are re-estimated (``boxfit.fit_box_to_prior``); classes li
 Measured on the synthetic full loop (30 frames), people re-shaped need an operation far more
 often (accepted share 0.79 against 0.90 with every class keeping its size), because a fresh
 fit of a few dozen points varies by more than the 10 % a scale costs; so the default keeps
-every size. No points there: no measurement (the track coasts); nor when a rigid object's box
-holds far fewer points than the margin around it, where a false track (a car painted on a
-bush) would live on among the garden's points (``max_surround_ratio``; measured on the 9
-synthetic scenes: 5.613 -> 5.417 ops/object, false boxes on seed 21 with the ego turning
-0.803 -> 0.898 precision).
+every size. No points there: no measurement (the track coasts).
 """
 
 from __future__ import annotations
@@ -36,10 +32,6 @@ class RefitConfig:
     # pedestrian boxes 14 -> 8, precision 0.933 -> 0.961, recall 0.866 -> 0.875)
     person_margin_m: float = 0.5
     min_points: int = 5
-    # more points in the search margin around a rigid object's predicted box than this times
-    # those inside it: the prediction slid onto something larger (a wall, a hedge), not onto
-    # its object (people are exempt: a walker along a wall has more wall than person around)
-    max_surround_ratio: float = 2.0
     reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
     # the object is most of its box's crop: grow its region from all neighbour pairs at once
     oneclick: OneClickConfig = field(default_factory=lambda: OneClickConfig(cluster=ClusterConfig(growth="graph")))
@@ -51,9 +43,6 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
     box = prediction.box
     near = box.contains(nonground_xyz, margin_m=config.search_margin_m)
     if near.sum() < config.min_points:
-        return None
-    inside = int(box.contains(nonground_xyz).sum())
-    if prediction.cls not in PERSON_CLASSES and near.sum() - inside > config.max_surround_ratio * inside:
         return None
     candidates = nonground_xyz[near]
     click = candidates[np.argmin(np.hypot(candidates[:, 0] - box.center[0], candidates[:, 1] - box.center[1]))]

@@ -290,26 +290,6 @@ def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
     assert fitted.box.contains(person).all()
 
 
-def test_refit_of_a_car_slid_onto_a_bush_by_a_wall_measures_nothing():
-    """A false car track predicted onto a bush in front of a house finds the bush's few points
-    in its box and far more of the house's wall in the margin around it: no measurement, so
-    the track coasts and ends instead of living on in the garden. A car parked 0.3 m beside
-    a hedge has the hedge in its margin too, but is most of what is there: re-fitted."""
-    from latte_ros.tracking_refit import RefitConfig, refit
-
-    rng = np.random.default_rng(3)
-    bush = np.array([20.0, 5.0, -1.2]) + rng.uniform(-0.7, 0.7, (40, 3)) * (1.0, 1.0, 0.5)
-    house = np.array([(x, 6.3, z) for x in np.arange(10.0, 30.0, 0.1) for z in np.arange(-1.6, 1.5, 0.1)])
-    on_bush = car(20.0, 5.0, source="predicted")
-    assert refit(on_bush, np.vstack([bush, house]), None) is None
-    assert refit(on_bush, np.vstack([bush, house]), None, RefitConfig(max_surround_ratio=np.inf)) is not None
-    rear = np.array([(18.0, y, z) for y in np.arange(-0.9, 0.9, 0.05) for z in np.arange(-1.6, -0.3, 0.05)])
-    side = np.array([(x, -0.9, z) for x in np.arange(18.0, 22.0, 0.05) for z in np.arange(-1.6, -0.3, 0.05)])
-    hedge = np.array([(x, 1.2, z) for x in np.arange(12.0, 28.0, 0.1) for z in np.arange(-1.6, -0.4, 0.1)])
-    fitted = refit(car(20.1, 0.0, source="predicted"), np.vstack([rear, side, hedge]), None)
-    assert fitted is not None and fitted.box.contains(np.vstack([rear, side]), margin_m=0.05).all()
-
-
 def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
     from dataclasses import replace as with_fields
 
