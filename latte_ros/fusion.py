@@ -244,7 +244,7 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         standing = None
         if len(cluster) < config.min_component_share * component_size[components].sum():
             # a small share of its LiDAR object: a patch painted on it, or a person beside it
-            standing = _person_beside(points_xyz, members, np.isin(component_of, components),
+            standing = _person_beside(points_xyz, members, component_of, components,
                                       image_labels.classes[winner], config.min_instance_points)
             if standing is None:
                 continue
@@ -307,10 +307,10 @@ def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView)
     return float(cluster_xyz[:, 2].min()) - box.bottom_z <= GLIMPSE_MAX_LIFT_M and box.size[2] >= lowest_height
 
 
-def _person_beside(points_xyz: np.ndarray, members: np.ndarray, whole: np.ndarray, cls: str,
-                   min_points: int) -> np.ndarray | None:
+def _person_beside(points_xyz: np.ndarray, members: np.ndarray, component_of: np.ndarray, components: np.ndarray,
+                   cls: str, min_points: int) -> np.ndarray | None:
     """The points of a person-class instance that stand as a person beside the rest of their
-    LiDAR object (mask ``whole``; a walker brushing a hedge is one object with it), or None.
+    LiDAR object (the ``components``; a walker brushing a hedge is one object with it), or None.
     They stand so when most of them lie within the class's footprint of their median (the
     model's paint bleeds onto the hedge) and nothing of the object stands over them (a
     person-sized patch painted on a wall has the wall above it). ``proposals`` then keeps
@@ -323,7 +323,7 @@ def _person_beside(points_xyz: np.ndarray, members: np.ndarray, whole: np.ndarra
     if len(body) < max(min_points, PERSON_BODY_SHARE * len(members)):
         return None
     low, high = points_xyz[body, :2].min(axis=0) - 0.1, points_xyz[body, :2].max(axis=0) + 0.1
-    rest = points_xyz[np.setdiff1d(np.flatnonzero(whole), body)]
+    rest = points_xyz[np.setdiff1d(np.flatnonzero(np.isin(component_of, components)), body)]
     over = np.all((rest[:, :2] >= low) & (rest[:, :2] <= high), axis=1) & \
         (rest[:, 2] > points_xyz[body, 2].max() + PERSON_REACH_M)
     return None if over.any() else body
