@@ -16,7 +16,8 @@ nodes:
       # matched late would miss the first frames (a sensor driver, not the player, starts when it will)
       ready_topics: [/latte/points:ground_segmentation, /latte/points/nonground:image_fusion,
                      /latte/points/nonground:click_to_box, /latte/points/nonground:box_tracker,
-                     /latte/fusion/proposals:box_tracker, /latte/player/frame:label_recorder,
+                     /latte/fusion/proposals:box_tracker, /latte/odom:box_tracker,
+                     /latte/player/frame:label_recorder,
                      /latte/tracker/boxes:label_recorder, /latte/points/labeled:label_recorder]
   - name: ground_segmentation
     executable: latte-ros-ground-segmentation

@@ -15,6 +15,7 @@ nodes:
       # start only when every stage listens (frame 0 must reach all of them)
       ready_topics: [/latte/points:ground_segmentation, /latte/points/nonground:image_fusion,
                      /latte/points/nonground:box_tracker, /latte/fusion/proposals:box_tracker,
+                     /latte/odom:box_tracker,
                      /latte/tracker/boxes:label_recorder, /latte/points/labeled:label_recorder]
   - name: ground_segmentation
     executable: latte-ros-ground-segmentation

@@ -201,7 +201,7 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
     graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
              for k in range(drive.frames)]  # the tracker's per-frame boxes, before the consensus and backfill
     with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
-    assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph))
+    assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph)), log.getvalue()
     assert not all(same(without.run_frame(replace_frame(f, extra={})), theirs) for f, theirs in zip(frames, graph))
 
 
