@@ -43,6 +43,8 @@ GLIMPSE_MAX_LIFT_M = 0.4
 # the rest of it: this share of its points lie within half the class's length plus this
 # reach (m) of their median, and nothing of the object rises this far over its top
 PERSON_BODY_SHARE = 0.7
+# a person's points span at least their shoulders or stride; a pole's, its diameter (m)
+POLE_MAX_WIDTH_M = 0.3
 PERSON_REACH_M = 0.2
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
@@ -329,6 +331,12 @@ def _person_beside(points_xyz: np.ndarray, members: np.ndarray, component_of: np
     return None if over.any() else body
 
 
+def _pole(cluster_xyz: np.ndarray, view: ScanView) -> bool:
+    """Whether a person-class cluster is a pole: its top beyond the highest beam (near the
+    sensor a person's head is still under it) and no wider than ``POLE_MAX_WIDTH_M`` across."""
+    return float(np.ptp(cluster_xyz[:, :2], axis=0).max()) <= POLE_MAX_WIDTH_M and view.top_cut(cluster_xyz)
+
+
 def _split_by_kind(cluster: np.ndarray, cluster_components: np.ndarray, cluster_classes: np.ndarray,
                    class_names: tuple[str, ...], min_points: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """(members, components) of one semantic instance, split where its LiDAR objects are of
@@ -411,6 +419,8 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             continue
         if not plausible(box, cls, config.max_size_ratio, grounded=grounded):
             continue  # a pole or a wall the image model took for a person or a car
+        if KIND.get(cls) == "person" and _pole(cluster, view):
+            continue  # a pole near the sensor the model took for a rider
         if instance.whole_person and not (grounded and _whole_person(cluster, box, cls, view)):
             continue  # a pole's cut top, a tree's crown or a bush with person pixels on it
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",

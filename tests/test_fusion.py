@@ -484,6 +484,31 @@ def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
     assert np.isin(person.members, np.concatenate([on_walker, bleed])).all()  # not the hedge
 
 
+def test_a_pole_by_the_sensor_painted_as_a_rider_is_no_person():
+    """Near the sensor the highest beam cuts a pole and a tall person alike; the model paints
+    both as cyclists. The pole, 0.24 m across, is no person; the person, as wide as their
+    shoulders, is still one."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    top_beam = np.tan(np.deg2rad(2.0))  # the elevation of the highest point either shows
+    pole = np.array([(4.0 - 0.12 * np.cos(a), 1.5 + 0.12 * np.sin(a), z) for a in np.linspace(-1.2, 1.2, 7)
+                     for z in np.arange(ground_z + 0.05, 4.0 * top_beam, 0.04)])
+    person = _upright(4.5, -1.0, 0.22, ground_z + 0.05, 4.5 * top_beam)
+    points = np.vstack([pole, person])
+    projection = project(points, calib, width, height)
+    assert projection.visible.mean() > 0.5  # their feet are below the image: the LiDAR object is adopted whole
+    class_map = np.maximum(_painted_hull(projection, np.arange(len(pole)), (height, width)),
+                           _painted_hull(projection, len(pole) + np.arange(len(person)), (height, width)))
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.95, np.float32),
+                               classes=("Cyclist",))
+    ground = np.array([(x, y, ground_z) for x in np.arange(1, 9, 0.5) for y in np.arange(-4, 4, 0.5)])
+    boxes = proposals(points, label_points(points, image_labels, projection), ground)
+    assert len(boxes) == 1 and boxes[0].box.contains(person).mean() > 0.95
+
+
 def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
