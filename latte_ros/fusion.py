@@ -35,17 +35,18 @@ MAX_PERSON_HEIGHT_M = 2.2
 # a person's box runs from the ground to the top of its points: below this it is a bollard,
 # a hydrant or a bin (the lowest in KITTI tracking 0000-0010: a 1.50 m pedestrian)
 MIN_PERSON_HEIGHT_M = 1.0
-# a LiDAR object the image painted only a few person pixels on is taken for a person when
-# it is no wider than a cyclist is long and its lowest point this near the ground (m)
+# a LiDAR object the image painted only a few person pixels on may be a person when it is
+# no wider than a cyclist is long (m)
 GLIMPSE_MAX_FOOTPRINT_M = 1.5
-GLIMPSE_MAX_LIFT_M = 0.4
+# a box shows a whole person when its lowest point is this near the ground (m)
+PERSON_MAX_LIFT_M = 0.4
 # a person-class instance that is a small share of its LiDAR object may be a person beside
 # the rest of it: this share of its points lie within half the class's length plus this
 # reach (m) of their median, and nothing of the object rises this far over its top
 PERSON_BODY_SHARE = 0.7
+PERSON_REACH_M = 0.2
 # a person's points span at least their shoulders or stride; a pole's, its diameter (m)
 POLE_MAX_WIDTH_M = 0.3
-PERSON_REACH_M = 0.2
 KIND = {"Car": "vehicle", "Van": "vehicle", "Truck": "vehicle", "Tram": "vehicle", "Pedestrian": "person",
         "Cyclist": "person"}
 
@@ -224,7 +225,7 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     # so a pole's top above the image counts and a van leaving the view at the side is judged
     # by its part in view; what an instance adopts is the whole object.
     in_front = projection.depth > config.min_depth_m
-    component_of, _ = _components(points_xyz, np.flatnonzero(in_front), config.cluster_eps_m)
+    component_of, object_size = _components(points_xyz, np.flatnonzero(in_front), config.cluster_eps_m)
     in_columns = in_front & (projection.uv[:, 0] >= 0) & (projection.uv[:, 0] < width)
     component_size = np.bincount(component_of[in_columns], minlength=int(component_of.max(initial=-1)) + 1)
     instances = []  # (members, components)
@@ -240,8 +241,7 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
     claims = np.bincount(np.concatenate([c for _, c in instances]).astype(np.int64),
                          minlength=len(component_size)) if instances else np.zeros(0, np.int64)
     for cluster, components in instances:
-        votes = np.bincount(classes[cluster], weights=scores[cluster], minlength=len(image_labels.classes))
-        winner = int(np.argmax(votes))
+        winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
         members = members_all[cluster]
         standing = None
         if len(cluster) < config.min_component_share * component_size[components].sum():
@@ -254,7 +254,6 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         if confidence < config.min_semantic_confidence and \
                 float(np.mean(object_scores[cluster])) < config.min_semantic_objectness:
             continue  # a patch of wall or hedge the model was unsure about
-        shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
         if standing is not None:
             _claim(labels, standing, image_labels.classes[winner], confidence, shares, whole_person=True)
             continue
@@ -262,17 +261,22 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
                                image_labels.classes[winner], config.max_size_ratio)
         _claim(labels, members, image_labels.classes[winner], confidence, shares)
-    for glimpse, component in _person_glimpses(points_xyz, instances, members_all, classes, component_of,
-                                               image_labels.classes, config):
-        votes = np.bincount(classes[glimpse], weights=scores[glimpse], minlength=len(image_labels.classes))
-        shares = {c: float(v / votes.sum()) for c, v in zip(image_labels.classes, votes)}
-        _claim(labels, np.flatnonzero(component_of == component), image_labels.classes[int(np.argmax(votes))],
-               float(np.mean(scores[glimpse])), shares, whole_person=True)
+    for glimpse, whole in _person_glimpses(points_xyz, instances, members_all, classes, component_of, object_size,
+                                           image_labels.classes, config):
+        winner, shares = _vote(classes[glimpse], scores[glimpse], image_labels.classes)
+        _claim(labels, whole, image_labels.classes[winner], float(np.mean(scores[glimpse])), shares, whole_person=True)
+
+
+def _vote(classes: np.ndarray, scores: np.ndarray, class_names: tuple[str, ...]) -> tuple[int, dict[str, float]]:
+    """(winning class index, each class's share) of points' score-weighted class votes."""
+    votes = np.bincount(classes, weights=scores, minlength=len(class_names))
+    return int(np.argmax(votes)), {c: float(v / votes.sum()) for c, v in zip(class_names, votes)}
 
 
 def _person_glimpses(points_xyz: np.ndarray, instances: list, members_all: np.ndarray, classes: np.ndarray,
-                     component_of: np.ndarray, class_names: tuple[str, ...], config: FusionConfig) -> list:
-    """(its person-labelled points as indices into ``members_all``, component id) for each
+                     component_of: np.ndarray, object_size: np.ndarray, class_names: tuple[str, ...],
+                     config: FusionConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(its person-labelled points as indices into ``members_all``, its points) for each
     LiDAR object no instance holds, of a person's footprint, of which the image model labelled
     only a few points as a person (a dark pedestrian against a dark wall, painted by its head
     alone): too few for an instance, but the LiDAR object may be the person. ``proposals``
@@ -282,20 +286,20 @@ def _person_glimpses(points_xyz: np.ndarray, instances: list, members_all: np.nd
     taken = np.zeros(len(members_all), bool)
     for cluster, _ in instances:
         taken[cluster] = True
-    person = np.array([KIND.get(name) == "person" for name in class_names])[classes] & ~taken
+    person = np.flatnonzero(np.array([KIND.get(name) == "person" for name in class_names])[classes] & ~taken)
     claimed = {int(c) for _, comps in instances for c in comps}
+    person_component = component_of[members_all[person]]
     out = []
-    for component in np.unique(component_of[members_all[person]]):
-        if component < 0 or int(component) in claimed:
+    for component in np.unique(person_component):
+        if component < 0 or int(component) in claimed or object_size[component] < config.min_instance_points:
             continue
-        glimpse = np.flatnonzero(person & (component_of[members_all] == component))
+        glimpse = person[person_component == component]
+        if len(glimpse) < config.min_glimpse_points:
+            continue
         whole = np.flatnonzero(component_of == component)
-        if len(glimpse) < config.min_glimpse_points or len(whole) < config.min_instance_points:
+        if np.ptp(points_xyz[whole, :2], axis=0).max() > GLIMPSE_MAX_FOOTPRINT_M:
             continue
-        xyz = points_xyz[whole, :3]
-        if np.ptp(xyz[:, 0]) > GLIMPSE_MAX_FOOTPRINT_M or np.ptp(xyz[:, 1]) > GLIMPSE_MAX_FOOTPRINT_M:
-            continue
-        out.append((glimpse, int(component)))
+        out.append((glimpse, whole))
     return out
 
 
@@ -306,7 +310,7 @@ def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView)
     if KIND.get(cls) != "person" or view.top_cut(cluster_xyz):
         return False
     lowest_height = TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]
-    return float(cluster_xyz[:, 2].min()) - box.bottom_z <= GLIMPSE_MAX_LIFT_M and box.size[2] >= lowest_height
+    return float(cluster_xyz[:, 2].min()) - box.bottom_z <= PERSON_MAX_LIFT_M and box.size[2] >= lowest_height
 
 
 def _person_beside(points_xyz: np.ndarray, members: np.ndarray, component_of: np.ndarray, components: np.ndarray,
