@@ -8,7 +8,7 @@ P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
 (``scripts/fit_tracker_noise.py`` fits it and checks Q; the defaults below are its output).
 
 Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw,
-but for a walking pedestrian in a world frame the heading of its velocity.
+but for a walking pedestrian in a world frame the heading of its path over the last 1.5 s.
 Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
 position where that is wider (a new track does not know its velocity). A person's
@@ -35,6 +35,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
+from scipy.stats import theilslopes
 
 from latte_ros.boxfit import RIGID_CLASSES
 from latte_ros.geometry import Box3D, bev_intersection_area, wrap_angle, yaw_difference_mod_pi
@@ -115,6 +116,14 @@ class TrackerConfig:
     # 0.83 -> 0.69 per cyclist, all 0.924 -> 0.902 (seed 21: 1.021 -> 1.000).
     motion_heading_min_speed_mps: dict[str, float] = field(
         default_factory=lambda: {"Pedestrian": 0.5, "Cyclist": 1.0})
+    # That velocity is the Theil-Sen slope of the track's measured centres over the last
+    # motion_heading_window_s (s), once they span motion_heading_min_span_s: the filter's
+    # velocity follows each centre's jitter (a walker's few points shift 0.1 m a frame) and
+    # turned a straight walker by 20-40 degrees for 2 s. Before that span, the filter's.
+    # Measured on 9 synthetic scenes: pedestrians' heading ops 68 -> 34, ops per object
+    # summed 5.512 -> 5.344 (a 1 s window 5.359, 2.5 s 5.341; a 0.4 s span 5.349).
+    motion_heading_window_s: float = 1.5
+    motion_heading_min_span_s: float = 0.5
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # A machine-made vehicle box that no track gates but whose footprint lies this much (of the
     # smaller of the two) inside a vehicle track's box is a part of that vehicle: it updates the
@@ -144,6 +153,7 @@ class Track:
     measured_xy: tuple[float, float] | None = None  # centre of the latest measurement
     first_points: int = 0           # points of the measurement that started the track
     measured_points: int = 0        # points of the latest measurement (0: not known)
+    path: list[tuple[int, float, float]] = field(default_factory=list)  # (stamp ns, x, y) measured lately
 
     @property
     def cls(self) -> str:
@@ -273,7 +283,8 @@ class BoxTracker:
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
                       # a re-fit of a lost track is no fresh sighting: it waits for min_hits
                       first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
-                      measured_points=int(record.extra.get("num_points", 0)))
+                      measured_points=int(record.extra.get("num_points", 0)),
+                      path=[(stamp_ns, record.box.center[0], record.box.center[1])])
         self.next_id += 1
         return track
 
@@ -310,6 +321,7 @@ class BoxTracker:
             track.measured_xy = None  # reported at the estimate; heading and size kept
         else:
             self._take_shape(track, box, 1.0 / r, record.source == "correction")
+            self._extend_path(track, stamp_ns)
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
         track.last_measured_ns = stamp_ns
@@ -333,9 +345,15 @@ class BoxTracker:
         track.measured_xy = (box.center[0], box.center[1])
         track.yaw = _yaw_near(box.yaw, track.yaw)
 
+    def _extend_path(self, track: Track, stamp_ns: int) -> None:
+        window_ns = self.config.motion_heading_window_s * 1e9
+        track.path = [p for p in track.path if stamp_ns - p[0] <= window_ns]
+        track.path.append((stamp_ns, *track.measured_xy))
+
     def _take_motion_heading(self, track: Track) -> None:
         """A walking person's heading is their velocity's (``motion_heading_min_speed_mps``)."""
-        velocity = track.velocity_xy
+        velocity = path_velocity(track.path, self.config.motion_heading_min_span_s)
+        velocity = track.velocity_xy if velocity is None else velocity
         min_speed = self.config.motion_heading_min_speed_mps.get(track.cls)
         # a new track's velocity is zero: this starts with its second measurement
         if min_speed is not None and np.hypot(*velocity) >= min_speed:
@@ -449,6 +467,18 @@ class BoxTracker:
         next_stamp = stamp_ns + self.period_ns
         return TrackerStep(stamp_ns, boxes, next_stamp, self.predict(next_stamp, T_world_from_sensor), warnings,
                            assigned)
+
+
+def path_velocity(path: list[tuple[int, float, float]], min_span_s: float) -> np.ndarray | None:
+    """(vx, vy) in m/s: the Theil-Sen slopes of a path of (stamp ns, x m, y m), robust to a
+    centre or two that a bad fit threw off; None for fewer than 3 points or a shorter span."""
+    if len(path) < 3:
+        return None
+    stamps_ns, xs, ys = (np.array(column, dtype=float) for column in zip(*path))
+    seconds = (stamps_ns - stamps_ns[0]) / 1e9
+    if seconds[-1] - seconds[0] < min_span_s:
+        return None
+    return np.array([theilslopes(xs, seconds).slope, theilslopes(ys, seconds).slope])
 
 
 def _yaw_near(yaw: float, reference: float) -> float:

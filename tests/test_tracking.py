@@ -15,7 +15,8 @@ from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_tracking import evaluate_full_loop, evaluate_tracking
 from latte_ros.geometry import Box3D
 from latte_ros.labels import LabelRecord
-from latte_ros.tracking import (DEFAULT_NOISE, BoxTracker, TrackerConfig, process_noise, transition_matrix)
+from latte_ros.tracking import (DEFAULT_NOISE, BoxTracker, TrackerConfig, path_velocity, process_noise,
+                                transition_matrix)
 from latte_ros.tracking_noise import fit_p0, trajectories
 
 NS = 1_000_000_000
@@ -345,6 +346,42 @@ def test_a_walking_pedestrian_faces_where_it_walks_in_a_world_frame():
         box = standing.step(k * NS // 10, [car(5.0, 3.0, math.pi / 2, "proposal", cls="Pedestrian",
                                               size=(0.8, 0.6, 1.75))], np.eye(4)).boxes[0]
     assert box.box.yaw == pytest.approx(math.pi / 2)  # standing still: the fitted heading stays
+
+
+def test_a_walker_whose_centres_jitter_faces_the_way_of_its_path():
+    """A pedestrian walks straight at 1.1 m/s, 30 degrees off +x; its fitted centres jitter
+    by 0.08 m and one is thrown 0.8 m aside (a bad fit). The filter's velocity follows the
+    jitter; once the path spans 1 s, its Theil-Sen slope over the last 1.5 s keeps the
+    heading within 10 degrees."""
+    heading = math.radians(30.0)
+    rng = np.random.default_rng(4)
+
+    def errors_deg(config):
+        tracker, errors = BoxTracker(config), []
+        jitter = rng.normal(0.0, 0.08, (30, 2))
+        jitter[12] += (0.0, 0.8)
+        for k in range(30):
+            x, y = np.array([6.0, 2.0]) + 0.11 * k * np.array([math.cos(heading), math.sin(heading)]) + jitter[k]
+            person = car(float(x), float(y), yaw=heading + math.pi / 2, source="proposal", cls="Pedestrian",
+                         size=(0.8, 0.6, 1.75))
+            box = tracker.step(k * NS // 10, [person], np.eye(4)).boxes[0]
+            errors.append(math.degrees(abs(math.remainder(box.box.yaw - heading, math.pi))))
+        return np.array(errors)
+
+    state = rng.bit_generator.state
+    path = errors_deg(TrackerConfig())
+    rng.bit_generator.state = state
+    filtered = errors_deg(TrackerConfig(motion_heading_window_s=0.0))  # the filter's velocity alone
+    assert path[10:].max() < 10.0
+    assert filtered[10:].max() > 20.0 and path[10:].mean() < 0.5 * filtered[10:].mean()
+
+
+def test_path_velocity_is_the_robust_slope_of_the_path():
+    path = [(k * NS // 10, 1.0 + 0.2 * k, -0.5 * k) for k in range(8)]
+    path[3] = (path[3][0], 9.0, 9.0)  # one wild centre
+    assert path_velocity(path, 0.4) == pytest.approx([2.0, -5.0])
+    assert path_velocity(path[:2], 0.0) is None  # two points: no robust slope
+    assert path_velocity(path[:4], 0.4) is None  # 0.3 s is too short to tell
 
 
 def test_a_vehicle_proposal_never_takes_a_person_track_and_a_part_of_a_vehicle_is_no_new_one():
