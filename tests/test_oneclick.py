@@ -1,5 +1,7 @@
 """Ground removal, click clustering and box fitting on scenes with known answers and on KITTI."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,7 @@ from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
 from latte_ros.ground import ground_under, segment_ground
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.oneclick import annotate_click, fit_cluster, prepare
+from latte_ros.oneclick import OneClickConfig, annotate_click, fit_cluster, prepare
 
 
 def _l_shape(length, width, yaw, centre, n=200, noise=0.01, seed=0):
@@ -235,6 +237,31 @@ def test_ground_known_as_heights_stands_the_box_on_it():
     assert box.bottom_z == pytest.approx(-1.7, abs=0.01) and box.size[1] < 1.7
     without, _ = fit_cluster(cluster, None, cls="Car")
     assert without.bottom_z > -1.66 and without.size[1] > 2.5  # from its lowest point; the clutter in
+
+
+def test_ground_the_segmentation_missed_beside_a_car_does_not_widen_it_but_its_wheels_count():
+    """A car 3.9 x 1.6 m: body 0.3-1.5 m up, wheels 0-0.3 m under its corners, reaching 5 cm
+    past its side as wheels do. The plane is fitted 8 cm low, so the ring of ground beside it
+    (0.4-1.3 m out, at the car's own ground) stands 0.17 m above the plane, like a wheel. It
+    lies beside the body, and the wheels under it: the box is the car's, 1.6 m wide; taken
+    by height alone the ring widens it past 2 m."""
+    rng = np.random.default_rng(5)
+    ground_z, plane_z = -1.62, -1.7
+
+    def uniform(low, high, n):
+        return np.column_stack([rng.uniform(low[k], high[k], n) for k in range(3)])
+
+    body = uniform((10.05, -0.8, ground_z + 0.3), (13.95, 0.8, ground_z + 1.5), 400)
+    wheels = np.vstack([uniform((x - 0.3, y - 0.1, ground_z), (x + 0.3, y + 0.1, ground_z + 0.3), 15)
+                        for x in (10.7, 13.3) for y in (-0.75, 0.75)])
+    ring = np.column_stack([np.linspace(10.5, 12.0, 12), np.linspace(1.2, 2.1, 12), np.full(12, ground_z + 0.09)])
+    cluster = np.vstack([body, wheels, ring])
+    under = ground_under(cluster, cluster[:, 2] - plane_z)
+    box, _ = fit_cluster(cluster, under, cls="Car")
+    assert box.size[1] == pytest.approx(1.7, abs=0.03)  # the body and its wheels' 5 cm either side
+    assert box.center[1] == pytest.approx(0.0, abs=0.03)
+    by_height, _ = fit_cluster(cluster, under, replace(OneClickConfig(), low_reach_m=np.inf), cls="Car")
+    assert by_height.size[1] > 2.0
 
 
 def test_both_growths_give_the_same_region():
