@@ -7,8 +7,9 @@ the box centre in bird's-eye view: state [px, py, vx, vy, ax, ay] (m, m/s, m/s^2
 P0 (velocity and acceleration unknown at birth) comes from KITTI tracking labels
 (``scripts/fit_tracker_noise.py`` fits it and checks Q; the defaults below are its output).
 
-Rigid classes (Car, Van, Truck) keep a running size; every class takes the measured yaw,
-but for a walking pedestrian in a world frame the heading of its path over the last 1.5 s.
+Rigid classes (Car, Van, Truck) keep a running size (a re-fit moves them, never resizes
+them); every class takes the measured yaw, but for a walking pedestrian in a world frame
+the heading of its path over the last 1.5 s.
 Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distance under a
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
 position where that is wider (a new track does not know its velocity). A person's
@@ -320,7 +321,10 @@ class BoxTracker:
         if turned:
             track.measured_xy = None  # reported at the estimate; heading and size kept
         else:
-            self._take_shape(track, box, 1.0 / r, record.source == "correction")
+            # a vehicle's re-fit is its own box re-placed on its points and grown to hold all
+            # the region took in (ground, a neighbour): it tells where it is, not how big
+            size_weight = 0.0 if record.source == "refit" and track.cls in RIGID_CLASSES else 1.0 / r
+            self._take_shape(track, box, size_weight, record.source == "correction")
             self._extend_path(track, stamp_ns)
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
@@ -334,10 +338,11 @@ class BoxTracker:
 
     @staticmethod
     def _take_shape(track: Track, box: Box3D, weight: float, is_correction: bool) -> None:
-        """Size, height, heading and centre of a measurement that agrees with the track."""
+        """Size, height, heading and centre of a measurement that agrees with the track
+        (``weight``: of its size; 0 keeps a rigid track's size)."""
         if is_correction or track.cls not in RIGID_CLASSES:
             track.size_lwh, track.size_weight = np.array(box.size), weight
-        else:  # rigid: a certainty-weighted running mean
+        elif weight > 0:  # rigid: a certainty-weighted running mean
             total = track.size_weight + weight
             track.size_lwh = (track.size_lwh * track.size_weight + np.array(box.size) * weight) / total
             track.size_weight = total

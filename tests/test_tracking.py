@@ -114,6 +114,26 @@ def test_class_vote_and_rigid_size_running_estimate():
     assert track.size_lwh[0] == pytest.approx(np.mean([5.0, 4.0, 4.2, 3.8, 4.0]), abs=1e-9)
 
 
+def test_a_vehicle_refit_moves_its_track_but_does_not_resize_it():
+    """A re-fit is the track's prediction re-placed on its points and grown to hold what the
+    region took in (a ring of ground, a neighbour): 2.6-3.6 m wide for a 1.6 m car. The track
+    follows its position and keeps the size its proposals gave; a person's re-fit still
+    gives the person's size."""
+    tracker = BoxTracker()
+    for k in range(4):
+        tracker.step(k * NS // 10, [car(10 + 0.5 * k, 0, size=(3.9, 1.6, 1.5), source="proposal")])
+    for k, width in zip(range(4, 7), (2.6, 3.6, 2.8)):
+        step = tracker.step(k * NS // 10, [car(10 + 0.5 * k, 0.3, size=(4.4, width, 1.5), source="refit")])
+        box = step.boxes[0].box
+        assert box.size[:2] == pytest.approx((3.9, 1.6), abs=1e-9)
+        assert box.center[:2] == pytest.approx((10 + 0.5 * k, 0.3), abs=1e-9)  # where the re-fit put it
+    person = BoxTracker()
+    for k, source in enumerate(("proposal", "proposal", "refit")):
+        step = person.step(k * NS // 10, [car(5, 2, cls="Pedestrian", size=(0.8, 0.6 + 0.1 * k, 1.7),
+                                              source=source)])
+    assert step.boxes[0].box.size[1] == pytest.approx(0.8)
+
+
 def test_bad_measurements_and_time_jumps_never_corrupt_state():
     tracker = BoxTracker()
     tracker.step(NS, [car(10, 0)])
