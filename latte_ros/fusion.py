@@ -17,12 +17,12 @@ import cv2
 import numpy as np
 
 from latte_ros.calibration import Calibration
-from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
-from latte_ros.oneclick import OneClickConfig, fit_cluster
+from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.segmentation import Detection, ImageLabels
 
 LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
@@ -401,8 +401,9 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
     """One box per labelled instance, fitted like a click's; its class weighs the image's
     evidence with what the points' extent allows (see ``most_likely_class``), and the
     instance's points in ``point_labels`` are relabelled with it. The ground is ``ground``
-    (as ``fit_cluster`` takes it) or ``ground_under_points``, the ground below each point
-    (``ground.ground_under``), of which an instance uses its own points'."""
+    (as ``oneclick.fit_cluster`` takes it) or ``ground_under_points``, the ground below each
+    point (``ground.ground_under``), of which an instance uses its own points'. Each
+    instance's footprint is found once for both of its fits."""
     out = []
     grounded = ground is not None or ground_under_points is not None
     view = ScanView(points_xyz, config.oneclick.sight)
@@ -413,10 +414,10 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
         cluster = points_xyz[members, :3]
         local_ground = ground_under_points[members] if ground_under_points is not None else ground
         try:
-            seen, _ = fit_cluster(cluster, local_ground, replace(config.oneclick, boxfit=replace(
-                config.oneclick.boxfit, complete_extent=False)), cls="Car")
+            body, ground_z = footprint(cluster, local_ground, config.oneclick)
+            seen, _ = fit_box(body, ground_z, replace(config.oneclick.boxfit, complete_extent=False), cls="Car")
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
-            box, _ = fit_cluster(cluster, local_ground, config.oneclick, cls=cls, view=view)
+            box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view)
             instance.cls = cls  # the points carry the class their box was given
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:

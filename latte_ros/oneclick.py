@@ -100,6 +100,19 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     """(box, class) of an object's points on the local ground. With ``prior_box`` (a tracked
     rigid object's prediction) its size is kept and only heading and placement are fitted;
     with ``view`` (the scan's lines of sight) a face seen to end is not completed past it."""
+    body, ground_z = footprint(cluster_xyz, ground, config)
+    if prior_box is not None:
+        # a rigid object's earlier view may have been partial; a person's box holds the person
+        # (grown, it swallows the wall beside them a little more every frame)
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit,
+                                grow=(cls or "Car") in RIGID_CLASSES), cls or "Car"
+    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
+
+
+def footprint(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,
+              config: OneClickConfig = OneClickConfig()) -> tuple[np.ndarray, float | None]:
+    """(the points that shape an object's box, the local ground height under it (m) or None),
+    as ``fit_cluster`` takes ``ground``; for a caller fitting one object more than once."""
     centre = cluster_xyz.mean(axis=0)
     heights = None
     if isinstance(ground, GroundResult):
@@ -112,12 +125,7 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     # ground clutter the region grew into widens the footprint; the box bottom is the plane
     raised = _footprint_mask(cluster_xyz, heights, config) if heights is not None else None
     body = cluster_xyz[raised] if raised is not None and raised.sum() >= 3 else cluster_xyz
-    if prior_box is not None:
-        # a rigid object's earlier view may have been partial; a person's box holds the person
-        # (grown, it swallows the wall beside them a little more every frame)
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit,
-                                grow=(cls or "Car") in RIGID_CLASSES), cls or "Car"
-    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
+    return body, ground_z
 
 
 def _footprint_mask(cluster_xyz: np.ndarray, heights_m: np.ndarray, config: OneClickConfig) -> np.ndarray:

@@ -374,12 +374,11 @@ def test_a_walker_whose_centres_jitter_faces_the_way_of_its_path():
     jitter; once the path spans 1 s, its Theil-Sen slope over the last 1.5 s keeps the
     heading within 10 degrees."""
     heading = math.radians(30.0)
-    rng = np.random.default_rng(4)
+    jitter = np.random.default_rng(4).normal(0.0, 0.08, (30, 2))
+    jitter[12] += (0.0, 0.8)
 
     def errors_deg(config):
         tracker, errors = BoxTracker(config), []
-        jitter = rng.normal(0.0, 0.08, (30, 2))
-        jitter[12] += (0.0, 0.8)
         for k in range(30):
             x, y = np.array([6.0, 2.0]) + 0.11 * k * np.array([math.cos(heading), math.sin(heading)]) + jitter[k]
             person = car(float(x), float(y), yaw=heading + math.pi / 2, source="proposal", cls="Pedestrian",
@@ -388,9 +387,7 @@ def test_a_walker_whose_centres_jitter_faces_the_way_of_its_path():
             errors.append(math.degrees(abs(math.remainder(box.box.yaw - heading, math.pi))))
         return np.array(errors)
 
-    state = rng.bit_generator.state
     path = errors_deg(TrackerConfig())
-    rng.bit_generator.state = state
     filtered = errors_deg(TrackerConfig(motion_heading_window_s=0.0))  # the filter's velocity alone
     assert path[10:].max() < 10.0
     assert filtered[10:].max() > 20.0 and path[10:].mean() < 0.5 * filtered[10:].mean()
