@@ -64,7 +64,9 @@ class FusionConfig:
     vote_floor: float = 0.02         # image evidence for a class no pixel voted for
     proposal_overlap_iou: float = 0.1  # proposals overlapping more than this (BEV) are one object
     min_semantic_confidence: float = 0.8  # mean pixel probability a semantic instance needs,
-    min_semantic_objectness: float = 0.93  # or mean probability of being any object (van or truck?)
+    min_semantic_objectness: float = 0.93  # or mean probability of being any object (van or truck?);
+    # a person-class instance short of both is kept only if its box shows a whole person (the
+    # model is unsure at the image's edge and of people half hidden)
     # A semantic instance holding less than this share of its LiDAR object's points is a patch
     # the model painted on a wall, a pole or a hedge; one holding more becomes the whole object
     # (a model paints half a truck).
@@ -242,6 +244,9 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
                          minlength=len(component_size)) if instances else np.zeros(0, np.int64)
     for cluster, components in instances:
         winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
+        if KIND.get(image_labels.classes[winner]) == "person" and len(components) > 1:
+            cluster, components = _main_object(cluster, component_of[members_all[cluster]])
+            winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
         members = members_all[cluster]
         standing = None
         if len(cluster) < config.min_component_share * component_size[components].sum():
@@ -251,8 +256,9 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             if standing is None:
                 continue
         confidence = float(np.mean(scores[cluster]))
-        if confidence < config.min_semantic_confidence and \
-                float(np.mean(object_scores[cluster])) < config.min_semantic_objectness:
+        unsure = confidence < config.min_semantic_confidence and \
+            float(np.mean(object_scores[cluster])) < config.min_semantic_objectness
+        if unsure and KIND.get(image_labels.classes[winner]) != "person":
             continue  # a patch of wall or hedge the model was unsure about
         if standing is not None:
             _claim(labels, standing, image_labels.classes[winner], confidence, shares, whole_person=True)
@@ -260,11 +266,20 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         if config.adopt_component and np.all(claims[components] == 1):
             members = _adopted(points_xyz, np.isin(component_of, components), in_columns, members,
                                image_labels.classes[winner], config.max_size_ratio)
-        _claim(labels, members, image_labels.classes[winner], confidence, shares)
+        _claim(labels, members, image_labels.classes[winner], confidence, shares, whole_person=unsure)
     for glimpse, whole in _person_glimpses(points_xyz, instances, members_all, classes, component_of, object_size,
                                            image_labels.classes, config):
         winner, shares = _vote(classes[glimpse], scores[glimpse], image_labels.classes)
         _claim(labels, whole, image_labels.classes[winner], float(np.mean(scores[glimpse])), shares, whole_person=True)
+
+
+def _main_object(cluster: np.ndarray, cluster_components: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(members, component) of a person-class instance's LiDAR object holding most of it: a
+    person is one object, and a blob that also covers a pole or a sign a metre beside them
+    (one blob in the image, gaps along the ray counting little) is not theirs."""
+    components, counts = np.unique(cluster_components, return_counts=True)
+    main = components[np.argmax(counts)]
+    return cluster[cluster_components == main], np.array([main])
 
 
 def _vote(classes: np.ndarray, scores: np.ndarray, class_names: tuple[str, ...]) -> tuple[int, dict[str, float]]:

@@ -484,6 +484,69 @@ def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
     assert np.isin(person.members, np.concatenate([on_walker, bleed])).all()  # not the hedge
 
 
+def test_a_person_painted_in_one_blob_with_a_pole_beside_them_is_boxed_alone():
+    """A pedestrian walks past a pole 0.9 m nearer the sensor and 0.4 m aside, and the model
+    paints both in one blob: one blob, gaps along the ray counting little, but two LiDAR
+    objects. A person is one object, so the instance is the one holding most of it, and the
+    box holds the person, not the person and the pole."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    walker = _upright(12.0, -1.0, 0.2, ground_z + 0.05, ground_z + 1.75)
+    pole = _upright(11.1, -0.45, 0.05, ground_z + 0.05, ground_z + 1.95)
+    points = np.vstack([walker, pole])
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    painted = _painted_hull(projection, np.arange(len(points)), (height, width))
+    image_labels = ImageLabels(class_map=painted, score_map=np.full((height, width), 0.95, np.float32),
+                               classes=("Pedestrian",))
+    labels = label_points(points, image_labels, projection)
+    ground = np.array([(x, y, ground_z) for x in np.arange(8, 16, 0.5) for y in np.arange(-4, 3, 0.5)])
+    boxes = proposals(points, labels, ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]
+    box = boxes[0].box
+    assert box.contains(walker).mean() > 0.95 and not box.contains(pole).any()
+    assert max(box.size[:2]) < 1.0
+
+
+def test_a_person_the_model_is_unsure_of_is_boxed_when_seen_whole_and_a_bush_or_car_is_not():
+    """A model unsure of its paint (mean probability 0.7, under ``min_semantic_confidence``)
+    on a pedestrian, on a 1.1 m bush it took for one and on a car. A person-class instance it
+    is unsure of is kept if its box shows a whole person, feet to a person's height: the
+    pedestrian is boxed, the bush is not; an unsure car is dropped as before (a patch of wall)."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    walker = _upright(14.0, 2.0, 0.2, ground_z + 0.05, ground_z + 1.75)
+    bush = _upright(14.0, -1.0, 0.5, ground_z + 0.05, ground_z + 1.1)
+    car = np.array([(x, -4.0, z) for x in np.arange(12.0, 16.0, 0.05) for z in np.arange(ground_z + 0.2, ground_z + 1.5, 0.05)])
+    # unpainted, higher in the sensor's view than any of them: no top is cut by the highest beam
+    building = np.array([(30.0, y, z) for y in np.arange(-8.0, 8.0, 0.1) for z in np.arange(ground_z, ground_z + 6.0, 0.1)])
+    points = np.vstack([walker, bush, car, building])
+    starts = np.cumsum([0, len(walker), len(bush), len(car)])
+    projection = project(points, calib, width, height)
+    assert projection.visible.all()
+    class_map = np.full((height, width), -1, dtype=np.int64)
+    for cls_index, (start, end) in zip((0, 0, 1), zip(starts[:-1], starts[1:])):
+        class_map = np.maximum(class_map, np.where(_painted_hull(projection, np.arange(start, end), (height, width)) == 0,
+                                                   cls_index, -1))
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.7, np.float32),
+                               classes=("Pedestrian", "Car"))
+    ground = np.array([(x, y, ground_z) for x in np.arange(10, 18, 0.5) for y in np.arange(-6, 4, 0.5)])
+    boxes = proposals(points, label_points(points, image_labels, projection), ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]
+    assert boxes[0].box.contains(walker).mean() > 0.95
+    # a model sure of the same paint is trusted: the car, and the bush as a 1.1 m person
+    sure = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.9, np.float32),
+                       classes=("Pedestrian", "Car"))
+    assert sorted(b.cls for b in proposals(points, label_points(points, sure, projection), ground)) == \
+        ["Car", "Pedestrian", "Pedestrian"]
+
+
 def test_a_pole_by_the_sensor_painted_as_a_rider_is_no_person():
     """Near the sensor the highest beam cuts a pole and a tall person alike; the model paints
     both as cyclists. The pole, 0.24 m across, is no person; the person, as wide as their
