@@ -319,13 +319,30 @@ def _person_glimpses(points_xyz: np.ndarray, instances: list, members_all: np.nd
 
 
 def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView) -> bool:
-    """Whether a person's box holds a LiDAR object seen from its feet to its top, and as tall
-    as one (within 2 std of the class's height): a pole cut by the highest beam, a tree's
-    crown (nothing under it) or a bush is not a person."""
+    """Whether a person's box holds a LiDAR object seen from its feet to its top, or down to
+    where something in front hides the rest (a walker behind a parked car), and as tall as
+    one (within 2 std of the class's height): a pole cut by the highest beam, a tree's crown
+    (nothing under it) or a bush is not a person."""
     if KIND.get(cls) != "person" or view.top_cut(cluster_xyz):
         return False
-    lowest_height = TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]
-    return float(cluster_xyz[:, 2].min()) - box.bottom_z <= PERSON_MAX_LIFT_M and box.size[2] >= lowest_height
+    if box.size[2] < TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]:
+        return False
+    lowest = float(cluster_xyz[:, 2].min())
+    return lowest - box.bottom_z <= PERSON_MAX_LIFT_M or _hidden_below(cluster_xyz, box, view)
+
+
+def _hidden_below(cluster_xyz: np.ndarray, box: Box3D, view: ScanView) -> bool:
+    """Whether something nearer than an object stands in front of the space under its lowest
+    point: across the line of sight as wide as its box, from the ground up to that point."""
+    sensor = np.asarray(view.sensor_xy)
+    centre = np.asarray(box.center[:2]) - sensor
+    ray = centre / max(float(np.linalg.norm(centre)), 1e-9)
+    across = np.array([-ray[1], ray[0]])
+    corners = box.corners()[:, :2] - sensor
+    nearest = float((cluster_xyz[:, :2] - sensor).dot(ray).min())
+    side = corners @ across
+    start, end = (sensor + nearest * ray + offset * across for offset in (side.min(), side.max()))
+    return view.hidden_in_front(start, end, box.bottom_z, float(cluster_xyz[:, 2].min()) - PERSON_REACH_M)
 
 
 def _person_beside(points_xyz: np.ndarray, members: np.ndarray, component_of: np.ndarray, components: np.ndarray,

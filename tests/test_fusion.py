@@ -441,6 +441,35 @@ def test_a_person_the_model_painted_only_a_head_of_is_still_a_person():
     assert proposals(points, label_points(points, image_labels, projection, off), ground, config=off) == []
 
 
+def test_a_person_whose_legs_a_car_in_front_hides_is_still_a_person():
+    """A pedestrian 25 m ahead behind a car at 20 m: the scan sees them from 1.1 m up, and the
+    model paints only their head. Their box stands on the ground, since something nearer
+    hides the space under their lowest point; the same upper body with nothing in front of
+    it (a crown in the air) is no person."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    ground_z = -1.73
+    hidden = _upright(25.0, 0.0, 0.2, ground_z + 1.1, ground_z + 1.75)
+    car = np.array([(20.0, y, z) for y in np.arange(-1.0, 1.0, 0.05) for z in np.arange(ground_z + 0.2, ground_z + 1.2, 0.05)])
+    floating = _upright(25.0, 4.0, 0.2, ground_z + 1.1, ground_z + 1.75)
+    building = np.array([(40.0, y, z) for y in np.arange(-10.0, 10.0, 0.1) for z in np.arange(ground_z, ground_z + 6.0, 0.1)])
+    points = np.vstack([hidden, car, floating, building])
+    projection = project(points, calib, width, height)
+    class_map = np.full((height, width), -1, dtype=np.int64)
+    for start, obj in ((0, hidden), (len(hidden) + len(car), floating)):
+        uv = projection.uv[start + np.argsort(-obj[:, 2])[:4]].astype(int)  # their heads' pixels
+        class_map[uv[:, 1], uv[:, 0]] = 0
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.9, np.float32),
+                               classes=("Pedestrian",))
+    ground = np.array([(x, y, ground_z) for x in np.arange(15, 30, 0.5) for y in np.arange(-5, 8, 0.5)])
+    boxes = proposals(points, label_points(points, image_labels, projection), ground)
+    assert [b.cls for b in boxes] == ["Pedestrian"]
+    box = boxes[0].box
+    assert box.contains(hidden).mean() > 0.95 and abs(box.bottom_z - ground_z) < 0.05 and 1.6 < box.size[2] < 1.9
+
+
 def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
     """A pedestrian walks 0.1 m in front of a hedge: one LiDAR object with it, of which the
     person is a small share, and the model's paint bleeds onto the hedge beside them. Their
