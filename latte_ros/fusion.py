@@ -240,8 +240,10 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             cluster = in_blob[cluster]
             instances.extend(_split_by_kind(cluster, component_of[members_all[cluster]], classes[cluster],
                                             image_labels.classes, config.min_instance_points))
-    claims = np.bincount(np.concatenate([c for _, c in instances]).astype(np.int64),
-                         minlength=len(component_size)) if instances else np.zeros(0, np.int64)
+    named = [image_labels.classes[_vote(classes[cluster], scores[cluster], image_labels.classes)[0]]
+             for cluster, _ in instances]
+    large = [len(cluster) >= config.min_component_share * component_size[c].sum() for cluster, c in instances]
+    claims = _claims([c for _, c in instances], named, large, len(component_size))
     for cluster, components in instances:
         winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
         if KIND.get(image_labels.classes[winner]) == "person" and len(components) > 1:
@@ -271,6 +273,21 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
                                            image_labels.classes, config):
         winner, shares = _vote(classes[glimpse], scores[glimpse], image_labels.classes)
         _claim(labels, whole, image_labels.classes[winner], float(np.mean(scores[glimpse])), shares, whole_person=True)
+
+
+def _claims(components: list[np.ndarray], classes: list[str], large: list[bool], count: int) -> np.ndarray:
+    """Per LiDAR object, how many of the instances (their ``components``, class and whether
+    they are a ``large`` share of them) are objects on it: all but a small patch of the same
+    class as a large instance on it, which is paint spilt on that object (17 points on a
+    passing car's roof), not a second one that would forbid adopting it whole."""
+    claims = np.zeros(count, np.int64)
+    for index, (mine, cls) in enumerate(zip(components, classes)):
+        spilt = not large[index] and any(
+            large[other] and classes[other] == cls and np.intersect1d(mine, components[other]).size
+            for other in range(len(components)))
+        if not spilt:
+            np.add.at(claims, mine, 1)
+    return claims
 
 
 def _main_object(cluster: np.ndarray, cluster_components: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

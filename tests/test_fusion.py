@@ -310,6 +310,33 @@ def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
     assert len(boxes) == 1 and bev_iou(boxes[0].box, Box3D((3.55, 5.45, -0.6), (5.1, 1.9, 2.2), 0.0)) > 0.8
 
 
+def test_paint_spilt_on_an_object_leaving_the_view_does_not_keep_it_from_taking_all_of_it():
+    """The same van with its top rows painted apart, a second, small blob: of the same class it
+    is paint spilt on the van, and the van is still taken whole; of another class it may be a
+    second object on the van's points, and the van keeps its painted part in view."""
+    from latte_ros.segmentation import ImageLabels
+
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    side = np.array([(x, 4.5, z) for x in np.arange(1.0, 6.1, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
+    rear = np.array([(6.1, y, z) for y in np.arange(4.5, 6.4, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
+    points = np.vstack([side, rear])
+    projection = project(points, calib, width, height)
+    visible = np.flatnonzero(projection.visible)
+    body = _painted_hull(projection, visible[points[visible, 2] < 0.0], (height, width))
+    top = _painted_hull(projection, visible[points[visible, 2] > 0.3], (height, width)) == 0
+    ground = np.array([(x, y, -1.7) for x in range(0, 9) for y in range(2, 9)], float)
+    for top_class, whole in ((0, True), (1, False)):
+        class_map = np.where(top, top_class, body)
+        image_labels = ImageLabels(class_map=class_map, score_map=np.ones((height, width), np.float32),
+                                   classes=("Van", "Car"))
+        labels = label_points(points, image_labels, projection)
+        van = max(labels.instances, key=lambda i: len(i.members))
+        assert van.cls == "Van" and (len(van.members) == len(points)) == whole
+        assert whole == (bev_iou(proposals(points, labels, ground)[0].box,
+                                 Box3D((3.55, 5.45, -0.6), (5.1, 1.9, 2.2), 0.0)) > 0.8)
+
+
 def test_a_detected_car_cut_by_the_image_edge_takes_its_part_beyond():
     """A car beside the ego, its rear beyond the image's side edge: the detector's box touches
     the edge, so the car is its LiDAR object in view and beyond (a box made from the part in
