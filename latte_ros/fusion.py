@@ -477,8 +477,10 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             continue  # a pole near the sensor the model took for a rider
         if instance.whole_person and not (grounded and _whole_person(cluster, box, cls, view)):
             continue  # a pole's cut top, a tree's crown or a bush with person pixels on it
+        # what the points showed of its length and width, before completion to the class's size
+        visible_lw = [round(float(v), 3) for v in seen.size[:2]]
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=index, score=score, source="proposal",
-                               stamp_ns=stamp_ns, extra={"num_points": int(len(members))}))
+                               stamp_ns=stamp_ns, extra={"num_points": int(len(members)), "visible_lw": visible_lw}))
     return suppress_overlaps(out, config.proposal_overlap_iou)
 
 

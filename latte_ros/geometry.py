@@ -170,3 +170,16 @@ def image_box_area(box_xyxy) -> float:
 def image_box_intersection(a, b) -> float:
     """Area two image rectangles (left, top, right, bottom) share."""
     return image_box_area((max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])))
+
+
+def resized_about_near_corner(box: Box3D, size_lwh: tuple[float, float, float],
+                              sensor_xy: tuple[float, float] = (0.0, 0.0)) -> Box3D:
+    """``box`` with ``size_lwh``, its BEV corner nearest ``sensor_xy`` and its bottom unchanged."""
+    corners = box.bev_corners()
+    k = int(np.argmin(np.hypot(*(corners - np.asarray(sensor_xy)).T)))
+    # the same corner of the new footprint (bev_corners' order) is put where the old one was
+    resized = Box3D((0.0, 0.0, 0.0), tuple(size_lwh), box.yaw).bev_corners()
+    centre_xy = corners[k] - resized[k]
+    z_centre = box.bottom_z + 0.5 * size_lwh[2]
+    return Box3D((float(centre_xy[0]), float(centre_xy[1]), float(z_centre)), tuple(float(v) for v in size_lwh),
+                 box.yaw, box.frame_id)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from latte_ros.boxfit import RIGID_CLASSES, SIZE_STD, TYPICAL_SIZE
-from latte_ros.geometry import Box3D
+from latte_ros.geometry import Box3D, resized_about_near_corner
 from latte_ros.labels import LabelRecord
 
 TRACKER_SOURCES = ("tracker", "predicted")  # the tracker's own boxes: measured, coasting
@@ -89,19 +89,6 @@ def _plausible(cls: str, size_lwh: tuple[float, float, float], max_std: float) -
         return True
     return all(size <= typical + max_std * std
                for size, typical, std in zip(size_lwh[:2], TYPICAL_SIZE[cls][:2], SIZE_STD[cls][:2]))
-
-
-def resized_about_near_corner(box: Box3D, size_lwh: tuple[float, float, float],
-                              sensor_xy: tuple[float, float] = (0.0, 0.0)) -> Box3D:
-    """``box`` with ``size_lwh``, its BEV corner nearest ``sensor_xy`` and its bottom unchanged."""
-    corners = box.bev_corners()
-    k = int(np.argmin(np.hypot(*(corners - np.asarray(sensor_xy)).T)))
-    # the same corner of the new footprint (bev_corners' order) is put where the old one was
-    resized = Box3D((0.0, 0.0, 0.0), tuple(size_lwh), box.yaw).bev_corners()
-    centre_xy = corners[k] - resized[k]
-    z_centre = box.bottom_z + 0.5 * size_lwh[2]
-    return Box3D((float(centre_xy[0]), float(centre_xy[1]), float(z_centre)), tuple(float(v) for v in size_lwh),
-                 box.yaw, box.frame_id)
 
 
 def _same_kind(a: str, b: str) -> bool:

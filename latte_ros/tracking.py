@@ -39,7 +39,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import theilslopes
 
 from latte_ros.boxfit import RIGID_CLASSES
-from latte_ros.geometry import Box3D, bev_intersection_area, wrap_angle, yaw_difference_mod_pi
+from latte_ros.geometry import (Box3D, bev_intersection_area, resized_about_near_corner, wrap_angle,
+                                yaw_difference_mod_pi)
 from latte_ros.labels import LabelRecord
 
 
@@ -65,6 +66,8 @@ NOISE_CLASS = {"Van": "Car", "Truck": "Car", "Tram": "Car", "Person_sitting": "P
 
 # a person's correction; a label; a box a person accepted as proposed; a click's fit; ...
 MACHINE_SOURCES = ("proposal", "refit")  # boxes no person made or accepted
+# a box more than this longer or wider than its points were grown to its class's size (m)
+GROWN_M = 0.05
 DEFAULT_MEASUREMENT_STD_M = {"correction": 0.02, "gt": 0.05, "accepted": 0.1, "click": 0.15, "refit": 0.25,
                              "proposal": 0.3}
 
@@ -142,7 +145,7 @@ class Track:
     kf: KalmanFilter
     cls_votes: Counter
     size_lwh: np.ndarray
-    size_weight: float
+    size_weight: np.ndarray         # per (length, width, height): the certainty behind it
     z_center: float
     yaw: float
     stamp_ns: int
@@ -155,6 +158,8 @@ class Track:
     first_points: int = 0           # points of the measurement that started the track
     measured_points: int = 0        # points of the latest measurement (0: not known)
     path: list[tuple[int, float, float]] = field(default_factory=list)  # (stamp ns, x, y) measured lately
+    # per dimension, whether a measurement's points showed it (not completed to the class's size)
+    size_seen: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
     @property
     def cls(self) -> str:
@@ -211,6 +216,7 @@ class BoxTracker:
         self.next_id = 1
         self.stamp_ns: int | None = None
         self.period_ns = int(config.default_period_s * 1e9)
+        self.sensor_xy: tuple[float, float] = (0.0, 0.0)  # the sensor's origin in the tracks' frame
 
     # ------------------------------------------------------------------ public
     def step(self, stamp_ns: int, measurements: list[LabelRecord],
@@ -245,6 +251,7 @@ class BoxTracker:
         self._predict_to(stamp_ns)
         self._drop_stale(stamp_ns)
         moving_frame = T_world_from_sensor is None and not self.config.static_sensor
+        self.sensor_xy = (0.0, 0.0) if T_world_from_sensor is None else tuple(np.asarray(T_world_from_sensor)[:2, 3])
         for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, moving_frame):
             assigned[index] = track_id
         self.stamp_ns = stamp_ns
@@ -280,12 +287,12 @@ class BoxTracker:
         velocity_var = noise.p0_velocity_var + (self.config.ego_speed_std_mps ** 2 if moving_frame else 0.0)
         kf.P = np.diag([r, r, velocity_var, velocity_var, noise.p0_acceleration_var, noise.p0_acceleration_var])
         votes = Counter({record.cls: self._vote(record)})
-        track = Track(self.next_id, kf, votes, np.array(record.box.size), 1.0 / r, record.box.center[2],
+        track = Track(self.next_id, kf, votes, np.array(record.box.size), np.full(3, 1.0 / r), record.box.center[2],
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
                       # a re-fit of a lost track is no fresh sighting: it waits for min_hits
                       first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
                       measured_points=int(record.extra.get("num_points", 0)),
-                      path=[(stamp_ns, record.box.center[0], record.box.center[1])])
+                      path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record))
         self.next_id += 1
         return track
 
@@ -306,7 +313,7 @@ class BoxTracker:
 
     def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool,
                 partial: bool = False) -> None:
-        box = record.box
+        box = self._placed(track, record)
         r = self._measurement_std(record.source) ** 2
         since_s = max(stamp_ns - track.last_measured_ns, 0) / 1e9
         turn_limit = np.deg2rad(self.config.max_turn_deg + self.config.max_yaw_rate_dps * since_s)
@@ -324,7 +331,7 @@ class BoxTracker:
             # a vehicle's re-fit is its own box re-placed on its points and grown to hold all
             # the region took in (ground, a neighbour): it tells where it is, not how big
             size_weight = 0.0 if record.source == "refit" and track.cls in RIGID_CLASSES else 1.0 / r
-            self._take_shape(track, box, size_weight, record.source == "correction")
+            self._take_shape(track, box, size_weight, record.source == "correction", completed(record))
             self._extend_path(track, stamp_ns)
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
@@ -336,16 +343,35 @@ class BoxTracker:
             track.confirmations += 1
             track.last_confirmed_ns = stamp_ns
 
+    def _placed(self, track: Track, record: LabelRecord) -> Box3D:
+        """A rigid measurement's box with the track's length or width where it only guessed
+        them (completed to the class's size) and the track saw them, about the corner the
+        sensor saw: a short car's centre is not put where a typical car's would be."""
+        guessed = completed(record) & track.size_seen
+        if track.cls not in RIGID_CLASSES or record.source == "correction" or not guessed.any():
+            return record.box
+        size = np.where(guessed, track.size_lwh, record.box.size)
+        return resized_about_near_corner(record.box, tuple(size), self.sensor_xy)
+
     @staticmethod
-    def _take_shape(track: Track, box: Box3D, weight: float, is_correction: bool) -> None:
+    def _take_shape(track: Track, box: Box3D, weight: float, is_correction: bool,
+                    completed_lwh: np.ndarray = np.zeros(3, dtype=bool)) -> None:
         """Size, height, heading and centre of a measurement that agrees with the track
-        (``weight``: of its size; 0 keeps a rigid track's size)."""
+        (``weight``: of its size; 0 keeps a rigid track's size; ``completed_lwh``: the
+        dimensions its box was grown in past what its points showed)."""
         if is_correction or track.cls not in RIGID_CLASSES:
-            track.size_lwh, track.size_weight = np.array(box.size), weight
-        elif weight > 0:  # rigid: a certainty-weighted running mean
-            total = track.size_weight + weight
-            track.size_lwh = (track.size_lwh * track.size_weight + np.array(box.size) * weight) / total
+            track.size_lwh, track.size_weight = np.array(box.size), np.full(3, weight)
+            track.size_seen = np.ones(3, dtype=bool) if is_correction else ~completed_lwh
+        elif weight > 0:
+            # rigid: per dimension a certainty-weighted running mean of what the points showed;
+            # a class's typical length is a guess until a view shows the length (a short car
+            # seen side-on, 3.2 m, then from behind, made 3.9 m), and then no longer counts
+            weights = np.where(completed_lwh & track.size_seen, 0.0, weight)
+            total = track.size_weight + weights
+            mean = (track.size_lwh * track.size_weight + np.array(box.size) * weights) / np.maximum(total, 1e-12)
+            track.size_lwh = np.where(total > 0, mean, track.size_lwh)
             track.size_weight = total
+            track.size_seen = track.size_seen | ~completed_lwh
         track.z_center = box.center[2]
         track.measured_xy = (box.center[0], box.center[1])
         track.yaw = _yaw_near(box.yaw, track.yaw)
@@ -472,6 +498,16 @@ class BoxTracker:
         next_stamp = stamp_ns + self.period_ns
         return TrackerStep(stamp_ns, boxes, next_stamp, self.predict(next_stamp, T_world_from_sensor), warnings,
                            assigned)
+
+
+def completed(record: LabelRecord) -> np.ndarray:
+    """Per (length, width, height), whether the record's box was grown past the extent its
+    points showed (its ``extra["visible_lw"]``, when it tells), so is the class's guess."""
+    grown = np.zeros(3, dtype=bool)
+    visible = record.extra.get("visible_lw")
+    if visible is not None and record.box is not None:
+        grown[:2] = np.asarray(record.box.size[:2], dtype=float) > np.asarray(visible, dtype=float)[:2] + GROWN_M
+    return grown
 
 
 def path_velocity(path: list[tuple[int, float, float]], min_span_s: float) -> np.ndarray | None:

@@ -134,6 +134,33 @@ def test_a_vehicle_refit_moves_its_track_but_does_not_resize_it():
     assert step.boxes[0].box.size[1] == pytest.approx(0.8)
 
 
+def test_a_short_car_whose_length_was_seen_keeps_it_when_a_view_only_guesses_it():
+    """A 3.2 m car 12 m ahead and 5 m to the right, driving away: first seen side-on (the whole
+    length), then from behind, where its box is completed to the typical 3.9 m (its proposal
+    says so: ``visible_lw``, the extent its points showed). The guess no longer counts once the
+    length was seen: the track stays 3.2 m long, and its box is the measurement's cut back to
+    that about the corner the sensor saw, so its centre is the car's, not a 3.9 m car's."""
+    tracker = BoxTracker()
+    true_length = 3.2
+    for k in range(10):
+        rear_x = 10.4 + 0.2 * k  # the car's rear, nearest the sensor
+        seen_side = k < 5
+        length = true_length if seen_side else 3.9  # completed away from the sensor
+        visible = (true_length, 1.6) if seen_side else (1.6, 1.6)
+        record = car(rear_x + 0.5 * length, -5.0, size=(length, 1.6, 1.5), source="proposal")
+        record.extra.update(num_points=500, visible_lw=list(visible))
+        box = tracker.step(k * NS // 10, [record]).boxes[0].box
+    assert box.size[0] == pytest.approx(true_length, abs=0.01)
+    assert box.center[0] == pytest.approx(rear_x + 0.5 * true_length, abs=0.02)
+    # a proposal that does not tell what it saw counts as before: the mean moves toward 3.9 m
+    plain = BoxTracker()
+    for k in range(10):
+        length = true_length if k < 5 else 3.9
+        step = plain.step(k * NS // 10, [car(10.4 + 0.2 * k + 0.5 * length, -5.0, size=(length, 1.6, 1.5),
+                                              source="proposal")])
+    assert step.boxes[0].box.size[0] > true_length + 0.3
+
+
 def test_bad_measurements_and_time_jumps_never_corrupt_state():
     tracker = BoxTracker()
     tracker.step(NS, [car(10, 0)])

@@ -56,7 +56,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
         scale=factory.new("geometry_msgs/msg/Vector3", x=box.size[0], y=box.size[1], z=box.size[2]),
         color=factory.new("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=alpha),
         text=f"score={record.score:.6g};source={record.source};frame={record.frame}"
-             + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else ""))
+             + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else "")
+             + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else ""))
 
 
 def text_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
@@ -94,10 +95,12 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
     p = marker.pose.position
     box = Box3D((p.x, p.y, p.z), (marker.scale.x, marker.scale.y, marker.scale.z), yaw, marker.header.frame_id)
     meta = _parse_text(str(marker.text))
+    extra = {"num_points": int(meta["points"])} if "points" in meta else {}
+    if "visible" in meta:
+        extra["visible_lw"] = [float(v) for v in meta["visible"].split(",")[:2]]
     return LabelRecord(frame=int(meta.get("frame", frame)), cls=str(marker.ns), box=box, track_id=int(marker.id),
                        score=float(meta.get("score", 1.0)), source=meta.get("source", "manual"),
-                       stamp_ns=stamp_to_ns(marker.header.stamp),
-                       extra={"num_points": int(meta["points"])} if "points" in meta else {})
+                       stamp_ns=stamp_to_ns(marker.header.stamp), extra=extra)
 
 
 def marker_array_to_boxes(msg: Any, errors: list[str] | None = None) -> list[LabelRecord]:
