@@ -60,7 +60,7 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     print(fusion_summary(report))
     tracker_boxes = {k: [online(r) for r in v] for k, v in without_backfill(boxes_by_frame).items()}
     per_frame = evaluate_boxes(dataset, tracker_boxes, "prelabel")
-    print(f"demo: the tracker's per-frame boxes, before the track consensus and backfill: "
+    print(f"demo: the tracker's per-frame boxes of the tracks kept, before the track consensus and backfill: "
           f"{per_frame['overall']['ops_per_instance']:.3f} operations per object "
           f"(now {report['overall']['ops_per_instance']:.3f})")
     print(f"demo: open {out / 'bags' / 'prelabel_000'} with {out / 'bags' / 'labels'} (mcap) in Foxglove or "

@@ -200,10 +200,12 @@ class Refine:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}
         sensor_xy = tuple(self.sensor_xyz[:2]) if self.sensor_xyz is not None else (0.0, 0.0)
-        changed, added = store.refine(ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
-                                      lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
-        print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size or "
-              f"were added, {added} of them carried back before a track's first frame "
+        changed, added, dropped = store.refine(
+            ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
+            lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
+        print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size, "
+              f"were added or dropped; {added} carried back before a track's first frame, {dropped} dropped "
+              f"(tracks measured in one frame only, then by their own re-fits) "
               f"({time.monotonic() - started:.1f} s)", file=stream)
 
 

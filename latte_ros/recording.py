@@ -128,11 +128,15 @@ class LabelStore:
         then is carried back over the frames before its first box (``track_backfill``; needs
         ``points_of(frame)``, the frame's finite xyz). Both start from what the tracker wrote,
         so running this again gives the same labels. Rewrites the frames that change, each
-        atomically; returns (boxes that changed, boxes carried back)."""
+        atomically; returns (boxes that changed, boxes carried back, boxes dropped: those of
+        tracks too weakly confirmed, ``ConsensusConfig.min_confirmed_frames``)."""
         current = self.by_frame()
         refined = without_backfill(current)
+        dropped = 0
         if consensus is not None:
+            before = sum(len(records) for records in refined.values())
             refined = apply_consensus(refined, consensus)
+            dropped = before - sum(len(records) for records in refined.values())
         if backfill_config is not None and points_of is not None:
             refined = backfill(refined, points_of, backfill_config, self.done)
         changed = 0
@@ -145,7 +149,7 @@ class LabelStore:
         self.write_tracking()
         added = sum(r.source == BACKFILL_SOURCE and r not in current[frame]
                     for frame, records in refined.items() for r in records)
-        return changed, added
+        return changed, added, dropped
 
     @property
     def labels_bag_path(self) -> Path:

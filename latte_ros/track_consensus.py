@@ -22,6 +22,7 @@ import numpy as np
 from latte_ros.boxfit import RIGID_CLASSES, SIZE_STD, TYPICAL_SIZE
 from latte_ros.geometry import Box3D, resized_about_near_corner
 from latte_ros.labels import LabelRecord
+from latte_ros.tracking import MACHINE_SOURCES
 
 TRACKER_SOURCES = ("tracker", "predicted")  # the tracker's own boxes: measured, coasting
 ONLINE_KEY = "online"
@@ -36,6 +37,11 @@ class ConsensusConfig:
     # a track whose consensus length or width is more than this many of its class's std above
     # the typical size is taken for a merge with a neighbour: its boxes keep their own sizes
     max_size_std: float = 2.0
+    # a track measured in fewer frames than this by anything but its own re-fits is dropped:
+    # one proposal followed by re-fits of its own prediction is what a false proposal on a
+    # hedge or a patch of ground becomes (on the 9 synthetic scenes such tracks gave 36 false
+    # boxes and 1 true one); 0 keeps every track
+    min_confirmed_frames: int = 2
 
 
 @dataclass(frozen=True)
@@ -97,11 +103,35 @@ def _same_kind(a: str, b: str) -> bool:
 
 def apply_consensus(records_by_frame: dict[int, list[LabelRecord]],
                     config: ConsensusConfig = ConsensusConfig()) -> dict[int, list[LabelRecord]]:
-    """Every frame's records with each machine track's consensus class and size."""
+    """Every frame's records with each machine track's consensus class and size, without the
+    boxes of tracks too weakly confirmed (``weak_tracks``)."""
     originals = {frame: [online(r) for r in records] for frame, records in records_by_frame.items()}
-    shapes = track_shapes([r for records in originals.values() for r in records], config)
-    return {frame: [_consolidated(r, shapes.get(r.track_id), config) for r in records]
+    every = [r for records in originals.values() for r in records]
+    shapes = track_shapes(every, config)
+    weak = weak_tracks(every, config.min_confirmed_frames)
+    return {frame: [_consolidated(r, shapes.get(r.track_id), config) for r in records
+                    if not (r.track_id in weak and r.source in TRACKER_SOURCES)]
             for frame, records in originals.items()}
+
+
+def weak_tracks(records: list[LabelRecord], min_confirmed_frames: int) -> set[int]:
+    """Ids of the machine tracks measured in fewer than ``min_confirmed_frames`` frames by
+    anything but their own re-fits (the tracker's ``measured_by``); a track whose boxes do not
+    say (older label files), or that a person's box or click measured, is kept."""
+    confirmed: Counter = Counter()
+    told, human = set(), set()
+    for record in records:
+        if record.track_id < 0:
+            continue
+        if record.source not in TRACKER_SOURCES:
+            human.add(record.track_id)
+        measured_by = record.extra.get("measured_by")
+        if record.source == "tracker" and measured_by is not None:
+            told.add(record.track_id)
+            confirmed[record.track_id] += measured_by != "refit"
+            if measured_by not in MACHINE_SOURCES:
+                human.add(record.track_id)  # measured by a click or a correction
+    return {t for t in told - human if confirmed[t] < min_confirmed_frames}
 
 
 def _consolidated(record: LabelRecord, shape: TrackShape | None, config: ConsensusConfig) -> LabelRecord:

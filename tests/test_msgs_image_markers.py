@@ -58,7 +58,8 @@ def test_camera_info_round_trip_and_uncalibrated_error():
 
 def _records():
     return [LabelRecord(frame=3, cls="Car", box=Box3D((10.0, -2.0, -0.8), (4.1, 1.7, 1.5), 0.7), track_id=12,
-                        score=0.875, source="fusion", extra={"num_points": 412, "visible_lw": [3.2, 1.55]}),
+                        score=0.875, source="tracker",
+                        extra={"num_points": 412, "visible_lw": [3.2, 1.55], "measured_by": "refit"}),
             LabelRecord(frame=3, cls="Pedestrian", box=Box3D((5.0, 3.0, -0.9), (0.8, 0.6, 1.8), -2.5),
                         track_id=4, score=0.5, source="click")]
 
@@ -78,4 +79,5 @@ def test_marker_array_round_trip(factory):
         assert decoded.score == pytest.approx(original.score) and decoded.source == original.source
         assert np.allclose(decoded.box.as_array(), original.box.as_array())
         assert decoded.box.frame_id == "velodyne" and decoded.stamp_ns == 3 * 10 ** 8 and decoded.frame == 3
-        assert decoded.extra == original.extra  # the points a box was fitted to and their extent, when known
+        # the points a box was fitted to, their extent, what last measured its track, when known
+        assert decoded.extra == original.extra

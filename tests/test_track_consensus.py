@@ -8,7 +8,7 @@ import pytest
 from latte_ros.geometry import Box3D
 from latte_ros.labels import LabelRecord
 from latte_ros.track_consensus import (ConsensusConfig, apply_consensus, online, resized_about_near_corner,
-                                       track_shapes)
+                                       track_shapes, weak_tracks)
 
 TRUE_SIZE = (4.6, 1.85, 1.5)
 
@@ -110,8 +110,8 @@ def test_label_store_rewrites_its_files_once_and_keeps_the_calibration(tmp_path)
     kitti_before = (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text()
     reopened = LabelStore(tmp_path)  # as prelabel does once the graph is done: no camera topic
     assert reopened.calib is not None and reopened.calib.image_size == calib.image_size
-    assert reopened.refine() == (4, 0)  # 3 far boxes resized, 1 'Van' renamed
-    assert LabelStore(tmp_path).refine() == (0, 0)  # a rerun (resume) changes nothing
+    assert reopened.refine() == (4, 0, 0)  # 3 far boxes resized, 1 'Van' renamed
+    assert LabelStore(tmp_path).refine() == (0, 0, 0)  # a rerun (resume) changes nothing
     assert read_jsonl(tmp_path / "labels" / "jsonl" / "000000.jsonl")[0].box.size == pytest.approx(TRUE_SIZE)
     assert (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text() != kitti_before
     tracking = (tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt").read_text().splitlines()
@@ -139,3 +139,31 @@ def test_a_box_too_big_for_the_tracks_class_keeps_its_own():
                              source="tracker", extra={"num_points": 10})]
     consolidated = apply_consensus(frames, ConsensusConfig(size=False))
     assert consolidated[7][0].cls == "Truck" and consolidated[4][0].cls == "Car"
+
+
+def _track(track_id: int, measured_by: list[str | None], source: str = "tracker") -> dict[int, list[LabelRecord]]:
+    """One box per frame of a car at x = 10 + frame, measured by ``measured_by[frame]``."""
+    return {frame: [LabelRecord(frame, "Car", Box3D((10.0 + frame, 3.0 * track_id, -0.9), (3.9, 1.6, 1.5), 0.0),
+                                track_id=track_id, source=source if frame == 0 else "tracker",
+                                extra={} if by is None else {"measured_by": by, "num_points": 100})]
+            for frame, by in enumerate(measured_by)}
+
+
+def test_a_track_one_proposal_began_and_only_its_own_refits_carried_is_dropped():
+    """A false proposal on a hedge becomes a track its own re-fits carry for half a second:
+    measured once by anything but them, it is dropped. Two proposals, a person's click, or
+    boxes that do not say how they were measured (older label files) keep a track."""
+    tracks = {1: ["proposal", "refit", "refit", "refit"], 2: ["proposal", "refit", "proposal", "refit"],
+              3: ["click", "refit", "refit", "refit"], 4: [None, None, None, None]}
+    frames: dict[int, list[LabelRecord]] = {}
+    for track_id, measured_by in tracks.items():
+        for frame, records in _track(track_id, measured_by).items():
+            frames.setdefault(frame, []).extend(records)
+    every = [r for records in frames.values() for r in records]
+    assert weak_tracks(every, 2) == {1} and weak_tracks(every, 0) == set()
+    kept = apply_consensus(frames)
+    assert all(sorted(r.track_id for r in records) == [2, 3, 4] for records in kept.values())
+    assert all(len(records) == 4 for records in apply_consensus(frames, ConsensusConfig(min_confirmed_frames=0)).values())
+    # a box a person made in the track (accepted, corrected) keeps it whatever its measurements
+    with_person = _track(1, ["proposal", "refit", "refit", "refit"], source="accepted")
+    assert weak_tracks([r for records in with_person.values() for r in records], 2) == set()

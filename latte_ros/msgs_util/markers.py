@@ -57,7 +57,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
         color=factory.new("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=alpha),
         text=f"score={record.score:.6g};source={record.source};frame={record.frame}"
              + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else "")
-             + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else ""))
+             + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else "")
+             + (f";measured_by={record.extra['measured_by']}" if "measured_by" in record.extra else ""))
 
 
 def text_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
@@ -98,6 +99,8 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
     extra = {"num_points": int(meta["points"])} if "points" in meta else {}
     if "visible" in meta:
         extra["visible_lw"] = [float(v) for v in meta["visible"].split(",")[:2]]
+    if "measured_by" in meta:
+        extra["measured_by"] = meta["measured_by"]
     return LabelRecord(frame=int(meta.get("frame", frame)), cls=str(marker.ns), box=box, track_id=int(marker.id),
                        score=float(meta.get("score", 1.0)), source=meta.get("source", "manual"),
                        stamp_ns=stamp_to_ns(marker.header.stamp), extra=extra)
