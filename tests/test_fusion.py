@@ -289,17 +289,23 @@ def _painted_hull(projection, members, shape) -> np.ndarray:
     return np.where(class_map > 0, 0, -1)
 
 
-def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
-    """A van passing on the left, mostly beyond the image's side edge: the painted part is the
-    whole of what is in view, so the instance is the whole van, and so is its box."""
-    from latte_ros.segmentation import ImageLabels
-
+def _passing_van():
+    """(points, projection, image size) of a van passing on the left, its side and rear seen,
+    most of it beyond the image's side edge."""
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
     side = np.array([(x, 4.5, z) for x in np.arange(1.0, 6.1, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
     rear = np.array([(6.1, y, z) for y in np.arange(4.5, 6.4, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
     points = np.vstack([side, rear])
-    projection = project(points, calib, width, height)
+    return points, project(points, calib, width, height), (width, height)
+
+
+def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
+    """A van passing on the left, mostly beyond the image's side edge: the painted part is the
+    whole of what is in view, so the instance is the whole van, and so is its box."""
+    from latte_ros.segmentation import ImageLabels
+
+    points, projection, (width, height) = _passing_van()
     assert 0.05 < projection.visible.mean() < 0.6  # most of the van is out of view
     image_labels = ImageLabels(class_map=_painted_hull(projection, np.flatnonzero(projection.visible),
                                                        (height, width)),
@@ -316,12 +322,7 @@ def test_paint_spilt_on_an_object_leaving_the_view_does_not_keep_it_from_taking_
     second object on the van's points, and the van keeps its painted part in view."""
     from latte_ros.segmentation import ImageLabels
 
-    calib = Synthetic(SyntheticConfig(frames=1)).calib
-    width, height = calib.image_size
-    side = np.array([(x, 4.5, z) for x in np.arange(1.0, 6.1, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
-    rear = np.array([(6.1, y, z) for y in np.arange(4.5, 6.4, 0.05) for z in np.arange(-1.6, 0.5, 0.05)])
-    points = np.vstack([side, rear])
-    projection = project(points, calib, width, height)
+    points, projection, (width, height) = _passing_van()
     visible = np.flatnonzero(projection.visible)
     body = _painted_hull(projection, visible[points[visible, 2] < 0.0], (height, width))
     top = _painted_hull(projection, visible[points[visible, 2] > 0.3], (height, width)) == 0
@@ -473,8 +474,6 @@ def test_a_person_whose_legs_a_car_in_front_hides_is_still_a_person():
     model paints only their head. Their box stands on the ground, since something nearer
     hides the space under their lowest point; the same upper body with nothing in front of
     it (a crown in the air) is no person."""
-    from latte_ros.segmentation import ImageLabels
-
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
     ground_z = -1.73
@@ -488,13 +487,24 @@ def test_a_person_whose_legs_a_car_in_front_hides_is_still_a_person():
     for start, obj in ((0, hidden), (len(hidden) + len(car), floating)):
         uv = projection.uv[start + np.argsort(-obj[:, 2])[:4]].astype(int)  # their heads' pixels
         class_map[uv[:, 1], uv[:, 0]] = 0
-    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.9, np.float32),
-                               classes=("Pedestrian",))
-    ground = np.array([(x, y, ground_z) for x in np.arange(15, 30, 0.5) for y in np.arange(-5, 8, 0.5)])
-    boxes = proposals(points, label_points(points, image_labels, projection), ground)
+    _, boxes = _semantic_proposals(points, projection, class_map, ground_z, (15, 30), (-5, 8), score=0.9)
     assert [b.cls for b in boxes] == ["Pedestrian"]
     box = boxes[0].box
     assert box.contains(hidden).mean() > 0.95 and abs(box.bottom_z - ground_z) < 0.05 and 1.6 < box.size[2] < 1.9
+
+
+def _semantic_proposals(points, projection, class_map, ground_z, x_range, y_range, score=0.95,
+                        classes=("Pedestrian",)):
+    """(point labels, proposals) of a semantic model that painted ``class_map`` with ``score``,
+    over flat ground at ``ground_z`` sampled every 0.5 m across the ranges."""
+    from latte_ros.segmentation import ImageLabels
+
+    height, width = class_map.shape
+    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), score, np.float32),
+                               classes=classes)
+    labels = label_points(points, image_labels, projection)
+    ground = np.array([(x, y, ground_z) for x in np.arange(*x_range, 0.5) for y in np.arange(*y_range, 0.5)])
+    return labels, proposals(points, labels, ground)
 
 
 def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
@@ -503,7 +513,6 @@ def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
     points stand as a person (nothing of the hedge over them), so they become one, without
     the hedge. A person-sized patch the model painted on a 3 m wall is as small a share of
     its object, but the wall stands over it: no person."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -527,12 +536,7 @@ def test_a_walker_brushing_a_hedge_is_a_person_and_a_patch_on_a_wall_is_not():
     painted = np.maximum(_painted_hull(projection, on_walker, (height, width)), _painted_hull(projection, patch, (height, width)))
     uv = projection.uv[bleed].astype(int)
     painted[uv[:, 1], uv[:, 0]] = 0
-    class_map = painted
-    image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), 0.95, np.float32),
-                               classes=("Pedestrian",))
-    labels = label_points(points, image_labels, projection)
-    ground = np.array([(x, y, ground_z) for x in np.arange(12, 28, 0.5) for y in np.arange(-8, 8, 0.5)])
-    boxes = proposals(points, labels, ground)
+    labels, boxes = _semantic_proposals(points, projection, painted, ground_z, (12, 28), (-8, 8))
     assert [b.cls for b in boxes] == ["Pedestrian"]
     box = boxes[0].box
     assert box.contains(walker).mean() > 0.95 and max(box.size[:2]) < 1.0
@@ -545,7 +549,6 @@ def test_a_person_painted_in_one_blob_with_a_pole_beside_them_is_boxed_alone():
     paints both in one blob: one blob, gaps along the ray counting little, but two LiDAR
     objects. A person is one object, so the instance is the one holding most of it, and the
     box holds the person, not the person and the pole."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -556,11 +559,7 @@ def test_a_person_painted_in_one_blob_with_a_pole_beside_them_is_boxed_alone():
     projection = project(points, calib, width, height)
     assert projection.visible.all()
     painted = _painted_hull(projection, np.arange(len(points)), (height, width))
-    image_labels = ImageLabels(class_map=painted, score_map=np.full((height, width), 0.95, np.float32),
-                               classes=("Pedestrian",))
-    labels = label_points(points, image_labels, projection)
-    ground = np.array([(x, y, ground_z) for x in np.arange(8, 16, 0.5) for y in np.arange(-4, 3, 0.5)])
-    boxes = proposals(points, labels, ground)
+    _, boxes = _semantic_proposals(points, projection, painted, ground_z, (8, 16), (-4, 3))
     assert [b.cls for b in boxes] == ["Pedestrian"]
     box = boxes[0].box
     assert box.contains(walker).mean() > 0.95 and not box.contains(pole).any()
