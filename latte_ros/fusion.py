@@ -240,12 +240,11 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
             cluster = in_blob[cluster]
             instances.extend(_split_by_kind(cluster, component_of[members_all[cluster]], classes[cluster],
                                             image_labels.classes, config.min_instance_points))
-    named = [image_labels.classes[_vote(classes[cluster], scores[cluster], image_labels.classes)[0]]
-             for cluster, _ in instances]
+    votes = [_vote(classes[cluster], scores[cluster], image_labels.classes) for cluster, _ in instances]
     large = [len(cluster) >= config.min_component_share * component_size[c].sum() for cluster, c in instances]
-    claims = _claims([c for _, c in instances], named, large, len(component_size))
-    for cluster, components in instances:
-        winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
+    claims = _claims([c for _, c in instances], [image_labels.classes[w] for w, _ in votes], large,
+                     len(component_size))
+    for (cluster, components), (winner, shares) in zip(instances, votes):
         if KIND.get(image_labels.classes[winner]) == "person" and len(components) > 1:
             cluster, components = _main_object(cluster, component_of[members_all[cluster]])
             winner, shares = _vote(classes[cluster], scores[cluster], image_labels.classes)
@@ -345,21 +344,20 @@ def _whole_person(cluster_xyz: np.ndarray, box: Box3D, cls: str, view: ScanView)
     if box.size[2] < TYPICAL_SIZE[cls][2] - 2.0 * SIZE_STD[cls][2]:
         return False
     lowest = float(cluster_xyz[:, 2].min())
-    return lowest - box.bottom_z <= PERSON_MAX_LIFT_M or _hidden_below(cluster_xyz, box, view)
+    return lowest - box.bottom_z <= PERSON_MAX_LIFT_M or _hidden_below(cluster_xyz, box, lowest, view)
 
 
-def _hidden_below(cluster_xyz: np.ndarray, box: Box3D, view: ScanView) -> bool:
+def _hidden_below(cluster_xyz: np.ndarray, box: Box3D, lowest_z: float, view: ScanView) -> bool:
     """Whether something nearer than an object stands in front of the space under its lowest
-    point: across the line of sight as wide as its box, from the ground up to that point."""
+    point (``lowest_z``): across the line of sight as wide as its box, from the ground up."""
     sensor = np.asarray(view.sensor_xy)
     centre = np.asarray(box.center[:2]) - sensor
     ray = centre / max(float(np.linalg.norm(centre)), 1e-9)
     across = np.array([-ray[1], ray[0]])
-    corners = box.corners()[:, :2] - sensor
     nearest = float((cluster_xyz[:, :2] - sensor).dot(ray).min())
-    side = corners @ across
+    side = (box.bev_corners() - sensor) @ across
     start, end = (sensor + nearest * ray + offset * across for offset in (side.min(), side.max()))
-    return view.hidden_in_front(start, end, box.bottom_z, float(cluster_xyz[:, 2].min()) - PERSON_REACH_M)
+    return view.hidden_in_front(start, end, box.bottom_z, lowest_z - PERSON_REACH_M)
 
 
 def _person_beside(points_xyz: np.ndarray, members: np.ndarray, component_of: np.ndarray, components: np.ndarray,

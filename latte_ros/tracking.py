@@ -313,7 +313,8 @@ class BoxTracker:
 
     def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool,
                 partial: bool = False) -> None:
-        box = self._placed(track, record)
+        completed_lwh = completed(record)
+        box = self._placed(track, record, completed_lwh)
         r = self._measurement_std(record.source) ** 2
         since_s = max(stamp_ns - track.last_measured_ns, 0) / 1e9
         turn_limit = np.deg2rad(self.config.max_turn_deg + self.config.max_yaw_rate_dps * since_s)
@@ -331,7 +332,7 @@ class BoxTracker:
             # a vehicle's re-fit is its own box re-placed on its points and grown to hold all
             # the region took in (ground, a neighbour): it tells where it is, not how big
             size_weight = 0.0 if record.source == "refit" and track.cls in RIGID_CLASSES else 1.0 / r
-            self._take_shape(track, box, size_weight, record.source == "correction", completed(record))
+            self._take_shape(track, box, size_weight, record.source == "correction", completed_lwh)
             self._extend_path(track, stamp_ns)
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
@@ -343,11 +344,11 @@ class BoxTracker:
             track.confirmations += 1
             track.last_confirmed_ns = stamp_ns
 
-    def _placed(self, track: Track, record: LabelRecord) -> Box3D:
+    def _placed(self, track: Track, record: LabelRecord, completed_lwh: np.ndarray) -> Box3D:
         """A rigid measurement's box with the track's length or width where it only guessed
-        them (completed to the class's size) and the track saw them, about the corner the
-        sensor saw: a short car's centre is not put where a typical car's would be."""
-        guessed = completed(record) & track.size_seen
+        them (``completed_lwh``: completed to the class's size) and the track saw them, about
+        the corner the sensor saw: a short car's centre is not put where a typical car's would be."""
+        guessed = completed_lwh & track.size_seen
         if track.cls not in RIGID_CLASSES or record.source == "correction" or not guessed.any():
             return record.box
         size = np.where(guessed, track.size_lwh, record.box.size)
@@ -355,7 +356,7 @@ class BoxTracker:
 
     @staticmethod
     def _take_shape(track: Track, box: Box3D, weight: float, is_correction: bool,
-                    completed_lwh: np.ndarray = np.zeros(3, dtype=bool)) -> None:
+                    completed_lwh: np.ndarray) -> None:
         """Size, height, heading and centre of a measurement that agrees with the track
         (``weight``: of its size; 0 keeps a rigid track's size; ``completed_lwh``: the
         dimensions its box was grown in past what its points showed)."""
