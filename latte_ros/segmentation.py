@@ -25,6 +25,7 @@ import yaml
 from scipy.special import expit
 
 from latte_ros.geometry import image_box_area, image_box_intersection
+from latte_ros.tile_stitch import Piece, StitchConfig, stitched_groups, union_box
 
 FORMATS = ("yolox", "yolov8", "yolov8-seg", "maskrcnn", "semantic")
 CAFFE_MEANS_BGR = np.array([102.9801, 115.9465, 122.7717], dtype=np.float32)
@@ -211,13 +212,16 @@ class ImageModel:
         if self.format == "semantic":
             return self._semantic(image_rgb)
         height, width = image_rgb.shape[:2]
-        parts = []
-        for x0, y0, w, h in tile_windows(width, height, self.config.tiles):
+        parts, windows = [], tile_windows(width, height, self.config.tiles)
+        for x0, y0, w, h in windows:
             raw = self._detect(image_rgb[y0:y0 + h, x0:x0 + w])
             raw.boxes = raw.boxes + np.array([x0, y0, x0, y0], dtype=np.float32)
             if raw.masks is not None:
                 raw.masks = [_paste(m, (x0, y0), (height, width)) for m in raw.masks]
             parts.append(raw)
+        if len(windows) > 1:
+            # each tile's own duplicates go first, or the joins would chain through them
+            parts = [stitch_tiles([_class_nms(p, self.config.nms_iou) for p in parts], windows, width)]
         return ImageLabels(detections=self._merge(parts))
 
     # ----------------------------------------------------------------- detectors
@@ -344,6 +348,33 @@ class ImageModel:
         objectness = probability[lookup >= 0].sum(axis=0)
         return ImageLabels(class_map=class_map, score_map=score.astype(np.float32), classes=classes,
                            object_map=objectness.astype(np.float32))
+
+
+def _class_nms(raw: RawDetections, iou: float) -> RawDetections:
+    """``raw`` without the boxes class-aware NMS drops."""
+    kept = np.sort(np.concatenate([index[nms(raw.boxes[index], raw.scores[index], iou)]
+                                   for index in (np.flatnonzero(raw.class_ids == c) for c in np.unique(raw.class_ids))]
+                                  or [np.zeros(0, dtype=np.int64)]))
+    return RawDetections(raw.boxes[kept], raw.scores[kept], raw.class_ids[kept],
+                         [raw.masks[k] for k in kept] if raw.masks is not None else None)
+
+
+def stitch_tiles(parts: list[RawDetections], windows: list[tuple[int, int, int, int]], image_width: int,
+                 config: StitchConfig = StitchConfig()) -> RawDetections:
+    """The tiles' detections (full-image pixels) as one set, each object the tile edges cut
+    into pieces joined into one detection: the pieces' union box, best score and masks."""
+    pieces = [Piece(box, int(class_id), (x0, x0 + w))
+              for part, (x0, _, w, _) in zip(parts, windows) for box, class_id in zip(part.boxes, part.class_ids)]
+    scores = np.concatenate([p.scores for p in parts])
+    masks = [m for p in parts for m in (p.masks or [None] * len(p.boxes))]
+    groups = stitched_groups(pieces, image_width, config)
+    boxes = np.array([union_box(np.array([pieces[k].box_xyxy for k in group])) for group in groups],
+                     dtype=np.float32).reshape(-1, 4)
+    joined_masks = None
+    if any(m is not None for m in masks):
+        joined_masks = [np.logical_or.reduce([masks[k] for k in group if masks[k] is not None]) for group in groups]
+    return RawDetections(boxes, np.array([scores[group].max() for group in groups], dtype=np.float32),
+                         np.array([pieces[group[0]].class_id for group in groups], dtype=int), joined_masks)
 
 
 def _suppress_across_classes(detections: list[Detection], iou: float) -> list[Detection]:
