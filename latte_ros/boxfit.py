@@ -117,7 +117,8 @@ def _upper_share(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, max
 
 
 def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = None,
-              z_span: tuple[float, float] = (-np.inf, np.inf)) -> tuple[np.ndarray, np.ndarray]:
+              z_span: tuple[float, float] = (-np.inf, np.inf), across_view_m: float | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Grow each extent to the class's typical one on the side the sensor cannot see.
 
     A rigid body shows its near faces, so all that is missing lies beyond them; with the
@@ -125,7 +126,8 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
     (a van is not made a truck's length), and ``z_span`` bounds what could hide it. A
     pedestrian's box holds the swing of arms and legs around the points, so it grows evenly.
     A bicycle is seen on its near side: along the ray most of what is missing lies beyond
-    (``FAR_SHARE_ALONG_RAY``), across it the growth is even."""
+    (``FAR_SHARE_ALONG_RAY``), across it the growth is even. ``across_view_m``: how wide the
+    whole object looks across the line of sight (an image detection's width at its range)."""
     target_lw = TYPICAL_SIZE[cls][:2]
     rigid = cls in RIGID_CLASSES
     mins, maxs = mins.copy(), maxs.copy()
@@ -133,7 +135,7 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
     extent = maxs - mins
     order = np.argsort(-extent)  # longer axis gets the length target
     if rigid and extent[order[0]] <= 1.25 * target_lw[1]:
-        order = _length_axis_first(axes, mins, maxs, order, cls, sensor, view, z_span)
+        order = _length_axis_first(axes, mins, maxs, order, cls, sensor, view, z_span, across_view_m)
     ray = 0.5 * (mins + maxs) - sensor
     along_ray = np.abs(ray) / max(float(np.linalg.norm(ray)), 1e-9)
     for axis, target, spread in zip(order, target_lw, SIZE_STD[cls][:2]):
@@ -155,15 +157,20 @@ def _complete(axes, mins, maxs, cls: str, sensor_xy, view: ScanView | None = Non
 
 
 def _length_axis_first(axes, mins, maxs, order, cls: str, sensor, view: ScanView | None,
-                       z_span: tuple[float, float]) -> np.ndarray:
+                       z_span: tuple[float, float], across_view_m: float | None = None) -> np.ndarray:
     """The axes (length first) of a rigid cluster with no side longer than a width: the side
     nearer the typical width is the width (the rear or front), the other a glimpse of the
     length. Both sides near a width (a car's rear face and its roof seen from behind) make
-    that a coin toss; the scan settles it when it saw free space where one choice's length
-    would go on and not where the other's would."""
+    that a coin toss, and so does a glimpse of a car through a gap, whose sides say nothing.
+    The image settles it when it saw how wide the object looks (``across_view_m``): a car
+    seen from behind looks a width wide, side on a length. The scan settles it when it saw
+    free space where one choice's length would go on and not where the other's would."""
     width = TYPICAL_SIZE[cls][1]
     extent = maxs - mins
     nearer = order[::-1] if abs(extent[order[0]] - width) < abs(extent[order[1]] - width) else order
+    if across_view_m is not None and across_view_m > 0:
+        nearer = min((order, order[::-1]), key=lambda candidate: abs(np.log(
+            _across_ray(mins, maxs, candidate, cls, sensor) / across_view_m)))
     if view is None:
         return nearer
 
@@ -174,6 +181,16 @@ def _length_axis_first(axes, mins, maxs, order, cls: str, sensor, view: ScanView
 
     other = nearer[::-1]
     return other if length_seen_to_end(nearer) and not length_seen_to_end(other) else nearer
+
+
+def _across_ray(mins, maxs, order, cls: str, sensor) -> float:
+    """How wide (m) a box of the class's typical length along ``order[0]`` and width along
+    ``order[1]`` (box axes), centred on this one, looks across the line of sight."""
+    ray = 0.5 * (mins + maxs) - sensor
+    across = np.array([-ray[1], ray[0]]) / max(float(np.linalg.norm(ray)), 1e-9)
+    size = np.empty(2)
+    size[order[0]], size[order[1]] = TYPICAL_SIZE[cls][:2]
+    return float(np.abs(across) @ size)
 
 
 def _ends_in_sight(axes, mins, maxs, axis: int, grown: tuple[float, float], sensor, view: ScanView,
@@ -272,10 +289,13 @@ def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) 
 
 def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFitConfig = BoxFitConfig(),
             prior_yaw: float | None = None, cls: str | None = None,
-            sensor_xy: tuple[float, float] = (0.0, 0.0), view: ScanView | None = None) -> tuple[Box3D, str]:
+            sensor_xy: tuple[float, float] = (0.0, 0.0), view: ScanView | None = None,
+            across_view_m: float | None = None) -> tuple[Box3D, str]:
     """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m);
     ``view``: the scan around it, to tell a face's true end from a hidden one (its sensor
-    position then overrides ``sensor_xy``)."""
+    position then overrides ``sensor_xy``); ``across_view_m``: how wide the whole object
+    looks across the line of sight, where an image saw it (m), to tell a car's rear from
+    its side when the points show too little of either."""
     if view is not None:
         sensor_xy = view.sensor_xy
     points = np.asarray(points_xyz, dtype=float)[:, :3]
@@ -300,7 +320,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
-        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top))
+        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
     centre_xy = axes.T @ (0.5 * (mins + maxs))
     # length along the longer side

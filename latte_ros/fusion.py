@@ -98,6 +98,9 @@ class Instance:
     # kept only if its box shows a whole person: named by a few person pixels only
     # (``_person_glimpses``), or a person beside a hedge (``_person_beside``)
     whole_person: bool = False
+    # how wide the whole object looks across the line of sight (m): its detection box's angle
+    # at its points' range; None without a box, or for a box the image's edge cuts
+    across_view_m: float | None = None
 
 
 @dataclass
@@ -108,12 +111,15 @@ class Projection:
     width: int = 0       # the image's, pixels
     height: int = 0
     min_depth_m: float = 0.5
+    focal_px: float = 0.0   # the camera's horizontal focal length and principal point (pixels);
+    centre_px: float = 0.0  # focal 0: unknown
 
 
 def project(points_xyz: np.ndarray, calib: Calibration, width: int, height: int,
             min_depth_m: float = 0.5) -> Projection:
     uv, depth = calib.project_lidar(points_xyz[:, :3])
-    return Projection(uv, depth, calib.in_image(uv, depth, width, height, min_depth_m), width, height, min_depth_m)
+    return Projection(uv, depth, calib.in_image(uv, depth, width, height, min_depth_m), width, height, min_depth_m,
+                      float(calib.K[0, 0]), float(calib.K[0, 2]))
 
 
 def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: Projection,
@@ -127,7 +133,20 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
         members = _detection_points(points_xyz, detection, projection, labels.instance < 0, config)
         if len(members) >= config.min_instance_points:
             _claim(labels, members, detection.cls, detection.score)
+            labels.instances[-1].across_view_m = _across_view(detection.box_xyxy, points_xyz[members], projection)
     return labels
+
+
+def _across_view(box_xyxy: np.ndarray, object_xyz: np.ndarray, projection: Projection,
+                 edge_px: float = 2.0) -> float | None:
+    """How wide (m) an object whose detection box is ``box_xyxy`` looks across the line of
+    sight: the box's horizontal angle at the median BEV range of the object's points."""
+    x0, _, x1, _ = box_xyxy
+    if projection.focal_px <= 0 or x0 <= edge_px or x1 >= projection.width - 1 - edge_px:
+        return None  # the image's edge cuts the box: the object may go on past it
+    angle = np.arctan((x1 - projection.centre_px) / projection.focal_px) - np.arctan(
+        (x0 - projection.centre_px) / projection.focal_px)
+    return float(angle * np.median(np.hypot(object_xyz[:, 0], object_xyz[:, 1])))
 
 
 def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,
@@ -464,7 +483,8 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             body, ground_z = footprint(cluster, local_ground, config.oneclick)
             seen, _ = fit_box(body, ground_z, replace(config.oneclick.boxfit, complete_extent=False), cls="Car")
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
-            box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view)
+            box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view,
+                             across_view_m=instance.across_view_m)
             instance.cls = cls  # the points carry the class their box was given
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:

@@ -109,3 +109,32 @@ def small_synthetic():
     from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 
     return Synthetic(SyntheticConfig(frames=4, azimuth_steps=900, seed=3))
+
+
+def detector_fusion(frame, model):
+    """A real frame through ground removal, ``model`` and fusion as the pipeline runs them:
+    (the non-ground points, their PointLabels, the proposals)."""
+    import numpy as np
+
+    from latte_ros.fusion import FusionConfig, label_points, project, proposals
+    from latte_ros.ground import ground_under, segment_ground
+    from latte_ros.msgs_util.pointcloud2 import xyz_array
+
+    points = xyz_array(frame.points, np.float64)
+    points = points[np.all(np.isfinite(points), axis=1)]
+    ground = segment_ground(points)
+    nonground = points[~ground.ground]
+    under = ground_under(nonground, ground.heights_m[~ground.ground].astype(np.float32))
+    height, width = frame.image.shape[:2]
+    labels = label_points(nonground, model(frame.image), project(nonground, frame.calib, width, height))
+    return nonground, labels, proposals(nonground, labels, None, 0, FusionConfig(), under)
+
+
+@pytest.fixture(scope="session")
+def yolox():
+    from latte_ros.segmentation import open_model
+
+    path = MODELS / "yolox_nano" / "yolox_nano.onnx"
+    if not path.is_file():
+        pytest.skip(f"model not available: {path}")
+    return open_model(str(path))

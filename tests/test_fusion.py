@@ -10,8 +10,8 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from conftest import MODELS, shared_path
-from latte_ros.datasets.kitti import KittiObject
+from conftest import MODELS, detector_fusion, shared_path
+from latte_ros.datasets.kitti import KittiObject, KittiRaw
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_fusion
 from latte_ros.fusion import LABEL_CLASSES, crop_for_box, label_points, project, proposals
@@ -712,6 +712,21 @@ def test_yolox_nano_on_real_kitti_with_tiles():
     assert report["overall"]["precision"] >= 0.8                      # measured 1.0 (0.6 before)
     assert report["point_label_accuracy"]["inside_gt"] > 0.85          # measured 0.907 (0.789)
     assert report["point_label_accuracy"]["outside_gt"] > 0.98
+
+
+def test_a_far_car_over_the_car_in_front_is_boxed_along_the_road_on_real_kitti_raw(yolox):
+    """kitti_raw frame 7: YOLOX sees a car 19 m ahead over the roof of the car in front; its
+    points are two beams across the rear window. The detection's width at that range (1.2 m)
+    says it is seen from behind: its box runs along the ray, not across the lane."""
+    frame = KittiRaw(shared_path("kitti_raw_2011_09_26"))[7]
+    nonground, labels, boxes = detector_fusion(frame, yolox)
+    far = [r for r in boxes if 17.0 < r.box.center[0] < 24.0 and abs(r.box.center[1]) < 2.5]
+    assert far and all(r.extra["num_points"] < 40 for r in far)
+    assert all(abs(np.sin(r.box.yaw)) < np.sin(np.deg2rad(15)) for r in far), [(r.box.center, r.box.yaw) for r in far]
+    # a box the image's edge cuts says nothing of how wide its object looks
+    widths = {int(np.median(nonground[i.members, 1]) > 0): i.across_view_m for i in labels.instances
+              if np.median(nonground[i.members, 0]) < 8.0 and abs(np.median(nonground[i.members, 1])) > 2.0}
+    assert widths and all(w is None for w in widths.values()), widths   # the cars beside the ego
 
 
 def test_shipped_synthetic_model_runs_fusion_on_synthetic_frames():

@@ -58,6 +58,23 @@ def test_fit_box_full_3d_and_completion():
     assert yaw_difference_mod_pi(pca_box.yaw, yaw) < np.deg2rad(15)
 
 
+def test_a_glimpse_of_a_car_is_turned_as_wide_as_the_image_saw_it():
+    """Two beams' worth of a car's rear window 19 m ahead, over the car in front (as on
+    kitti_raw frame 7): 0.45 m across the ray, 0.65 m along it. The points cannot tell its
+    rear from its side, and the size alone makes the box sideways. The image's box says how
+    wide the car looks: 1.6 m is its rear, 3.9 m its side."""
+    lower = np.column_stack([np.full(8, 18.85), np.linspace(-0.63, -0.18, 8), np.full(8, -0.29)])
+    upper = np.column_stack([np.full(8, 19.5), np.linspace(-0.6, -0.2, 8), np.full(8, -0.2)])
+    glimpse = np.vstack([lower, upper])
+    blind, _ = fit_box(glimpse, -1.75, cls="Car")
+    rear, _ = fit_box(glimpse, -1.75, cls="Car", across_view_m=1.6)
+    side, _ = fit_box(glimpse, -1.75, cls="Car", across_view_m=3.9)
+    assert abs(np.cos(blind.yaw)) < 0.1 and abs(np.cos(side.yaw)) < 0.1
+    assert abs(np.sin(rear.yaw)) < 0.1 and rear.size[0] == pytest.approx(3.9)
+    # grown away from the sensor, from the face it saw
+    assert rear.center[0] - rear.size[0] / 2 == pytest.approx(18.85, abs=0.05)
+
+
 def test_fit_box_degenerate_inputs():
     one, _ = fit_box(np.array([[5.0, 1.0, -1.0]]))
     assert np.allclose(one.center[:2], (5.0, 1.0), atol=0.5) and min(one.size) > 0

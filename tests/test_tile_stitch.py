@@ -7,12 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import MODELS, shared_path
+from conftest import detector_fusion, shared_path
 from latte_ros.datasets.kitti import KittiRaw
-from latte_ros.fusion import FusionConfig, label_points, project, proposals
-from latte_ros.ground import ground_under, segment_ground
-from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.segmentation import RawDetections, open_model, stitch_tiles, tile_windows
+from latte_ros.segmentation import RawDetections, stitch_tiles, tile_windows
 
 WIDTH, HEIGHT = 1242, 375
 WINDOWS = tile_windows(WIDTH, HEIGHT, 4)
@@ -80,24 +77,13 @@ def test_an_object_at_the_images_own_edge_is_not_cut():
     assert len(joined.boxes) == 2
 
 
-def test_the_car_ahead_on_real_kitti_raw_is_one_detection_and_one_box():
-    model_path = MODELS / "yolox_nano" / "yolox_nano.onnx"
-    if not model_path.is_file():
-        pytest.skip(f"model not available: {model_path}")
+def test_the_car_ahead_on_real_kitti_raw_is_one_detection_and_one_box(yolox):
     drive = KittiRaw(shared_path("kitti_raw_2011_09_26"))
-    model = open_model(str(model_path))
     for index in (1, 7, 10):  # where the two halves of it had become two cars
         frame = drive[index]
-        ahead = [d for d in model(frame.image).detections if d.box_xyxy[0] < 600 < 690 < d.box_xyxy[2]]
+        ahead = [d for d in yolox(frame.image).detections if d.box_xyxy[0] < 600 < 690 < d.box_xyxy[2]]
         assert len(ahead) == 1 and ahead[0].cls == "Car", (index, [d.box_xyxy for d in ahead])
-        points = xyz_array(frame.points, np.float64)
-        points = points[np.all(np.isfinite(points), axis=1)]
-        ground = segment_ground(points)
-        nonground = points[~ground.ground]
-        under = ground_under(nonground, ground.heights_m[~ground.ground].astype(np.float32))
-        height, width = frame.image.shape[:2]
-        labels = label_points(nonground, model(frame.image), project(nonground, frame.calib, width, height))
-        boxes = proposals(nonground, labels, None, 0, FusionConfig(), under)
+        _, _, boxes = detector_fusion(frame, yolox)
         # the car 9-10 m ahead in the ego's lane
         on_it = [r for r in boxes if 7.0 < r.box.center[0] < 11.0 and -2.2 < r.box.center[1] < 1.5]
         assert len(on_it) == 1 and on_it[0].cls == "Car", (index, [(r.cls, r.box.center) for r in on_it])
