@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped
 from latte_interfaces.srv import ClickToBox
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
@@ -20,16 +22,26 @@ from latte_ros.nodes.common import TOPICS, control_qos, data_qos
 from ros_helpers import Spinner, node_process, wait_until
 
 
-def _call(node, client, point, stamp_ns, frame_id="velodyne"):
+def _stamped(point, stamp_ns, frame_id="velodyne") -> PointStamped:
     from builtin_interfaces.msg import Time
 
-    request = ClickToBox.Request(point=PointStamped(header=Header(stamp=Time(**stamp_fields(stamp_ns)),
-                                                                  frame_id=frame_id),
-                                                    point=Point(x=float(point[0]), y=float(point[1]),
-                                                                z=float(point[2]))))
-    future = client.call_async(request)
+    return PointStamped(header=Header(stamp=Time(**stamp_fields(stamp_ns)), frame_id=frame_id),
+                        point=Point(x=float(point[0]), y=float(point[1]), z=float(point[2])))
+
+
+def _call(node, client, point, stamp_ns, frame_id="velodyne", label=""):
+    future = client.call_async(ClickToBox.Request(point=_stamped(point, stamp_ns, frame_id), label=label))
     assert wait_until(future.done, 20), "service did not answer"
     return future.result()
+
+
+def _set_label(node, label: str) -> None:
+    """What `ros2 param set /click_to_box label ...` does."""
+    client = node.create_client(SetParameters, "/click_to_box/set_parameters")
+    assert client.wait_for_service(timeout_sec=20)
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=label)
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name="label", value=value)]))
+    assert wait_until(future.done, 20) and future.result().results[0].successful
 
 
 def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_id):
@@ -83,6 +95,17 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
         assert not nan.success and "finite" in nan.message
         wrong_frame = _call(node, client, inside[0], frame.stamp_ns, frame_id="map")
         assert not wrong_frame.success and "frame" in wrong_frame.message
+        # the class the annotator chose: in the request, or the node's parameter for RViz's clicks
+        van = _call(node, client, inside[0], frame.stamp_ns, label="van")
+        assert van.success and marker_to_record(van.box).cls == "Van", van.message
+        dog = _call(node, client, inside[0], frame.stamp_ns, label="Dog")
+        assert not dog.success and "'Dog'" in dog.message and "Cyclist" in dog.message
+        _set_label(node, "Truck")
+        clicked = node.create_publisher(PointStamped, TOPICS["clicked_point"], control_qos())
+        assert wait_until(lambda: clicked.get_subscription_count() >= 1, 20)
+        clicked.publish(_stamped(inside[0], frame.stamp_ns))
+        assert wait_until(lambda: any(r.cls == "Truck" for r in boxes_seen), 10), [r.cls for r in boxes_seen]
+        assert _call(node, client, inside[0], frame.stamp_ns, label="Car").box.ns == "Car"  # the request's wins
         for process in processes:
             assert process.poll() is None, "a node died on bad input"
     finally:

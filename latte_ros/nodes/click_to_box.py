@@ -1,7 +1,10 @@
 """click_to_box: the ClickToBox service and RViz's /clicked_point -> a fitted box.
 
 Keeps the last ``history_size`` non-ground (and ground) clouds by stamp, so a click on an
-earlier frame is answered against that frame. Parameters: ``history_size``,
+earlier frame is answered against that frame. The box is fitted as the class the annotator
+chose: the request's ``label``, else the ``label`` parameter (settable while running, for
+RViz's clicks, which carry none), else the class the points' shape suggests. Parameters:
+``label``, ``history_size``,
 ``stamp_tolerance_s`` (a click's stamp matches a cloud within this), the cluster, box-fit and
 line-of-sight parameters under ``cluster.*``, ``boxfit.*`` and ``sight.*`` (``sight.sensor_xyz``:
 the LiDAR's position in the cloud's frame).
@@ -20,7 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.boxfit import BoxFitConfig
+from latte_ros.boxfit import TYPICAL_SIZE, BoxFitConfig
 from latte_ros.cluster import ClickError, ClusterConfig
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.convert import cloud_msg
@@ -44,9 +47,15 @@ class ClickAnswer:
     cluster_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
+def chosen_class(label: str) -> str | None:
+    """The annotation class an annotator's label names (any case), or None."""
+    return next((cls for cls in TYPICAL_SIZE if cls.lower() == label.lower()), None) if label else None
+
+
 class ClickToBoxNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("click_to_box", **kwargs)
+        self.declare_parameter("label", "")  # read at every click: `ros2 param set` changes it
         self.history_size = self.declare_parameter("history_size", 20).value
         self.tolerance_ns = int(self.declare_parameter("stamp_tolerance_s", 0.05).value * 1e9)
         self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
@@ -90,9 +99,14 @@ class ClickToBoxNode(Node):
         best = min(self.nonground, key=lambda s: abs(s - stamp))
         return best if abs(best - stamp) <= self.tolerance_ns else None
 
-    def answer(self, point: PointStamped) -> ClickAnswer:
+    def answer(self, point: PointStamped, label: str = "") -> ClickAnswer:
         click = np.array([point.point.x, point.point.y, point.point.z])
         stamp = stamp_to_ns(point.header.stamp)
+        chosen = label.strip() or str(self.get_parameter("label").value).strip()
+        cls = chosen_class(chosen)
+        if chosen and cls is None:
+            return ClickAnswer(f"unknown label {chosen!r}: one of {', '.join(TYPICAL_SIZE)}, or empty to guess",
+                               stamp, point.header.frame_id)
         key = self._frame_for(stamp)
         if key is None:
             known = f"{len(self.nonground)} frames held" if self.nonground else "no cloud received yet"
@@ -102,7 +116,7 @@ class ClickToBoxNode(Node):
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
             return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
         try:
-            result = annotate_click(nonground, click, self.ground.get(key), self.config, view=view)
+            result = annotate_click(nonground, click, self.ground.get(key), self.config, cls=cls, view=view)
         except (ClickError, ValueError) as error:
             return ClickAnswer(str(error), key, frame_id)
         self.next_id += 1
@@ -124,7 +138,7 @@ class ClickToBoxNode(Node):
         return True
 
     def on_service(self, request, response):
-        answer = self.answer(request.point)
+        answer = self.answer(request.point, request.label)
         response.success, response.message = self._publish(answer), answer.message
         if answer.record is not None:
             response.box = box_marker(answer.record, answer.stamp_ns, answer.frame_id)
