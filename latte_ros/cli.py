@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="synthetic: the ego vehicle drives at this speed (m/s) instead of standing")
     evaluate.add_argument("--ego-yaw-rate", type=float, default=0.0,
                           help="synthetic: ... and turns at this rate (deg/s, counter-clockwise)")
+    evaluate.add_argument("--class-given", action="store_true",
+                          help="oneclick: the annotator chose each object's class before clicking (GT's)")
     evaluate.add_argument("--sensor-frame", action="store_true",
                           help="ignore the LiDAR's poses (OXTS, /tf odometry): track in the sensor frame")
     evaluate.set_defaults(run=_evaluate)

@@ -111,7 +111,8 @@ def evaluate_click(record: LabelRecord, frame_index: int, nonground_xyz: np.ndar
     if result is None:
         return InstanceResult(frame_index, record.cls, 0.0, 0.0, BASELINE_OPERATIONS, seconds, False)
     return InstanceResult(frame_index, record.cls, bev_iou(result.box, record.box), iou_3d(result.box, record.box),
-                          1 + operations_to_fix(result.box, record.box), seconds, True)  # the click is one op
+                          1 + operations_to_fix(result.box, record.box), seconds, True,  # the click is one op
+                          proposed_cls=result.cls)
 
 
 def report(mode: str, dataset_name: str, frames: int, per_class: dict[str, ClassSummary]) -> dict:
@@ -141,7 +142,9 @@ def evaluate_oneclick(dataset, config: OneClickConfig = OneClickConfig(), max_fr
             result = evaluate_click(record, frame.index, prepared.nonground_xyz, prepared.ground, config,
                                     cls=record.cls if use_gt_class else None, view=prepared.view)
             per_class.setdefault(record.cls, ClassSummary()).results.append(result)
-    return report("oneclick", getattr(dataset, "name", str(dataset)), frames, per_class)
+    result = report("oneclick", getattr(dataset, "name", str(dataset)), frames, per_class)
+    result["class_given"] = use_gt_class  # the annotator chose the class, or the box's shape guessed it
+    return result
 
 
 TABLE_KEYS = {

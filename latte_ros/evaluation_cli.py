@@ -120,7 +120,7 @@ def run_evaluate(options: argparse.Namespace) -> int:
             if not getattr(dataset, "has_gt", False):
                 print(f"latte-ros evaluate: {dataset.name} has no ground truth to evaluate against", file=sys.stderr)
                 return 2
-            report = evaluate_oneclick(dataset, max_frames=options.frames)
+            report = evaluate_oneclick(dataset, max_frames=options.frames, use_gt_class=options.class_given)
     except (DatasetError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros evaluate: {error}", file=sys.stderr)
         return 2

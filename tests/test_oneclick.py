@@ -1,5 +1,6 @@
 """Ground removal, click clustering and box fitting on scenes with known answers and on KITTI."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -10,6 +11,7 @@ from latte_ros.boxfit import BoxFitConfig, fit_box, guess_class, lshape_heading
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click, euclidean_clusters
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
+from latte_ros.cli import main as cli_main
 from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_to_fix
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
 from latte_ros.ground import ground_under, segment_ground
@@ -161,6 +163,18 @@ def test_oneclick_on_synthetic_scene():
     assert synthetic["classes"]["Car"]["mean_bev_iou"] > 0.75        # measured 0.796
     assert synthetic["overall"]["mean_bev_iou"] > 0.65               # measured 0.716
     assert synthetic["overall"]["ops_per_instance"] < 2.6            # measured 2.24; by hand: 4
+
+
+def test_oneclick_with_the_class_the_annotator_chose(tmp_path):
+    out = tmp_path / "oneclick.json"
+    assert cli_main(["evaluate", "synthetic", "--mode", "oneclick", "--frames", "3", "--json", str(out)]) == 0
+    guessed = json.loads(out.read_text())
+    assert cli_main(["evaluate", "synthetic", "--mode", "oneclick", "--frames", "3", "--class-given",
+                     "--json", str(out)]) == 0
+    given = json.loads(out.read_text())
+    assert (guessed["class_given"], given["class_given"]) == (False, True)
+    assert given["overall"]["class_error_rate"] == 0.0 < guessed["overall"]["class_error_rate"]
+    assert given["overall"]["instances"] == guessed["overall"]["instances"]
 
 
 def test_oneclick_on_real_kitti():
