@@ -238,13 +238,14 @@ def _grow_extent(low: float, high: float, target: float, sensor: float, far_shar
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
-                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True) -> Box3D:
-    """A rigid object's box from a prior of known size (a tracked car's prediction).
+                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True, centred: bool = False) -> Box3D:
+    """An object's box from a prior of known size (a tracked car's prediction).
 
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
     moves only as far as it must to hold the points, so a partial or occluded view (only a
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
-    visible face."""
+    visible face. ``centred``: the box is centred on the points instead, as a pedestrian's
+    is (it holds the swing of arms and legs all round them)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
@@ -260,7 +261,7 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     centre = axes @ np.asarray(prior.center[:2])
     half = 0.5 * np.asarray(prior.size[:2])
     # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
-    centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs),
+    centre = np.where((maxs - mins >= 2 * half) | centred, 0.5 * (mins + maxs),
                       np.clip(centre, maxs - half, mins + half))
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)

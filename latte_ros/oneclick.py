@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
-from latte_ros.boxfit import RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_prior
+from latte_ros.boxfit import FAR_SHARE_ALONG_RAY, RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_prior
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
@@ -104,8 +104,9 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     if prior_box is not None:
         # a rigid object's earlier view may have been partial; a person's box holds the person
         # (grown, it swallows the wall beside them a little more every frame)
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit,
-                                grow=(cls or "Car") in RIGID_CLASSES), cls or "Car"
+        rigid = (cls or "Car") in RIGID_CLASSES
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, grow=rigid,
+                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0)), cls or "Car"
     return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
 
 
