@@ -22,6 +22,7 @@ from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
+from latte_ros.poles import without_poles
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.segmentation import Detection, ImageLabels
 
@@ -481,6 +482,8 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
         local_ground = ground_under_points[members] if ground_under_points is not None else ground
         try:
             body, ground_z = footprint(cluster, local_ground, config.oneclick)
+            if KIND.get(max(instance.votes, key=instance.votes.get)) == "vehicle":
+                body = body[without_poles(body)]  # a post the car passes, painted with it
             seen, _ = fit_box(body, ground_z, replace(config.oneclick.boxfit, complete_extent=False), cls="Car")
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
             box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view,

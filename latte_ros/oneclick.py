@@ -17,6 +17,7 @@ from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
 from latte_ros.occlusion import ScanView, SightConfig
+from latte_ros.poles import without_poles
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,8 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
         # a rigid object's earlier view may have been partial; a person's box holds the person
         # (grown, it swallows the wall beside them a little more every frame)
         rigid = (cls or "Car") in RIGID_CLASSES
+        if rigid:
+            body = body[without_poles(body)]  # grown, the box would take in a post the car passes
         return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, grow=rigid,
                                 centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0)), cls or "Car"
     return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
