@@ -110,6 +110,12 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
             body = body[without_poles(body)]  # grown, the box would take in a post the car passes
         return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, grow=rigid,
                                 centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0)), cls or "Car"
+    if cls is None or cls in RIGID_CLASSES:
+        vehicle = without_poles(body)
+        if not vehicle.all():
+            box, label = fit_box(body[vehicle], ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
+            if label in RIGID_CLASSES:  # a vehicle with a post beside it, not a person by a car
+                return box, label
     return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
 
 

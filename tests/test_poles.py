@@ -10,6 +10,7 @@ from latte_ros.boxfit import fit_box
 from latte_ros.datasets.raycast import CylinderPrimitive
 from latte_ros.fusion import FusionConfig, Instance, PointLabels, proposals
 from latte_ros.geometry import bev_iou
+from latte_ros.oneclick import annotate_click
 from latte_ros.poles import without_poles
 from test_occlusion import GROUND_Z, _box_on_ground, _scan
 
@@ -70,3 +71,16 @@ def test_fusion_boxes_a_car_painted_with_the_post_beside_it_as_the_car():
     (box,) = proposals(cluster, labels, None, 0, FusionConfig(), ground_under)
     assert box.cls == "Car" and box.box.size[2] == pytest.approx(truth.size[2], abs=0.1)
     assert bev_iou(box.box, truth) > 0.8
+
+
+def test_a_click_on_a_car_beside_a_post_boxes_the_car():
+    car_primitive, truth = _box_on_ground((8.0, -6.5), (3.16, 1.58, 1.28), yaw=-0.25)
+    post = CylinderPrimitive(7.0, -7.45, 0.1, GROUND_Z, GROUND_Z + 3.0)
+    points = _scan([car_primitive, post])
+    nonground = points[points[:, 2] > GROUND_Z + 0.15]
+    on_car = nonground[truth.contains(nonground)]
+    click = on_car[np.argmin(np.hypot(on_car[:, 0] - 8.0, on_car[:, 1] + 6.5))]
+    result = annotate_click(nonground, click, points[points[:, 2] <= GROUND_Z + 0.15])
+    assert np.hypot(result.cluster_xyz[:, 0] - post.x, result.cluster_xyz[:, 1] - post.y).min() < 0.15  # it took the post in
+    assert result.cls == "Car" and result.box.size[2] == pytest.approx(truth.size[2], abs=0.1)
+    assert bev_iou(result.box, truth) > 0.8
