@@ -244,8 +244,8 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
     moves only as far as it must to hold the points, so a partial or occluded view (only a
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
-    visible face. ``centred``: the box is centred on the points instead, as a pedestrian's
-    is (it holds the swing of arms and legs all round them)."""
+    visible face. ``centred``: the box is centred on the points' median instead, as a
+    pedestrian's is (it holds the swing of arms and legs all round them)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
@@ -261,13 +261,25 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     centre = axes @ np.asarray(prior.center[:2])
     half = 0.5 * np.asarray(prior.size[:2])
     # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
-    centre = np.where((maxs - mins >= 2 * half) | centred, 0.5 * (mins + maxs),
-                      np.clip(centre, maxs - half, mins + half))
+    centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs), np.clip(centre, maxs - half, mins + half))
+    if centred:
+        centre = axes @ _person_centre(points[:, :2])
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
     size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2]) \
         if grow else tuple(prior.size)
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
+
+
+def _person_centre(points_xy: np.ndarray) -> np.ndarray:
+    """The middle of a person's points: across the line of sight their median, which a few
+    points of a bush beside them do not pull far; along it the middle of their depth (they
+    are all on the near side, and a median would sit in front of the body)."""
+    ray = np.median(points_xy, axis=0)
+    along = ray / max(float(np.linalg.norm(ray)), 1e-9)
+    across = np.array([-along[1], along[0]])
+    depth = points_xy @ along
+    return along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(points_xy @ across))
 
 
 def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) -> str:

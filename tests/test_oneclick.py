@@ -79,7 +79,8 @@ def test_a_glimpse_of_a_car_is_turned_as_wide_as_the_image_saw_it():
 
 def test_a_tracked_pedestrian_is_re_fitted_around_their_points_and_a_car_moves_only_as_it_must():
     """A re-fit keeps the track's size. A pedestrian's box holds the swing of arms and legs
-    all round them, so it is centred on their points. A car's partial view moves its box only
+    all round them, so it is centred on their points, and a bush beside them pulls it little.
+    A car's partial view moves its box only
     as far as it must to hold the points, and a cyclist's box, grown mostly beyond its near
     side, also keeps its place."""
     rng = np.random.default_rng(0)
@@ -89,6 +90,10 @@ def test_a_tracked_pedestrian_is_re_fitted_around_their_points_and_a_car_moves_o
     assert walker.center[:2] == pytest.approx((10.0, 2.0), abs=0.03) and walker.size == prior.size
     rider, _ = fit_cluster(person, None, cls="Cyclist", prior_box=replace(prior, size=(1.76, 0.6, 1.75)))
     assert rider.center[:2] == pytest.approx((10.25, 2.1), abs=0.03)
+    # a bush beside them, across the line of sight, that the re-fit's region took in
+    beside = np.column_stack([rng.uniform(9.9, 10.1, 30), rng.uniform(2.45, 2.75, 30), rng.uniform(-1.5, -1.0, 30)])
+    brushing, _ = fit_cluster(np.vstack([person, beside]), None, cls="Pedestrian", prior_box=prior)
+    assert np.hypot(*np.subtract(brushing.center[:2], (10.0, 2.0))) < 0.15
     car_prior = Box3D((12.0, 2.3, -0.9), (3.9, 1.6, 1.5), 0.0)
     rear = np.column_stack([np.full(40, 10.1), np.linspace(1.6, 3.0, 40), np.full(40, -1.0)])
     car, _ = fit_cluster(rear, None, cls="Car", prior_box=car_prior)
