@@ -34,6 +34,9 @@ SEEN_END_MAX_STD = 2.0
 END_PROBE_M = 1.0
 RIGID_CLASSES = ("Car", "Van", "Truck")
 PERSON_CLASSES = ("Pedestrian", "Cyclist")
+# a re-fitted pedestrian's points lie within this of their middle (m): half a stride and an
+# arm (9 synthetic scenes: 0.45 m 3.317 ops/object, 0.6 m 3.347)
+PERSON_RADIUS_M = 0.45
 # a person-class's growth beyond its points along the ray, over the even split (0: even,
 # 0.5: all of it beyond); measured on the synthetic one-click set: cyclists 0.816 -> 0.847
 # mean BEV IoU at 0.5, pedestrians best at 0 (0.653; 0.517 at 0.5)
@@ -263,7 +266,7 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
     centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs), np.clip(centre, maxs - half, mins + half))
     if centred:
-        centre = axes @ _person_centre(points[:, :2])
+        centre = axes @ _person_centre(points[:, :2], np.asarray(prior.center[:2], dtype=float))
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
     size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2]) \
@@ -271,15 +274,23 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
 
 
-def _person_centre(points_xy: np.ndarray) -> np.ndarray:
-    """The middle of a person's points: across the line of sight their median, which a few
-    points of a bush beside them do not pull far; along it the middle of their depth (they
-    are all on the near side, and a median would sit in front of the body)."""
-    ray = np.median(points_xy, axis=0)
-    along = ray / max(float(np.linalg.norm(ray)), 1e-9)
-    across = np.array([-along[1], along[0]])
-    depth = points_xy @ along
-    return along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(points_xy @ across))
+def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, reach_m: float = PERSON_RADIUS_M,
+                   steps: int = 5) -> np.ndarray:
+    """The middle of the person among ``points_xy`` nearest ``start_xy`` (the track's
+    prediction): the points within ``reach_m`` of it, re-centred a few times, so a wall or a
+    bush the re-fit's region took in is left aside. Across the line of sight their median,
+    along it the middle of their depth (they are all on the near side, and a median would
+    sit in front of the body)."""
+    centre = start_xy
+    for _ in range(steps):
+        near = points_xy[np.hypot(*(points_xy - centre).T) <= reach_m]
+        if not len(near):
+            break
+        along = np.median(near, axis=0) / max(float(np.linalg.norm(np.median(near, axis=0))), 1e-9)
+        across = np.array([-along[1], along[0]])
+        depth = near @ along
+        centre = along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(near @ across))
+    return centre
 
 
 def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) -> str:
