@@ -247,8 +247,9 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
     moves only as far as it must to hold the points, so a partial or occluded view (only a
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
-    visible face. ``centred``: the box is centred on the points' median instead, as a
-    pedestrian's is (it holds the swing of arms and legs all round them)."""
+    visible face. ``centred``: the box is centred on the person nearest the prior instead
+    (``_person_centre``), as a pedestrian's is: it holds the swing of arms and legs all
+    round them."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
@@ -280,13 +281,14 @@ def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, reach_m: float =
     prediction): the points within ``reach_m`` of it, re-centred a few times, so a wall or a
     bush the re-fit's region took in is left aside. Across the line of sight their median,
     along it the middle of their depth (they are all on the near side, and a median would
-    sit in front of the body)."""
+    sit in front of the body). The sensor is at the origin of the points' frame."""
     centre = start_xy
     for _ in range(steps):
         near = points_xy[np.hypot(*(points_xy - centre).T) <= reach_m]
         if not len(near):
             break
-        along = np.median(near, axis=0) / max(float(np.linalg.norm(np.median(near, axis=0))), 1e-9)
+        middle = np.median(near, axis=0)
+        along = middle / max(float(np.linalg.norm(middle)), 1e-9)
         across = np.array([-along[1], along[0]])
         depth = near @ along
         centre = along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(near @ across))

@@ -22,8 +22,8 @@ from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
-from latte_ros.poles import without_poles
 from latte_ros.oneclick import OneClickConfig, footprint
+from latte_ros.poles import without_poles
 from latte_ros.segmentation import Detection, ImageLabels
 
 LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
