@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
 import sys
 import threading
@@ -82,6 +84,10 @@ def stop_spinning(executor: SingleThreadedExecutor, thread: threading.Thread, no
     executor.shutdown()
 
 
+TEARDOWN_REPORT_S = 6.0      # a node's teardown taking longer prints where it is stuck
+DDS_SHUTDOWN_TIMEOUT_S = 3.0  # rclpy.shutdown() taking longer is given up
+
+
 def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -107,8 +113,28 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         # recorder writes its files there); a stuck teardown is still ended by SIGKILL
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # a teardown this slow is stuck: where, in the node's log (a launcher waits 10 s)
+        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
         executor.shutdown()
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        _shutdown_or_exit()
+        faulthandler.cancel_dump_traceback_later()
+
+
+def _shutdown_or_exit(timeout_s: float = DDS_SHUTDOWN_TIMEOUT_S) -> None:
+    """rclpy.shutdown(), or, when the middleware's teardown hangs (seen under heavy load:
+    the process then outlived SIGTERM too), a plain exit: the node has closed all it owns."""
+    if not rclpy.ok():
+        return
+    watchdog = threading.Timer(timeout_s, _exit_stuck, args=(timeout_s,))
+    watchdog.daemon = True
+    watchdog.start()
+    rclpy.shutdown()
+    watchdog.cancel()
+
+
+def _exit_stuck(timeout_s: float) -> None:
+    print(f"the middleware's shutdown took over {timeout_s:g} s: exiting without it", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(0)
