@@ -74,6 +74,9 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
 
         # refit: the cloud of the next frame holds car ids[0]'s points 0.5 m ahead of its prediction
         stamp = 7 * NS // 10
+        # the prediction for the next frame follows the corrected boxes on its own topic
+        assert wait_until(lambda: any(b.track_id == ids[0] for b in (_latest(predictions_seen, stamp) or [])),
+                          10), log.read_text()
         predicted = next(b for b in _latest(predictions_seen, stamp) if b.track_id == ids[0]).box
         face = predicted.center[0] + 0.5 + 2.0  # the car's front face, seen from behind
         ends = [(face - d, y) for d in (0.0, 4.0) for y in np.arange(-0.9, 0.91, 0.1)]
