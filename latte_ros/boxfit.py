@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from latte_ros.geometry import Box3D, wrap_angle
+from latte_ros.geometry import Box3D, sight_axes, wrap_angle
 from latte_ros.occlusion import ScanView, Sight
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
@@ -189,8 +189,7 @@ def _length_axis_first(axes, mins, maxs, order, cls: str, sensor, view: ScanView
 def _across_ray(mins, maxs, order, cls: str, sensor) -> float:
     """How wide (m) a box of the class's typical length along ``order[0]`` and width along
     ``order[1]`` (box axes), centred on this one, looks across the line of sight."""
-    ray = 0.5 * (mins + maxs) - sensor
-    across = np.array([-ray[1], ray[0]]) / max(float(np.linalg.norm(ray)), 1e-9)
+    _, across = sight_axes(0.5 * (mins + maxs) - sensor)
     size = np.empty(2)
     size[order[0]], size[order[1]] = TYPICAL_SIZE[cls][:2]
     return float(np.abs(across) @ size)
@@ -287,9 +286,7 @@ def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, reach_m: float =
         near = points_xy[np.hypot(*(points_xy - centre).T) <= reach_m]
         if not len(near):
             break
-        middle = np.median(near, axis=0)
-        along = middle / max(float(np.linalg.norm(middle)), 1e-9)
-        across = np.array([-along[1], along[0]])
+        along, across = sight_axes(np.median(near, axis=0))
         depth = near @ along
         centre = along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(near @ across))
     return centre

@@ -17,6 +17,8 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 
+from latte_ros.geometry import sight_axes
+
 
 @dataclass(frozen=True)
 class ClusterConfig:
@@ -140,8 +142,8 @@ def _grazing(fragment_xyz: np.ndarray, toward: np.ndarray) -> bool:
     ray than deep along it; one column is a point in BEV) or a roof or bonnet (one flat
     ring). A face seen head-on over several rings, a person or a car's rear, is whole:
     what lies a gap behind it is another object."""
-    ray = toward[:2] / max(float(np.hypot(toward[0], toward[1])), 1e-6)
-    across = float(np.ptp(fragment_xyz[:, :2] @ np.array([-ray[1], ray[0]])))
+    ray, across_axis = sight_axes(toward)
+    across = float(np.ptp(fragment_xyz[:, :2] @ across_axis))
     along = float(np.ptp(fragment_xyz[:, :2] @ ray))
     return across <= along or float(np.ptp(fragment_xyz[:, 2])) <= FLAT_RING_SLOPE * across
 

@@ -19,7 +19,7 @@ import numpy as np
 from latte_ros.calibration import Calibration
 from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
-from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection
+from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection, sight_axes
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
@@ -371,9 +371,7 @@ def _hidden_below(cluster_xyz: np.ndarray, box: Box3D, lowest_z: float, view: Sc
     """Whether something nearer than an object stands in front of the space under its lowest
     point (``lowest_z``): across the line of sight as wide as its box, from the ground up."""
     sensor = np.asarray(view.sensor_xy)
-    centre = np.asarray(box.center[:2]) - sensor
-    ray = centre / max(float(np.linalg.norm(centre)), 1e-9)
-    across = np.array([-ray[1], ray[0]])
+    ray, across = sight_axes(np.asarray(box.center[:2]) - sensor)
     nearest = float((cluster_xyz[:, :2] - sensor).dot(ray).min())
     side = (box.bev_corners() - sensor) @ across
     start, end = (sensor + nearest * ray + offset * across for offset in (side.min(), side.max()))

@@ -183,3 +183,11 @@ def resized_about_near_corner(box: Box3D, size_lwh: tuple[float, float, float],
     z_centre = box.bottom_z + 0.5 * size_lwh[2]
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), float(z_centre)), tuple(float(v) for v in size_lwh),
                  box.yaw, box.frame_id)
+
+
+def sight_axes(offset_xy) -> tuple[np.ndarray, np.ndarray]:
+    """(along, across): unit vectors along the line of sight to a point ``offset_xy`` (m,
+    from the sensor) and perpendicular to it, counter-clockwise (zero for the sensor itself)."""
+    offset = np.asarray(offset_xy, dtype=float)[:2]
+    along = offset / max(float(np.hypot(offset[0], offset[1])), 1e-9)
+    return along, np.array([-along[1], along[0]])

@@ -315,13 +315,10 @@ class ImageModel:
         class_ids = np.concatenate([p.class_ids for p in parts]) if parts else np.zeros(0, dtype=int)
         masks = [m for p in parts for m in (p.masks or [None] * len(p.boxes))]
         detections = []
-        for class_id in np.unique(class_ids):
-            index = np.flatnonzero(class_ids == class_id)
-            name = self.labels[class_id] if 0 <= class_id < len(self.labels) else str(class_id)
+        for k in class_nms(boxes, scores, class_ids, self.config.nms_iou):
+            name = self.labels[class_ids[k]] if 0 <= class_ids[k] < len(self.labels) else str(class_ids[k])
             target = self.class_map.get(name)
-            if target is None:
-                continue
-            for k in index[nms(boxes[index], scores[index], self.config.nms_iou)]:
+            if target is not None:
                 detections.append(Detection(boxes[k].copy(), target, float(scores[k]), masks[k], name))
         return riders_to_cyclists(_suppress_across_classes(detections, self.config.cross_class_iou))
 
@@ -350,11 +347,16 @@ class ImageModel:
                            object_map=objectness.astype(np.float32))
 
 
+def class_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou: float) -> np.ndarray:
+    """Indices kept by greedy NMS within each class, class by class (ascending id)."""
+    kept = [index[nms(boxes[index], scores[index], iou)]
+            for index in (np.flatnonzero(class_ids == c) for c in np.unique(class_ids))]
+    return np.concatenate(kept) if kept else np.zeros(0, dtype=np.int64)
+
+
 def _class_nms(raw: RawDetections, iou: float) -> RawDetections:
-    """``raw`` without the boxes class-aware NMS drops."""
-    kept = np.sort(np.concatenate([index[nms(raw.boxes[index], raw.scores[index], iou)]
-                                   for index in (np.flatnonzero(raw.class_ids == c) for c in np.unique(raw.class_ids))]
-                                  or [np.zeros(0, dtype=np.int64)]))
+    """``raw`` without the boxes class-aware NMS drops, in their order."""
+    kept = np.sort(class_nms(raw.boxes, raw.scores, raw.class_ids, iou))
     return RawDetections(raw.boxes[kept], raw.scores[kept], raw.class_ids[kept],
                          [raw.masks[k] for k in kept] if raw.masks is not None else None)
 
