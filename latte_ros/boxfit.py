@@ -10,7 +10,7 @@ away from the sensor to the class's typical size (the hidden side is never seen)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,6 +41,8 @@ PERSON_RADIUS_M = 0.45
 # 0.5: all of it beyond); measured on the synthetic one-click set: cyclists 0.816 -> 0.847
 # mean BEV IoU at 0.5, pedestrians best at 0 (0.653; 0.517 at 0.5)
 FAR_SHARE_ALONG_RAY = {"Cyclist": 0.5}
+# a vehicle's rear or front seen face-on is at most this much wider than its box (m): mirrors
+FACE_WIDTH_MARGIN_M = 0.4
 RIGID_MIN_HEIGHT_SHARE = 0.9  # of the typical height: the lowest a rigid class's box is made
 
 
@@ -55,6 +57,15 @@ class BoxFitConfig:
     prior_yaw_window_deg: float = 15.0  # a re-fit with a prior heading may turn this far from it
     min_size_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
     complete_extent: bool = True
+    # A vehicle seen face-on (within ``face_on_max_deg`` of straight at its rear or front) gets
+    # the heading that makes its outline (one point per ``outline_bin_m`` across the line of
+    # sight) symmetric, where that turns it at most ``face_on_max_turn_deg`` (see ``vehicle_heading``)
+    face_on_symmetry: bool = True
+    face_on_max_deg: float = 15.0
+    face_on_max_turn_deg: float = 20.0
+    outline_bin_m: float = 0.1
+    face_on_depth_m: float = 0.3
+    face_on_residual_m: float = 0.05
 
 
 def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
@@ -91,6 +102,91 @@ def lshape_heading(points_xy: np.ndarray, config: BoxFitConfig = BoxFitConfig())
     centred = points_xy - points_xy.mean(axis=0)
     scores = _criterion_scores(e1 @ centred.T, e2 @ centred.T, config.criterion, config.closeness_min_distance_m)
     return float(thetas[int(np.argmax(scores))])
+
+
+def outline(points_xy: np.ndarray, sensor_xy=(0.0, 0.0), bin_m: float = 0.1) -> np.ndarray:
+    """The points facing the sensor: the nearest in each ``bin_m`` wide slice of bearing
+    (at the cluster's median range)."""
+    rel = np.asarray(points_xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
+    ranges = np.hypot(rel[:, 0], rel[:, 1])
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    bearing = wrap_angle(bearing - np.median(bearing))  # a cluster behind the sensor straddles +-pi
+    slices = np.floor(bearing * np.median(ranges) / bin_m).astype(np.int64)
+    order = np.lexsort((ranges, slices))
+    _, first = np.unique(slices[order], return_index=True)
+    return np.asarray(points_xy)[order[first]]
+
+
+def vehicle_heading(points_xy: np.ndarray, width_m: float, sensor_xy=(0.0, 0.0),
+                    config: BoxFitConfig = BoxFitConfig(), closest: float | None = None) -> float:
+    """Best rectangle heading in [0, pi/2) for a vehicle at most ``width_m`` wide.
+    ``closest``: ``lshape_heading`` of the points, where it is known.
+
+    Seen face-on, a car shows its rear (or front) alone, and that face is curved: a bumper
+    is an arc, its corners round off into the sides. The L-shape search then lays an edge
+    along one end of the arc (kitti_raw: the car 9 m ahead 8-14 degrees off). The face is
+    mirror-symmetric about the car's axis: across it the outline is a parabola with no
+    slope (``_symmetric_heading``; 0-2 degrees off there). That heading is kept where it
+    sees the car within ``face_on_max_deg`` of face-on and turns the search's at most
+    ``face_on_max_turn_deg``: seen obliquely the outline is an L, which the search fits. A
+    face wider than ``width_m`` is a side, and a side is not symmetric (a truck's cab, a
+    tanker's frame and wheels at one end)."""
+    closest = lshape_heading(points_xy, config) if closest is None else closest
+    if not config.face_on_symmetry:
+        return closest
+    facing = outline(points_xy, sensor_xy, config.outline_bin_m)
+    if len(facing) < 5:
+        return closest
+    ray, _ = sight_axes(facing.mean(axis=0) - np.asarray(sensor_xy, dtype=float))
+    theta: float | None = closest
+    for _ in range(3):  # the slope at one heading is nearly the turn to the next
+        theta = _symmetric_heading(facing, ray, theta, width_m, config)
+        if theta is None:
+            return closest
+    turn = wrap_angle(4.0 * (theta - closest)) / 4.0  # headings repeat every pi/2
+    face_on = _off_face_on(_depth_axis(theta, ray), ray) <= np.deg2rad(config.face_on_max_deg)
+    return theta if face_on and abs(turn) <= np.deg2rad(config.face_on_max_turn_deg) else closest
+
+
+def _depth_axis(theta: float, ray: np.ndarray) -> np.ndarray:
+    """The box axis (heading ``theta`` or across it) nearer the line of sight ``ray``, away from the sensor."""
+    axes = np.array([[np.cos(theta), np.sin(theta)], [-np.sin(theta), np.cos(theta)]])
+    depth = axes[int(np.argmax(np.abs(axes @ ray)))]
+    return depth if depth @ ray >= 0 else -depth
+
+
+def _off_face_on(depth: np.ndarray, ray: np.ndarray) -> float:
+    """Angle (rad) between a face's normal ``depth`` and the line of sight ``ray`` (unit vectors)."""
+    return float(np.arccos(np.clip(depth @ ray, -1.0, 1.0)))
+
+
+def _symmetric_heading(facing: np.ndarray, ray: np.ndarray, theta: float, width_m: float,
+                       config: BoxFitConfig) -> float | None:
+    """The heading that takes the slope out of a parabola fitted to the face across the line
+    of sight, starting from ``theta``; None where that sees the car more than
+    ``face_on_max_deg`` off face-on, or a face wider than ``width_m``, or too little. Outline points
+    deeper than ``face_on_depth_m`` behind the face's middle are the sides seen past it; a
+    side's first points past a sharp corner stand off the parabola by more than
+    ``face_on_residual_m`` and the fit is made again without them; where they are half the
+    face, it is no curve."""
+    depth = _depth_axis(theta, ray)
+    if _off_face_on(depth, ray) > np.deg2rad(config.face_on_max_deg):
+        return None
+    across = np.array([-depth[1], depth[0]])
+    centred = facing - facing.mean(axis=0)
+    a, b = centred @ across, centred @ depth
+    face = np.abs(b - np.median(b)) < config.face_on_depth_m
+    if face.sum() < 5 or not 1e-6 < np.ptp(a[face]) <= width_m:
+        return None
+    a, b = a[face], b[face]
+    parabola = np.polyfit(a, b, 2)
+    kept = np.abs(b - np.polyval(parabola, a)) < config.face_on_residual_m
+    if kept.sum() < max(5, 0.5 * len(a)):
+        return None  # no clean curve: the outline of foliage, or of points scattered through a volume
+    if not kept.all():
+        parabola = np.polyfit(a[kept], b[kept], 2)
+    turned = across + parabola[1] * depth
+    return float(np.arctan2(turned[1], turned[0]) % (np.pi / 2))
 
 
 def pca_heading(points_xy: np.ndarray) -> float:
@@ -240,7 +336,8 @@ def _grow_extent(low: float, high: float, target: float, sensor: float, far_shar
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
-                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True, centred: bool = False) -> Box3D:
+                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True, centred: bool = False,
+                     rigid: bool = False, sensor_xy=(0.0, 0.0)) -> Box3D:
     """An object's box from a prior of known size (a tracked car's prediction).
 
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
@@ -248,14 +345,16 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
     visible face. ``centred``: the box is centred on the person nearest the prior instead
     (``_person_centre``), as a pedestrian's is: it holds the swing of arms and legs all
-    round them."""
+    round them. ``rigid``: a vehicle, whose heading is searched on its outline as seen from
+    ``sensor_xy`` (``vehicle_heading``)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
         raise ValueError("cannot fit a box to an empty cluster")
     yaw = prior.yaw
     if len(points) >= 3 and np.ptp(points[:, :2], axis=0).max() > 1e-6:
-        theta = lshape_heading(points[:, :2], config)
+        theta = vehicle_heading(points[:, :2], prior.size[1] + FACE_WIDTH_MARGIN_M, sensor_xy, config) if rigid \
+            else lshape_heading(points[:, :2], config)
         candidates = theta + np.arange(4) * np.pi / 2
         best = float(candidates[np.argmin([abs(wrap_angle(c - prior.yaw)) for c in candidates])])
         if abs(wrap_angle(best - prior.yaw)) <= np.deg2rad(config.prior_yaw_window_deg):
@@ -342,6 +441,10 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     visible = (*(maxs - mins), z_top - z_bottom)
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
+    if config.method == "lshape" and label in RIGID_CLASSES and len(points) >= 3 and np.max(spread) >= 1e-6:
+        width = TYPICAL_SIZE[label][1] + FACE_WIDTH_MARGIN_M if label in TYPICAL_SIZE else np.inf
+        theta = vehicle_heading(xy, width, sensor_xy, config, closest=theta)
+        axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
         mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])

@@ -109,7 +109,8 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
         if rigid:
             body = body[without_poles(body)]  # grown, the box would take in a post the car passes
         return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, grow=rigid,
-                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0)), cls or "Car"
+                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0), rigid=rigid,
+                                sensor_xy=view.sensor_xy if view is not None else (0.0, 0.0)), cls or "Car"
     if cls is None or cls in RIGID_CLASSES:
         vehicle = without_poles(body)
         if not vehicle.all():
