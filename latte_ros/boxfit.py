@@ -16,6 +16,7 @@ import numpy as np
 
 from latte_ros.geometry import Box3D, sight_axes, wrap_angle
 from latte_ros.occlusion import ScanView, Sight
+from latte_ros.sampling import azimuth_step_rad, silhouette_edges
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
 TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
@@ -201,6 +202,18 @@ def _rectangle(points_xy: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndar
     axes = np.array([[np.cos(theta), np.sin(theta)], [-np.sin(theta), np.cos(theta)]])
     projected = points_xy @ axes.T
     return axes, projected.min(axis=0), projected.max(axis=0)
+
+
+def _sampling_corrected(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, maxs: np.ndarray,
+                        sensor_xyz) -> tuple[np.ndarray, np.ndarray]:
+    """[mins, maxs] holding the object's silhouette edges: half an azimuth step past the
+    points at its extreme bearings, where the rays between the last that hit and the next
+    that missed crossed it (``sampling``)."""
+    step = azimuth_step_rad(points_xyz, sensor_xyz)
+    if step is None:
+        return mins, maxs
+    edges = silhouette_edges(points_xyz[:, :2], np.asarray(sensor_xyz, dtype=float)[:2], step) @ axes.T
+    return np.minimum(mins, edges.min(axis=0)), np.maximum(maxs, edges.max(axis=0))
 
 
 def _upper_share(points_xyz: np.ndarray, axes: np.ndarray, mins: np.ndarray, maxs: np.ndarray,
@@ -445,6 +458,9 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         width = TYPICAL_SIZE[label][1] + FACE_WIDTH_MARGIN_M if label in TYPICAL_SIZE else np.inf
         theta = vehicle_heading(xy, width, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)
+    if config.complete_extent and len(points) >= 3:
+        mins, maxs = _sampling_corrected(points, axes, mins, maxs, view.sensor if view is not None else
+                                         (*sensor_xy, 0.0))
     if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
         mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
