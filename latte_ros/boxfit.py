@@ -10,7 +10,7 @@ away from the sensor to the class's typical size (the hidden side is never seen)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,8 +65,8 @@ class BoxFitConfig:
     face_on_max_deg: float = 15.0
     face_on_max_turn_deg: float = 20.0
     outline_bin_m: float = 0.1
-    face_on_depth_m: float = 0.3
-    face_on_residual_m: float = 0.05
+    face_on_depth_m: float = 0.3      # outline points deeper behind the face's middle are its sides
+    face_on_residual_m: float = 0.05  # points farther off the face's parabola are a side's past a corner
 
 
 def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
