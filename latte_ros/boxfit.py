@@ -455,8 +455,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
     if config.method == "lshape" and label in RIGID_CLASSES and len(points) >= 3 and np.max(spread) >= 1e-6:
-        width = TYPICAL_SIZE[label][1] + FACE_WIDTH_MARGIN_M if label in TYPICAL_SIZE else np.inf
-        theta = vehicle_heading(xy, width, sensor_xy, config, closest=theta)
+        theta = vehicle_heading(xy, TYPICAL_SIZE[label][1] + FACE_WIDTH_MARGIN_M, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and len(points) >= 3:
         mins, maxs = _sampling_corrected(points, axes, mins, maxs, view.sensor if view is not None else

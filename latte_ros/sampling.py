@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from latte_ros.geometry import wrap_angle
+
 RING_BAND_DEG = 0.1     # points this close in elevation are one beam's
 MAX_STEP_DEG = 1.0      # larger gaps between a beam's points are gaps in the object, not steps
 REGULAR_QUARTILE_RATIO = 1.25
@@ -24,7 +26,7 @@ def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> floa
     horizontal = np.hypot(rel[:, 0], rel[:, 1])
     band = np.round(np.degrees(np.arctan2(rel[:, 2], horizontal)) / RING_BAND_DEG).astype(np.int64)
     azimuth = np.arctan2(rel[:, 1], rel[:, 0])
-    azimuth = (azimuth - np.median(azimuth) + np.pi) % (2 * np.pi) - np.pi  # no wrap inside the object
+    azimuth = wrap_angle(azimuth - np.median(azimuth))  # no wrap inside the object
     order = np.lexsort((azimuth, band))
     same_beam = np.diff(band[order]) == 0
     gaps = np.diff(azimuth[order])[same_beam]
@@ -42,7 +44,7 @@ def silhouette_edges(points_xy: np.ndarray, sensor_xy, step_rad: float) -> np.nd
     at its extreme bearings turned half a step further out about the sensor."""
     rel = np.asarray(points_xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
     azimuth = np.arctan2(rel[:, 1], rel[:, 0])
-    azimuth = (azimuth - np.median(azimuth) + np.pi) % (2 * np.pi) - np.pi
+    azimuth = wrap_angle(azimuth - np.median(azimuth))
     edges = []
     for index, turn in ((int(np.argmin(azimuth)), -0.5 * step_rad), (int(np.argmax(azimuth)), 0.5 * step_rad)):
         c, s = np.cos(turn), np.sin(turn)
