@@ -87,7 +87,8 @@ def test_a_side_seen_face_on_is_not_made_symmetric():
     nearer over the last 2 m. The face is far wider than a truck, so no parabola is fitted:
     the cab at one end would tilt it."""
     x = np.arange(-4.0, 4.0, 0.03)
-    side = np.column_stack([x, np.where(x > 2.0, -3.75, -4.0)]) + np.random.default_rng(2).normal(0.0, 0.01, (len(x), 2))
+    noise = np.random.default_rng(2).normal(0.0, 0.01, (len(x), 2))
+    side = np.column_stack([x, np.where(x > 2.0, -3.75, -4.0)]) + noise
     assert vehicle_heading(side, 3.0) == lshape_heading(side)
     assert _axis_error_deg(vehicle_heading(side, 3.0), 0.0) < 0.5
     assert _axis_error_deg(vehicle_heading(side, np.inf), 0.0) > 1.0  # what the width keeps out
