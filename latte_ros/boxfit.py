@@ -16,7 +16,7 @@ import numpy as np
 
 from latte_ros.geometry import Box3D, sight_axes, wrap_angle
 from latte_ros.occlusion import ScanView, Sight
-from latte_ros.sampling import azimuth_step_rad, silhouette_edges
+from latte_ros.sampling import azimuth_step_rad, outline, silhouette_edges
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
 TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
@@ -103,19 +103,6 @@ def lshape_heading(points_xy: np.ndarray, config: BoxFitConfig = BoxFitConfig())
     centred = points_xy - points_xy.mean(axis=0)
     scores = _criterion_scores(e1 @ centred.T, e2 @ centred.T, config.criterion, config.closeness_min_distance_m)
     return float(thetas[int(np.argmax(scores))])
-
-
-def outline(points_xy: np.ndarray, sensor_xy=(0.0, 0.0), bin_m: float = 0.1) -> np.ndarray:
-    """The points facing the sensor: the nearest in each ``bin_m`` wide slice of bearing
-    (at the cluster's median range)."""
-    rel = np.asarray(points_xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
-    ranges = np.hypot(rel[:, 0], rel[:, 1])
-    bearing = np.arctan2(rel[:, 1], rel[:, 0])
-    bearing = wrap_angle(bearing - np.median(bearing))  # a cluster behind the sensor straddles +-pi
-    slices = np.floor(bearing * np.median(ranges) / bin_m).astype(np.int64)
-    order = np.lexsort((ranges, slices))
-    _, first = np.unique(slices[order], return_index=True)
-    return np.asarray(points_xy)[order[first]]
 
 
 def vehicle_heading(points_xy: np.ndarray, width_m: float, sensor_xy=(0.0, 0.0),
@@ -349,8 +336,8 @@ def _grow_extent(low: float, high: float, target: float, sensor: float, far_shar
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
-                     config: BoxFitConfig = BoxFitConfig(), grow: bool = True, centred: bool = False,
-                     rigid: bool = False, sensor_xy=(0.0, 0.0)) -> Box3D:
+                     config: BoxFitConfig = BoxFitConfig(), rigid: bool = True, centred: bool = False,
+                     sensor_xy=(0.0, 0.0)) -> Box3D:
     """An object's box from a prior of known size (a tracked car's prediction).
 
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
@@ -358,8 +345,9 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
     visible face. ``centred``: the box is centred on the person nearest the prior instead
     (``_person_centre``), as a pedestrian's is: it holds the swing of arms and legs all
-    round them. ``rigid``: a vehicle, whose heading is searched on its outline as seen from
-    ``sensor_xy`` (``vehicle_heading``)."""
+    round them. ``rigid``: a vehicle, whose box grows to hold its points and whose heading is
+    searched on its outline as seen from ``sensor_xy`` (``vehicle_heading``); a person's box
+    keeps the prior's size."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
@@ -382,7 +370,7 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
     size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2]) \
-        if grow else tuple(prior.size)
+        if rigid else tuple(prior.size)
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
 
 
@@ -460,8 +448,8 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     if config.complete_extent and len(points) >= 3:
         mins, maxs = _sampling_corrected(points, axes, mins, maxs, view.sensor if view is not None else
                                          (*sensor_xy, 0.0))
-    if config.complete_extent and label in TYPICAL_SIZE and len(points) >= 3:
-        mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
+        if label in TYPICAL_SIZE:
+            mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])
     centre_xy = axes.T @ (0.5 * (mins + maxs))
     # length along the longer side

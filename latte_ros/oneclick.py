@@ -108,8 +108,8 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
         rigid = (cls or "Car") in RIGID_CLASSES
         if rigid:
             body = body[without_poles(body)]  # grown, the box would take in a post the car passes
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, grow=rigid,
-                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0), rigid=rigid,
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, rigid=rigid,
+                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0),
                                 sensor_xy=view.sensor_xy if view is not None else (0.0, 0.0)), cls or "Car"
     if cls is None or cls in RIGID_CLASSES:
         vehicle = without_poles(body)

@@ -1,4 +1,5 @@
-"""How finely a spinning LiDAR sampled an object: the azimuth step between its points.
+"""How a spinning LiDAR sampled an object: the azimuth step between its points, the
+silhouette edges it implies, and the outline facing the sensor.
 
 A face's points stop short of its ends: the true edge lies somewhere between the last ray
 that hit and the next, which missed, so on average half a step beyond each end point.
@@ -17,16 +18,23 @@ MAX_STEP_DEG = 1.0      # larger gaps between a beam's points are gaps in the ob
 REGULAR_QUARTILE_RATIO = 1.25
 
 
+def bearings(points_xy: np.ndarray, sensor_xy=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(horizontal range (m), bearing (rad) about the sensor, from the points' median bearing
+    so that an object behind the sensor does not straddle +-pi)."""
+    rel = np.asarray(points_xy, dtype=float)[:, :2] - np.asarray(sensor_xy, dtype=float)[:2]
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    return np.hypot(rel[:, 0], rel[:, 1]), wrap_angle(bearing - np.median(bearing))
+
+
 def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | None:
     """The median azimuth gap (rad) between neighbouring points of one beam, seen from
     ``sensor_xyz``; None where no beam has two points, or the gaps are not even."""
-    rel = np.asarray(points_xyz, dtype=float)[:, :3] - np.asarray(sensor_xyz, dtype=float)
-    if len(rel) < 2:
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    if len(points) < 2:
         return None
-    horizontal = np.hypot(rel[:, 0], rel[:, 1])
-    band = np.round(np.degrees(np.arctan2(rel[:, 2], horizontal)) / RING_BAND_DEG).astype(np.int64)
-    azimuth = np.arctan2(rel[:, 1], rel[:, 0])
-    azimuth = wrap_angle(azimuth - np.median(azimuth))  # no wrap inside the object
+    sensor = np.asarray(sensor_xyz, dtype=float)
+    horizontal, azimuth = bearings(points, sensor)
+    band = np.round(np.degrees(np.arctan2(points[:, 2] - sensor[2], horizontal)) / RING_BAND_DEG).astype(np.int64)
     order = np.lexsort((azimuth, band))
     same_beam = np.diff(band[order]) == 0
     gaps = np.diff(azimuth[order])[same_beam]
@@ -42,11 +50,21 @@ def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> floa
 def silhouette_edges(points_xy: np.ndarray, sensor_xy, step_rad: float) -> np.ndarray:
     """(2, 2) where the object's sides most probably are as the sensor sees them: the points
     at its extreme bearings turned half a step further out about the sensor."""
-    rel = np.asarray(points_xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
-    azimuth = np.arctan2(rel[:, 1], rel[:, 0])
-    azimuth = wrap_angle(azimuth - np.median(azimuth))
+    sensor = np.asarray(sensor_xy, dtype=float)[:2]
+    rel = np.asarray(points_xy, dtype=float)[:, :2] - sensor
+    _, azimuth = bearings(points_xy, sensor)
     edges = []
     for index, turn in ((int(np.argmin(azimuth)), -0.5 * step_rad), (int(np.argmax(azimuth)), 0.5 * step_rad)):
         c, s = np.cos(turn), np.sin(turn)
         edges.append(np.array([[c, -s], [s, c]]) @ rel[index])
-    return np.asarray(edges) + np.asarray(sensor_xy, dtype=float)
+    return np.asarray(edges) + sensor
+
+
+def outline(points_xy: np.ndarray, sensor_xy=(0.0, 0.0), bin_m: float = 0.1) -> np.ndarray:
+    """The points facing the sensor: the nearest in each ``bin_m`` wide slice of bearing
+    (at the object's median range)."""
+    ranges, bearing = bearings(points_xy, sensor_xy)
+    slices = np.floor(bearing * np.median(ranges) / bin_m).astype(np.int64)
+    order = np.lexsort((ranges, slices))
+    _, first = np.unique(slices[order], return_index=True)
+    return np.asarray(points_xy)[order[first]]
