@@ -177,6 +177,25 @@ def _symmetric_heading(facing: np.ndarray, ray: np.ndarray, theta: float, width_
     return float(np.arctan2(turned[1], turned[0]) % (np.pi / 2))
 
 
+def class_heading(points_xy: np.ndarray, cls: str, sensor_xy=(0.0, 0.0), config: BoxFitConfig = BoxFitConfig(),
+                  closest: float | None = None, width_m: float | None = None) -> float:
+    """Best rectangle heading in [0, pi/2) for an object of class ``cls``; ``closest``: the
+    L-shape search's, where it is known; ``width_m``: a vehicle's width, if not the class's.
+
+    A vehicle's comes from its outline (``vehicle_heading``). A cyclist's points are a
+    bicycle (1.8 m long, a frame and wheels a hand wide) under a rider: their principal axis
+    is its heading, where the L-shape search lays an edge along the rider's shoulders
+    (synthetic one-click cyclists 0.844/0.722 -> 0.865/0.825 mean BEV IoU, seeds 7/13). A
+    pedestrian's points are widest across the shoulders, not along the stride, and the
+    L-shape search fits them better (0.662 -> 0.557 on their principal axis)."""
+    if cls in RIGID_CLASSES:
+        width = TYPICAL_SIZE[cls][1] if width_m is None else width_m
+        return vehicle_heading(points_xy, width + FACE_WIDTH_MARGIN_M, sensor_xy, config, closest)
+    if cls == "Cyclist":
+        return pca_heading(points_xy)
+    return lshape_heading(points_xy, config) if closest is None else closest
+
+
 def pca_heading(points_xy: np.ndarray) -> float:
     centred = points_xy - points_xy.mean(axis=0)
     _, vectors = np.linalg.eigh(centred.T @ centred)
@@ -336,26 +355,26 @@ def _grow_extent(low: float, high: float, target: float, sensor: float, far_shar
 
 
 def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | None = None,
-                     config: BoxFitConfig = BoxFitConfig(), rigid: bool = True, centred: bool = False,
-                     sensor_xy=(0.0, 0.0)) -> Box3D:
+                     config: BoxFitConfig = BoxFitConfig(), cls: str = "Car", sensor_xy=(0.0, 0.0)) -> Box3D:
     """An object's box from a prior of known size (a tracked car's prediction).
 
     The heading is re-searched within ``prior_yaw_window_deg`` of the prior's; the box then
     moves only as far as it must to hold the points, so a partial or occluded view (only a
     cabin seen behind another car) keeps a good prediction instead of dragging it onto the
-    visible face. ``centred``: the box is centred on the person nearest the prior instead
-    (``_person_centre``), as a pedestrian's is: it holds the swing of arms and legs all
-    round them. ``rigid``: a vehicle, whose box grows to hold its points and whose heading is
-    searched on its outline as seen from ``sensor_xy`` (``vehicle_heading``); a person's box
-    keeps the prior's size."""
+    visible face. The heading is searched as ``class_heading`` does for ``cls``, a vehicle's
+    on its outline as seen from ``sensor_xy``. A vehicle's box grows to hold its points (its
+    earlier views may have been partial); a person's keeps the prior's size (grown, it would
+    swallow the wall beside them a little more every frame), and a pedestrian's (a class with no growth along the
+    ray) is centred on the person nearest the prior (``_person_centre``): it holds the swing
+    of arms and legs all round them."""
+    rigid = cls in RIGID_CLASSES
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
         raise ValueError("cannot fit a box to an empty cluster")
     yaw = prior.yaw
     if len(points) >= 3 and np.ptp(points[:, :2], axis=0).max() > 1e-6:
-        theta = vehicle_heading(points[:, :2], prior.size[1] + FACE_WIDTH_MARGIN_M, sensor_xy, config) if rigid \
-            else lshape_heading(points[:, :2], config)
+        theta = class_heading(points[:, :2], cls, sensor_xy, config, width_m=prior.size[1])
         candidates = theta + np.arange(4) * np.pi / 2
         best = float(candidates[np.argmin([abs(wrap_angle(c - prior.yaw)) for c in candidates])])
         if abs(wrap_angle(best - prior.yaw)) <= np.deg2rad(config.prior_yaw_window_deg):
@@ -365,7 +384,7 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     half = 0.5 * np.asarray(prior.size[:2])
     # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
     centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs), np.clip(centre, maxs - half, mins + half))
-    if centred:
+    if not rigid and cls not in FAR_SHARE_ALONG_RAY:
         centre = axes @ _person_centre(points[:, :2], np.asarray(prior.center[:2], dtype=float))
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
@@ -442,8 +461,8 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     visible = (*(maxs - mins), z_top - z_bottom)
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top))
-    if config.method == "lshape" and label in RIGID_CLASSES and len(points) >= 3 and np.max(spread) >= 1e-6:
-        theta = vehicle_heading(xy, TYPICAL_SIZE[label][1] + FACE_WIDTH_MARGIN_M, sensor_xy, config, closest=theta)
+    if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
+        theta = class_heading(xy, label, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and len(points) >= 3:
         mins, maxs = _sampling_corrected(points, axes, mins, maxs, view.sensor if view is not None else

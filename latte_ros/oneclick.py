@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
-from latte_ros.boxfit import FAR_SHARE_ALONG_RAY, RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_prior
+from latte_ros.boxfit import RIGID_CLASSES, BoxFitConfig, fit_box, fit_box_to_prior
 from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
@@ -103,14 +103,11 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     with ``view`` (the scan's lines of sight) a face seen to end is not completed past it."""
     body, ground_z = footprint(cluster_xyz, ground, config)
     if prior_box is not None:
-        # a rigid object's earlier view may have been partial; a person's box holds the person
-        # (grown, it swallows the wall beside them a little more every frame)
-        rigid = (cls or "Car") in RIGID_CLASSES
-        if rigid:
+        cls = cls or "Car"
+        if cls in RIGID_CLASSES:
             body = body[without_poles(body)]  # grown, the box would take in a post the car passes
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, rigid=rigid,
-                                centred=not rigid and not FAR_SHARE_ALONG_RAY.get(cls, 0.0),
-                                sensor_xy=view.sensor_xy if view is not None else (0.0, 0.0)), cls or "Car"
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, cls,
+                                sensor_xy=view.sensor_xy if view is not None else (0.0, 0.0)), cls
     if cls is None or cls in RIGID_CLASSES:
         vehicle = without_poles(body)
         if not vehicle.all():

@@ -97,7 +97,7 @@ def test_a_side_seen_face_on_is_not_made_symmetric():
 def test_a_tracked_car_re_fitted_face_on_turns_to_its_axis():
     points = _rounded_rear(0.1)
     prior = Box3D((11.0, -0.4, -0.95), (3.9, 1.75, 1.5), 0.0)
-    box = fit_box_to_prior(points, prior, -1.7, rigid=True)
+    box = fit_box_to_prior(points, prior, -1.7, cls="Car")
     assert _axis_error_deg(box.yaw, 0.1) < 2.0
     assert abs(np.rad2deg(box.yaw) - 5.7) < 2.0  # turned from the prior's 0, along it not across
 
