@@ -31,6 +31,10 @@ class ClusterConfig:
     voxel_m: float = 0.1              # downsample the neighbourhood (0: off); members map back
     fragment_points: int = 30         # a region this small is a fragment of a grazing face...
     grazing_radial_scale: float = 0.3  # ...so it is regrown with gaps along the ray shrunk by this
+    # a click on a stray point (a wheel glimpsed under another car, a speck of spray) grows no
+    # object; it goes to the nearest core point this close (BEV) instead, whose region is one
+    stray_points: int = 2
+    stray_snap_m: float = 2.5
     # "frontier": breadth-first from the seed, fast when the object is a small part of the
     # neighbourhood (a click in a scan: 0.7 ms against 6.2 ms on kitti_raw); "graph": every
     # neighbour pair at once, then scipy's breadth-first order, fast when it is most of it (a
@@ -103,6 +107,19 @@ def _core_seed(local: np.ndarray, cost: np.ndarray, nearest: int, config: Cluste
     return int(core[0]) if len(core) else nearest
 
 
+def _nearest_object_seed(local: np.ndarray, bev: np.ndarray, stray: np.ndarray, config: ClusterConfig) -> int | None:
+    """The core point nearest the click (BEV, within ``stray_snap_m``) outside the stray
+    region it landed on; None if there is none."""
+    candidates = np.flatnonzero(bev <= config.stray_snap_m)
+    candidates = candidates[~np.isin(candidates, stray)]
+    if not len(candidates):
+        return None
+    tree = cKDTree(local[bev <= config.stray_snap_m + config.eps_m])
+    counts = np.array([len(n) - 1 for n in tree.query_ball_point(local[candidates], config.eps_m)])
+    core = candidates[counts >= config.min_neighbors]
+    return int(core[np.argmin(bev[core])]) if len(core) else None
+
+
 def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
                        config: ClusterConfig = ClusterConfig()) -> np.ndarray:
     """Indices into ``nonground_xyz`` of the object under the click. Raises ClickError."""
@@ -127,6 +144,10 @@ def cluster_from_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,
                          f"(tolerance {config.snap_tolerance_m} m): empty space or ground")
     seed = _core_seed(local, cost, nearest, config)
     region = _grow(local, seed, config)
+    if len(region) <= config.stray_points and config.stray_snap_m > 0:
+        snapped = _nearest_object_seed(local, bev, region, config)
+        if snapped is not None:
+            seed, region = snapped, _grow(local, snapped, config)
     if (len(region) < config.fragment_points and 0 < config.grazing_radial_scale < 1
             and _grazing(points[near[region]], click)):
         # A face seen at a grazing angle is sampled in columns far apart along the ray (one

@@ -33,8 +33,11 @@ class RefitConfig:
     person_margin_m: float = 0.5
     min_points: int = 5
     reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
-    # the object is most of its box's crop: grow its region from all neighbour pairs at once
-    oneclick: OneClickConfig = field(default_factory=lambda: OneClickConfig(cluster=ClusterConfig(growth="graph")))
+    # the object is most of its box's crop: grow its region from all neighbour pairs at once;
+    # a stray point nearest the prediction is no measurement (the track coasts) rather than a
+    # jump to the nearest object (synthetic d21: 0.162 ops/object with the jump, 0.156 without)
+    oneclick: OneClickConfig = field(default_factory=lambda: OneClickConfig(
+        cluster=ClusterConfig(growth="graph", stray_snap_m=0.0)))
 
 
 def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,

@@ -173,6 +173,24 @@ def test_click_cluster_and_errors():
     assert sorted(len(c) for c in clusters)[-2:] == [50, len(car)]
 
 
+def test_a_click_on_a_stray_point_goes_to_the_object_beside_it():
+    # a car 10 m ahead shows its rear; one point of a far wheel, glimpsed under something,
+    # lies 2.3 m beyond it, nearer the car's middle, where the simulated click lands
+    rear = np.array([(8.0 + 0.02 * (y / 0.9) ** 2, y, z) for y in np.arange(-0.9, 0.91, 0.05)
+                     for z in np.arange(-1.4, -0.2, 0.1)])
+    wheel = np.array([[10.3, -0.6, -1.4]])
+    far_speck = np.array([[30.0, 8.0, -1.0]])  # spray with no object within reach
+    cloud = np.vstack([rear, wheel, far_speck])
+    assert set(cluster_from_click(cloud, wheel[0])) == set(range(len(rear)))
+    result = annotate_click(cloud, wheel[0], None)  # the car's box, not an error on one point
+    assert result.cls == "Car" and len(result.cluster_xyz) == len(rear) and result.box.size[0] > 3.5
+    assert list(cluster_from_click(cloud, wheel[0], ClusterConfig(stray_snap_m=0.0))) == [len(rear)]
+    with pytest.raises(ClickError, match="only 1 point"):
+        annotate_click(cloud, far_speck[0], None)
+    beyond = np.vstack([rear, wheel + [1.0, 0.0, 0.0]])  # 3.3 m behind the rear: out of reach
+    assert list(cluster_from_click(beyond, beyond[-1])) == [len(rear)]
+
+
 def test_operations_rule():
     truth = Box3D((10, 0, -1), (4.0, 1.8, 1.5), 0.0)
     assert operations_to_fix(truth, truth) == 0
