@@ -74,23 +74,26 @@ def ground_under(points_xyz: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
 def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
     x, y = points_xyz[:, 0], points_xyz[:, 1]
     sector = ((np.arctan2(y, x) + np.pi) / (2 * np.pi) * config.sectors).astype(np.int64) % config.sectors
-    edges = np.asarray(config.range_edges_m)
-    ring = np.clip(np.searchsorted(edges, np.hypot(x, y), side="right") - 1, 0, len(edges) - 2)
+    # the edges a point's range reaches, past the first: a few vectorized comparisons beat a
+    # binary search per point
+    inner_edges = np.asarray(config.range_edges_m)[1:-1, None]
+    ring = (np.hypot(x, y)[None, :] >= inner_edges).sum(axis=0)
     return ring * config.sectors + sector
 
 
-def _fit_planes(points: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int):
-    """Least-squares planes of the selected points of every segment at once."""
+def _fit_planes(coords: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int):
+    """Least-squares planes of the selected points of every segment at once; ``coords``:
+    the points as (3, N) rows x, y, z (contiguous rows make the masks and products fast)."""
     s = segment[selected]
-    p = points[selected]
+    p = coords[:, selected]
     n = np.bincount(s, minlength=count).astype(float)
     safe = np.maximum(n, 1.0)
-    mean = np.stack([np.bincount(s, p[:, k], minlength=count) for k in range(3)], axis=1) / safe[:, None]
-    centred = p - mean[s]
+    mean = np.stack([np.bincount(s, p[k], minlength=count) for k in range(3)], axis=1) / safe[:, None]
+    centred = p - np.take(mean.T, s, axis=1)
     cov = np.empty((count, 3, 3))
     for i in range(3):
         for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(s, centred[:, i] * centred[:, j], minlength=count) / safe
+            cov[:, i, j] = cov[:, j, i] = np.bincount(s, centred[i] * centred[j], minlength=count) / safe
     _, vectors = np.linalg.eigh(cov + np.eye(3) * 1e-9)
     normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue = smallest singular vector
     normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
@@ -100,36 +103,46 @@ def _fit_planes(points: np.ndarray, segment: np.ndarray, selected: np.ndarray, c
 
 def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()) -> GroundResult:
     """Ground mask and per-segment planes of an (N, 3) cloud in the sensor frame (z up)."""
-    points = np.asarray(points_xyz, dtype=np.float64)[:, :3]
-    finite = np.all(np.isfinite(points), axis=1)
-    points = np.where(finite[:, None], points, 0.0)
+    # (3, N) rows x, y, z: contiguous rows make the masks, products and tests below fast
+    coords = np.ascontiguousarray(np.asarray(points_xyz, dtype=np.float64)[:, :3].T)
+    finite = np.isfinite(coords).all(axis=0)
+    if not finite.all():
+        coords = np.where(finite, coords, 0.0)
+    points = coords.T
     bins = len(config.range_edges_m) - 1
     count = bins * config.sectors
     segment = segment_index(points, config)
     segment[~finite] = 0
 
     # Seeds: per segment, points within seed_height of the mean of its lowest seed_count points.
-    # by segment, then height: one stable sort on a combined key gives lexsort's order at
-    # about half its cost (heights span far less than the 1000 m a segment step adds)
-    order = np.argsort(segment * 1000.0 + np.clip(points[:, 2], -400.0, 400.0), kind="stable")
+    # By segment, then height: one sort on a combined key gives lexsort's order at a fraction
+    # of its cost (heights span far less than the 1000 m a segment step adds; points tied on
+    # both have the same height, so their order does not change the seeds' mean)
+    order = np.argsort(segment * 1000.0 + np.clip(coords[2], -400.0, 400.0))
     sorted_segment = segment[order]
     starts = np.searchsorted(sorted_segment, np.arange(count))
     rank = np.arange(len(order)) - starts[sorted_segment]
     lowest = order[(rank < config.seed_count) & finite[order]]
-    lpr = np.bincount(segment[lowest], points[lowest, 2], minlength=count) / np.maximum(
+    lpr = np.bincount(segment[lowest], coords[2, lowest], minlength=count) / np.maximum(
         np.bincount(segment[lowest], minlength=count), 1)
-    selected = finite & (points[:, 2] < lpr[segment] + config.seed_height_m)
+    selected = finite & (coords[2] < np.take(lpr, segment) + config.seed_height_m)
 
     for _ in range(config.iterations):
-        normals, offsets, support, centroid = _fit_planes(points, segment, selected, count)
-        distance = np.einsum("ij,ij->i", points, normals[segment]) - offsets[segment]
+        normals, offsets, support, centroid = _fit_planes(coords, segment, selected, count)
+        distance = _plane_distance(points, segment, normals, offsets)
         selected = finite & (np.abs(distance) < config.distance_threshold_m)
 
     normals, offsets, valid = _validate(normals, offsets, support, centroid, config)
-    distance = np.einsum("ij,ij->i", points, normals[segment]) - offsets[segment]
+    distance = _plane_distance(points, segment, normals, offsets)
     ground = finite & (distance < config.distance_threshold_m)
     height, tilt = _sensor_pose(normals, offsets, valid, config)
     return GroundResult(ground, normals, offsets, valid, segment, distance, height, tilt, config)
+
+
+def _plane_distance(points: np.ndarray, segment: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Signed distance of each point above its segment's plane (``np.take`` gathers the
+    planes several times faster than fancy indexing)."""
+    return np.einsum("ij,ij->i", points, np.take(normals, segment, axis=0)) - np.take(offsets, segment)
 
 
 def _validate(normals, offsets, support, centroid, config: GroundConfig):

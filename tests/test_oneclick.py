@@ -14,7 +14,7 @@ from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.cli import main as cli_main
 from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_to_fix
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
-from latte_ros.ground import ground_under, segment_ground
+from latte_ros.ground import GroundConfig, ground_under, segment_ground, segment_index
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import OneClickConfig, annotate_click, fit_cluster, prepare
 
@@ -151,6 +151,32 @@ def test_ground_handles_nan_and_empty():
     assert result.ground.shape == (0,)
     points = np.array([[1.0, 2.0, np.nan], [5.0, 0.0, -1.7], [6.0, 0.5, -1.7]])
     assert segment_ground(points).ground[0] == False  # noqa: E712
+
+
+def test_ground_segments_are_range_bins_by_sector():
+    # a point exactly on an edge is in the bin it begins; past the last edge, in the last bin
+    config = GroundConfig(sectors=4, range_edges_m=(2.0, 5.0, 9.0, 20.0))
+    ranges = np.array([0.0, 1.0, 2.0, 4.99, 5.0, 8.0, 9.0, 19.9, 20.0, 300.0])
+    points = np.column_stack([ranges, np.zeros_like(ranges), np.zeros_like(ranges)])
+    assert (segment_index(points, config) // 4).tolist() == [0, 0, 0, 0, 1, 1, 2, 2, 2, 2]
+    # sectors by bearing from -180 deg
+    bearings = np.deg2rad([-179.0, -91.0, -1.0, 1.0, 91.0, 179.0])
+    around = np.column_stack([6 * np.cos(bearings), 6 * np.sin(bearings), np.zeros(6)])
+    assert segment_index(around, config).tolist() == [4, 4, 5, 6, 7, 7]
+
+
+def test_ground_with_nan_rows_is_the_ground_without_them():
+    xyz = xyz_array(Synthetic(SyntheticConfig(frames=1, seed=11))[0].points).astype(float)
+    holed = xyz.copy()
+    holed[::7] = np.nan
+    holed[3::7, 2] = np.inf
+    clean = segment_ground(xyz[np.all(np.isfinite(holed), axis=1)])
+    result = segment_ground(holed)
+    finite = np.all(np.isfinite(holed), axis=1)
+    assert not result.ground[~finite].any()
+    np.testing.assert_array_equal(result.ground[finite], clean.ground)
+    np.testing.assert_allclose(result.heights_m[finite], clean.heights_m, atol=1e-9)
+    assert result.sensor_height_m == pytest.approx(clean.sensor_height_m, abs=1e-9)
 
 
 def test_click_cluster_and_errors():
