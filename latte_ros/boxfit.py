@@ -385,7 +385,7 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     # the smallest move that puts [mins, maxs] inside [centre - half, centre + half]
     centre = np.where(maxs - mins >= 2 * half, 0.5 * (mins + maxs), np.clip(centre, maxs - half, mins + half))
     if not rigid and cls not in FAR_SHARE_ALONG_RAY:
-        centre = axes @ _person_centre(points[:, :2], np.asarray(prior.center[:2], dtype=float))
+        centre = axes @ _person_centre(points[:, :2], np.asarray(prior.center[:2], dtype=float), sensor_xy)
     centre_xy = axes.T @ centre
     z_bottom = prior.bottom_z if ground_z is None or not np.isfinite(ground_z) else float(ground_z)
     size = (max(prior.size[0], maxs[0] - mins[0]), max(prior.size[1], maxs[1] - mins[1]), prior.size[2]) \
@@ -393,19 +393,19 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     return Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + size[2] / 2), size, float(wrap_angle(yaw)))
 
 
-def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, reach_m: float = PERSON_RADIUS_M,
-                   steps: int = 5) -> np.ndarray:
+def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, sensor_xy=(0.0, 0.0),
+                   reach_m: float = PERSON_RADIUS_M, steps: int = 5) -> np.ndarray:
     """The middle of the person among ``points_xy`` nearest ``start_xy`` (the track's
     prediction): the points within ``reach_m`` of it, re-centred a few times, so a wall or a
     bush the re-fit's region took in is left aside. Across the line of sight their median,
     along it the middle of their depth (they are all on the near side, and a median would
-    sit in front of the body). The sensor is at the origin of the points' frame."""
+    sit in front of the body), the line of sight running from ``sensor_xy``."""
     centre = start_xy
     for _ in range(steps):
         near = points_xy[np.hypot(*(points_xy - centre).T) <= reach_m]
         if not len(near):
             break
-        along, across = sight_axes(np.median(near, axis=0))
+        along, across = sight_axes(np.median(near, axis=0) - np.asarray(sensor_xy, dtype=float))
         depth = near @ along
         centre = along * 0.5 * (depth.min() + depth.max()) + across * float(np.median(near @ across))
     return centre

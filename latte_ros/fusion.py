@@ -134,20 +134,23 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
         members = _detection_points(points_xyz, detection, projection, labels.instance < 0, config)
         if len(members) >= config.min_instance_points:
             _claim(labels, members, detection.cls, detection.score)
-            labels.instances[-1].across_view_m = _across_view(detection.box_xyxy, points_xyz[members], projection)
+            labels.instances[-1].across_view_m = _across_view(detection.box_xyxy, members, projection)
     return labels
 
 
-def _across_view(box_xyxy: np.ndarray, object_xyz: np.ndarray, projection: Projection,
+def _across_view(box_xyxy: np.ndarray, members: np.ndarray, projection: Projection,
                  edge_px: float = 2.0) -> float | None:
     """How wide (m) an object whose detection box is ``box_xyxy`` looks across the line of
-    sight: the box's horizontal angle at the median BEV range of the object's points."""
+    sight: the box's horizontal angle at the median range of the object's points
+    (``members``) from the camera, in its horizontal plane (the cloud's frame need not be
+    centred on the camera, nor on the LiDAR)."""
     x0, _, x1, _ = box_xyxy
     if projection.focal_px <= 0 or x0 <= edge_px or x1 >= projection.width - 1 - edge_px:
         return None  # the image's edge cuts the box: the object may go on past it
     angle = np.arctan((x1 - projection.centre_px) / projection.focal_px) - np.arctan(
         (x0 - projection.centre_px) / projection.focal_px)
-    return float(angle * np.median(np.hypot(object_xyz[:, 0], object_xyz[:, 1])))
+    lateral = (projection.uv[members, 0] - projection.centre_px) / projection.focal_px  # x / z, camera frame
+    return float(angle * np.median(projection.depth[members] * np.hypot(1.0, lateral)))
 
 
 def _claim(labels: PointLabels, members: np.ndarray, cls: str, score: float,

@@ -11,6 +11,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from conftest import MODELS, detector_fusion, shared_path
+from latte_ros.calibration import Calibration
 from latte_ros.datasets.kitti import KittiObject, KittiRaw
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_fusion
@@ -18,7 +19,7 @@ from latte_ros.fusion import LABEL_CLASSES, crop_for_box, label_points, project,
 from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
-from latte_ros.segmentation import (Detection, ImageModel, ModelError, SegmentationConfig, open_model,
+from latte_ros.segmentation import (Detection, ImageLabels, ImageModel, ModelError, SegmentationConfig, open_model,
                                     recognise_format, riders_to_cyclists)
 
 COCO = {"person": 0, "bicycle": 1, "car": 2}
@@ -131,7 +132,6 @@ def test_a_vehicle_the_model_cannot_name_is_still_a_vehicle():
     """A van 20 m ahead that a pixel model paints half Van, half Truck (each about 0.5): no
     class is sure, but that it is an object is, so it is one instance and gets a box; a
     patch the model doubts is an object at all is still dropped."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -204,7 +204,6 @@ def test_box_frustum_picks_the_object_not_the_wall_or_the_pole():
     projection = project(points, calib, width, height)
     uv = projection.uv[: len(car) + len(side)]
     box = np.concatenate([uv.min(axis=0) - 3, uv.max(axis=0) + 3])
-    from latte_ros.segmentation import ImageLabels
 
     labels = label_points(points, ImageLabels(detections=[Detection(box, "Car", 0.9)]), projection)
     chosen = np.flatnonzero(labels.label == LABEL_CLASSES.index("Car") + 1)
@@ -219,7 +218,6 @@ def test_box_frustum_picks_the_object_not_the_wall_or_the_pole():
 def test_a_detected_person_keeps_arms_and_feet_and_a_bollard_is_no_person():
     """A pedestrian 9 m ahead with arms out (beyond the shrunk box), 1.5 m before a hedge, and
     a 0.8 m bollard a detector took for a person."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -249,7 +247,6 @@ def test_semantic_patch_on_a_wall_is_dropped_and_half_a_car_becomes_the_car():
     15 m ahead: the wall patch is a small share of its LiDAR object (dropped), the half car most
     of its own (completed to all the car's points)."""
     from latte_ros.fusion import FusionConfig
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -303,7 +300,6 @@ def _passing_van():
 def test_semantic_instance_of_an_object_leaving_the_view_takes_all_of_it():
     """A van passing on the left, mostly beyond the image's side edge: the painted part is the
     whole of what is in view, so the instance is the whole van, and so is its box."""
-    from latte_ros.segmentation import ImageLabels
 
     points, projection, (width, height) = _passing_van()
     assert 0.05 < projection.visible.mean() < 0.6  # most of the van is out of view
@@ -320,7 +316,6 @@ def test_paint_spilt_on_an_object_leaving_the_view_does_not_keep_it_from_taking_
     """The same van with its top rows painted apart, a second, small blob: of the same class it
     is paint spilt on the van, and the van is still taken whole; of another class it may be a
     second object on the van's points, and the van keeps its painted part in view."""
-    from latte_ros.segmentation import ImageLabels
 
     points, projection, (width, height) = _passing_van()
     visible = np.flatnonzero(projection.visible)
@@ -343,7 +338,6 @@ def test_a_detected_car_cut_by_the_image_edge_takes_its_part_beyond():
     the edge, so the car is its LiDAR object in view and beyond (a box made from the part in
     view alone is too short or sits too far forward); a box away from the edge takes nothing
     beyond, and a wall along the street beyond the edge is not taken."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -375,7 +369,6 @@ def test_a_cyclist_behind_a_car_in_one_painted_blob_is_its_own_object():
     """A cyclist 1.5 m behind a car's rear, overlapping it in the image: one blob of object
     pixels, and along the ray their gap counts little (``blob_radial_scale``), but they are
     two LiDAR objects whose pixels say vehicle and person: two instances, not a 'truck'."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -402,7 +395,6 @@ def test_a_person_touching_a_wall_beyond_the_view_is_not_the_wall():
     view: their LiDAR object is the wall too, 11 m long. A person takes only their own
     points, so the box is a pedestrian's, not an 11 m "truck"; a van along that wall still
     takes its part beyond the edge (``test_semantic_instance_of_an_object_leaving_the_view``)."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -440,7 +432,6 @@ def test_a_person_the_model_painted_only_a_head_of_is_still_a_person():
     top the highest beam cut, on a 1.1 m bush and on a tree's crown (nothing under it) make
     no person."""
     from latte_ros.fusion import FusionConfig
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -497,7 +488,6 @@ def _semantic_proposals(points, projection, class_map, ground_z, x_range, y_rang
                         classes=("Pedestrian",)):
     """(point labels, proposals) of a semantic model that painted ``class_map`` with ``score``,
     over flat ground at ``ground_z`` sampled every 0.5 m across the ranges."""
-    from latte_ros.segmentation import ImageLabels
 
     height, width = class_map.shape
     image_labels = ImageLabels(class_map=class_map, score_map=np.full((height, width), score, np.float32),
@@ -571,7 +561,6 @@ def test_a_person_the_model_is_unsure_of_is_boxed_when_seen_whole_and_a_bush_or_
     on a pedestrian, on a 1.1 m bush it took for one and on a car. A person-class instance it
     is unsure of is kept if its box shows a whole person, feet to a person's height: the
     pedestrian is boxed, the bush is not; an unsure car is dropped as before (a patch of wall)."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -606,7 +595,6 @@ def test_a_pole_by_the_sensor_painted_as_a_rider_is_no_person():
     """Near the sensor the highest beam cuts a pole and a tall person alike; the model paints
     both as cyclists. The pole, 0.24 m across, is no person; the person, as wide as their
     shoulders, is still one."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -631,7 +619,6 @@ def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     """A truck's side seen at a grazing angle is sampled in beam columns 1.2 m apart along the
     ray: one painted blob, one instance. Two cars one behind the other, 6 m apart, overlap in
     the image as one blob: two instances."""
-    from latte_ros.segmentation import ImageLabels
 
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
@@ -764,3 +751,33 @@ def test_a_matched_box_of_another_class_is_counted_as_a_class_error():
     assert result["classes"]["Van"]["class_error_rate"] == 1.0 and result["classes"]["Van"]["ops_per_instance"] == 0
     assert result["classes"]["Car"]["class_error_rate"] == 0.0
     assert result["overall"]["class_error_rate"] == 0.5
+
+
+def _forward_camera(T_cam_from_cloud_translation) -> Calibration:
+    """A 1242 x 375 camera looking along the cloud's +x (x right, y down, z forward), the
+    cloud's origin at ``T_cam_from_cloud_translation`` in camera coordinates."""
+    P = np.array([[720.0, 0.0, 621.0, 0.0], [0.0, 720.0, 187.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    rotation = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    return Calibration(P, np.eye(3), np.column_stack([rotation, T_cam_from_cloud_translation]), (1242, 375))
+
+
+@pytest.mark.parametrize("bearing_deg", [0.0, 30.0])
+def test_how_wide_a_detection_looks_does_not_depend_on_where_the_clouds_origin_is(bearing_deg):
+    # a car's rear 20 m from the camera; once in the camera's own frame, once in a base_link
+    # 1.5 m behind and 1.8 m below it (the camera at x 1.5, z 1.8 there)
+    bearing = np.deg2rad(bearing_deg)
+    across = np.linspace(-0.8, 0.8, 17)
+    rear_cam = np.column_stack([20 * np.cos(bearing) - across * np.sin(bearing),
+                                20 * np.sin(bearing) + across * np.cos(bearing), np.zeros(17)])
+    widths = []
+    for origin_in_cloud in (np.zeros(3), np.array([-1.5, 0.0, -1.8])):
+        cloud = rear_cam - origin_in_cloud  # points in a frame whose origin sits at -origin from the camera
+        calib = _forward_camera(_forward_camera(np.zeros(3)).Tr_velo_to_cam[:, :3] @ origin_in_cloud)
+        projection = project(cloud, calib, 1242, 375)
+        assert projection.visible.all()
+        u = projection.uv[:, 0]
+        box = np.array([u.min() - 1.0, 150.0, u.max() + 1.0, 220.0])
+        labels = label_points(cloud, ImageLabels(detections=[Detection(box, "Car", 0.9)]), projection)
+        widths.append(labels.instances[0].across_view_m)
+    assert widths[0] == pytest.approx(1.6, abs=0.1)
+    assert widths[1] == pytest.approx(widths[0], rel=1e-6)

@@ -77,3 +77,42 @@ def test_a_pedestrian_keeps_the_lshape_heading():
     assert class_heading(points, "Pedestrian") == lshape_heading(points)
     assert class_heading(points, "Pedestrian", closest=0.3) == 0.3
     assert class_heading(points, "Cyclist") == pca_heading(points)
+
+
+def _person_front(centre, sensor, seed: int = 0) -> np.ndarray:
+    """The half of a person (a 0.25 m radius column) that faces the sensor, 2 cm noise."""
+    rng = np.random.default_rng(seed)
+    toward = np.arctan2(sensor[1] - centre[1], sensor[0] - centre[0])
+    angle = toward + rng.uniform(-np.pi / 2, np.pi / 2, 200)
+    xy = np.asarray(centre) + 0.25 * np.column_stack([np.cos(angle), np.sin(angle)])
+    return np.column_stack([xy + rng.normal(0.0, 0.02, xy.shape), rng.uniform(-1.6, 0.0, 200)])
+
+
+def _car_corner(centre, yaw: float, seed: int = 0) -> np.ndarray:
+    """The rear and left side of a 3.9 x 1.6 m car facing ``yaw``, seen from the origin side."""
+    rng = np.random.default_rng(seed)
+    rear = np.column_stack([np.full(60, -1.95), rng.uniform(-0.8, 0.8, 60)])
+    side = np.column_stack([rng.uniform(-1.95, 1.95, 120), np.full(120, -0.8)])
+    local = np.vstack([rear, side]) + rng.normal(0.0, 0.02, (180, 2))
+    c, s = np.cos(yaw), np.sin(yaw)
+    xy = local @ np.array([[c, s], [-s, c]]) + np.asarray(centre)
+    return np.column_stack([xy, rng.uniform(-1.6, -0.3, 180)])
+
+
+@pytest.mark.parametrize("cls", ["Pedestrian", "Car"])
+def test_a_refit_is_the_same_wherever_the_clouds_origin_is(cls):
+    # the same scene in the LiDAR's frame and in a frame whose origin lies 3 m behind and 4 m
+    # beside it (a cloud published in base_link, the LiDAR's position given)
+    sensor, shift = np.array([0.0, 0.0]), np.array([3.0, -4.0])
+    points = _person_front((8.0, 6.0), sensor) if cls == "Pedestrian" else _car_corner((8.0, 6.0), 0.5)
+    size = (0.8, 0.6, 1.75) if cls == "Pedestrian" else (3.9, 1.6, 1.53)
+    prior = Box3D((8.1, 6.1, -0.8), size, 0.5)
+    here = fit_box_to_prior(points, prior, -1.7, cls=cls, sensor_xy=sensor)
+    moved = Box3D((8.1 + shift[0], 6.1 + shift[1], -0.8), size, 0.5)
+    there = fit_box_to_prior(points + [*shift, 0.0], moved, -1.7, cls=cls, sensor_xy=sensor + shift)
+    np.testing.assert_allclose(np.subtract(there.center[:2], shift), here.center[:2], atol=1e-9)
+    assert there.yaw == pytest.approx(here.yaw, abs=1e-9) and there.size == pytest.approx(here.size, abs=1e-9)
+    if cls == "Pedestrian":
+        # the box is centred behind the near surface, along the line of sight (measured 0.13 m)
+        depth = np.hypot(*(np.array(here.center[:2]) - sensor)) - np.hypot(*(points[:, :2] - sensor).T).min()
+        assert 0.08 < depth < 0.25
