@@ -102,19 +102,21 @@ def fit_cluster(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | Non
     rigid object's prediction) its size is kept and only heading and placement are fitted;
     with ``view`` (the scan's lines of sight) a face seen to end is not completed past it."""
     body, ground_z = footprint(cluster_xyz, ground, config)
+    # without a view (a tracker's re-fit), the LiDAR is where the sight config puts it
+    sensor_xy = view.sensor_xy if view is not None else tuple(config.sight.sensor_xyz[:2])
     if prior_box is not None:
         cls = cls or "Car"
         if cls in RIGID_CLASSES:
             body = body[without_poles(body)]  # grown, the box would take in a post the car passes
-        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, cls,
-                                sensor_xy=view.sensor_xy if view is not None else (0.0, 0.0)), cls
+        return fit_box_to_prior(body, prior_box, ground_z, config.boxfit, cls, sensor_xy=sensor_xy), cls
     if cls is None or cls in RIGID_CLASSES:
         vehicle = without_poles(body)
         if not vehicle.all():
-            box, label = fit_box(body[vehicle], ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
+            box, label = fit_box(body[vehicle], ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls,
+                                 sensor_xy=sensor_xy, view=view)
             if label in RIGID_CLASSES:  # a vehicle with a post beside it, not a person by a car
                 return box, label
-    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, view=view)
+    return fit_box(body, ground_z, config.boxfit, prior_yaw=prior_yaw, cls=cls, sensor_xy=sensor_xy, view=view)
 
 
 def footprint(cluster_xyz: np.ndarray, ground: GroundResult | np.ndarray | None,

@@ -9,7 +9,8 @@ from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation import click_point_for
 from latte_ros.geometry import Box3D, yaw_difference_mod_pi
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.oneclick import annotate_click, prepare
+from latte_ros.occlusion import SightConfig
+from latte_ros.oneclick import OneClickConfig, annotate_click, fit_cluster, prepare
 
 
 def _axis_error_deg(heading: float, yaw: float) -> float:
@@ -112,6 +113,12 @@ def test_a_refit_is_the_same_wherever_the_clouds_origin_is(cls):
     there = fit_box_to_prior(points + [*shift, 0.0], moved, -1.7, cls=cls, sensor_xy=sensor + shift)
     np.testing.assert_allclose(np.subtract(there.center[:2], shift), here.center[:2], atol=1e-9)
     assert there.yaw == pytest.approx(here.yaw, abs=1e-9) and there.size == pytest.approx(here.size, abs=1e-9)
+    # a tracker's re-fit has no scan view: the sight config says where the LiDAR is
+    config = OneClickConfig(sight=SightConfig(sensor_xyz=(*shift, 0.0)))
+    refit, _ = fit_cluster(points + [*shift, 0.0], None, config, cls=cls, prior_box=moved)
+    lifted, _ = fit_cluster(points, None, cls=cls, prior_box=prior)
+    np.testing.assert_allclose(np.subtract(refit.center[:2], shift), lifted.center[:2], atol=1e-9)
+    assert refit.yaw == pytest.approx(lifted.yaw, abs=1e-9)
     if cls == "Pedestrian":
         # the box is centred behind the near surface, along the line of sight (measured 0.13 m)
         depth = np.hypot(*(np.array(here.center[:2]) - sensor)) - np.hypot(*(points[:, :2] - sensor).T).min()
