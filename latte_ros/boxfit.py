@@ -45,6 +45,10 @@ FAR_SHARE_ALONG_RAY = {"Cyclist": 0.5}
 # a vehicle's rear or front seen face-on is at most this much wider than its box (m): mirrors
 FACE_WIDTH_MARGIN_M = 0.4
 RIGID_MIN_HEIGHT_SHARE = 0.9  # of the typical height: the lowest a rigid class's box is made
+# An object at least this tall (m) whose top is above the highest beam is not a car. KITTI
+# tracking's labels (0000-0010): car heights 1.52 +- 0.13 m, van 2.15 +- 0.32, cars 8x as
+# many; the chance that a car is taller than 1.7 m (8 %), times the 8, is below a van's (92 %)
+TOP_CUT_NOT_CAR_M = 1.7
 
 
 @dataclass(frozen=True)
@@ -411,12 +415,15 @@ def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, sensor_xy=(0.0, 
     return centre
 
 
-def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) -> str:
+def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0, top_cut: bool = False) -> str:
     """Class from the visible extent (used when nobody said what was clicked).
 
     ``upper_share``: extent of the points in the upper third over the full extent, along the
     longer side. A rider's torso is narrow over the bike; a car's rear seen end-on (the same
-    1.8 x 0.6 m footprint) is as wide at the roof as at the bumper."""
+    1.8 x 0.6 m footprint) is as wide at the roof as at the bumper. ``top_cut``: the top lies
+    above the highest beam (``ScanView.top_cut``), so the object is taller than it looks: a
+    van beside the sensor shows 1.9 m of its 2.3, and a car that tall is out of reach of the
+    class (``TOP_CUT_NOT_CAR_M``)."""
     length, width, height = size_lwh
     if length < 1.3 and width < 1.3 and height > 1.0:
         return "Pedestrian"
@@ -424,7 +431,7 @@ def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0) 
         return "Cyclist"
     if length > 6.5 or height > 2.8 or width > 2.3:
         return "Truck"
-    if height > 1.95:
+    if height > 1.95 or top_cut and height >= TOP_CUT_NOT_CAR_M:
         return "Van"
     return "Car"
 
@@ -460,7 +467,8 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         float(ground_z), float(points[:, 2].min()))
     visible = (*(maxs - mins), z_top - z_bottom)
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
-                               _upper_share(points, axes, mins, maxs, z_bottom, z_top))
+                               _upper_share(points, axes, mins, maxs, z_bottom, z_top),
+                               view is not None and view.top_cut(points))
     if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
         theta = class_heading(xy, label, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)

@@ -16,6 +16,7 @@ from latte_ros.evaluation import click_point_for, evaluate_oneclick, operations_
 from latte_ros.geometry import Box3D, bev_iou, yaw_difference_mod_pi
 from latte_ros.ground import GroundConfig, ground_under, segment_ground, segment_index
 from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, annotate_click, fit_cluster, prepare
 
 
@@ -298,6 +299,33 @@ def test_far_persons_on_real_kitti_are_not_merged_with_their_neighbours():
                                 prepared.ground)
         assert record.box.contains(result.cluster_xyz).mean() > 0.85, record  # 16/18 and 11/11; 16/21, 11/16 merged
         assert bev_iou(result.box, record.box) > 0.3, record  # measured 0.52 and 0.44 (0.10, 0.05 merged)
+
+
+def _side_under_beams(length_m: float, height_m: float, distance_m: float = 4.0) -> np.ndarray:
+    """A vehicle's side ``distance_m`` beside a sensor 1.73 m up, as beams from -24.8 to +2
+    deg elevation (every 0.4 deg) hit it: its points up to ``height_m`` above the ground."""
+    elevations = np.deg2rad(np.arange(-24.8, 2.01, 0.4))
+    along = np.arange(-0.5 * length_m, 0.5 * length_m, 0.05)
+    z = distance_m * np.tan(elevations)
+    z = z[(z >= -1.73 + 0.3) & (z <= -1.73 + height_m)]
+    return np.array([(x, distance_m, zz) for x in along for zz in z])
+
+
+def test_a_vehicle_whose_roof_is_above_the_highest_beam_is_taller_than_it_looks():
+    # the highest beam crosses 4 m away at 1.87 m above the ground: a van's roof (2.2 m) is
+    # above it, a car's (1.5 m) below
+    far_wall = np.array([(x, 30.0, z) for x in np.arange(-10.0, 10.0, 0.5) for z in (-1.0, 30.0 * np.tan(0.0349))])
+    van, car = _side_under_beams(4.9, 2.2), _side_under_beams(4.0, 1.5)
+    for points, expected in ((van, "Van"), (car, "Car")):
+        view = ScanView(np.vstack([points, far_wall]))
+        box, cls = fit_box(points, ground_z=-1.73, view=view)
+        assert cls == expected
+        assert view.top_cut(points) == (expected == "Van")
+    assert np.ptp(van[:, 2]) + 0.3 < 1.95  # what the van shows would be a car's height
+    # the rule reaches no further than a car could: a top cut at 1.6 m is still a car
+    assert guess_class((4.0, 1.6, 1.6), top_cut=True) == "Car"
+    assert guess_class((4.0, 1.6, 1.75), top_cut=True) == "Van" and guess_class((4.0, 1.6, 1.75)) == "Car"
+    assert guess_class((0.6, 0.5, 1.75), top_cut=True) == "Pedestrian"
 
 
 def test_class_guess_uses_shape_not_only_footprint():
