@@ -123,7 +123,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                    **{player_parameter(k): v for k, v in bag_options.items()}},
         "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None,
                          "sight.sensor_xyz": [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]},
-        "box_tracker": {"first_track_id": store.max_track_id + 1},
+        "box_tracker": {"first_track_id": store.max_track_id + 1,
+                        "sight.sensor_xyz": [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]},
         "label_recorder": {"out_dir": str(out), "source": source_key},
     }
     for node, params in (extra or {}).items():

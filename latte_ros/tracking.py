@@ -210,13 +210,18 @@ def measurement_problem(record: LabelRecord) -> str | None:
 
 
 class BoxTracker:
-    def __init__(self, config: TrackerConfig = TrackerConfig()) -> None:
+    """``sensor_xyz``: where the LiDAR is in the measurements' frame (m); a resized box keeps
+    the corner nearest it, which it saw."""
+
+    def __init__(self, config: TrackerConfig = TrackerConfig(),
+                 sensor_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         self.config = config
         self.tracks: list[Track] = []
         self.next_id = 1
         self.stamp_ns: int | None = None
         self.period_ns = int(config.default_period_s * 1e9)
-        self.sensor_xy: tuple[float, float] = (0.0, 0.0)  # the sensor's origin in the tracks' frame
+        self.sensor_xyz = np.asarray(sensor_xyz, dtype=float)
+        self.sensor_xy: tuple[float, float] = tuple(self.sensor_xyz[:2])  # the LiDAR in the tracks' frame
 
     # ------------------------------------------------------------------ public
     def step(self, stamp_ns: int, measurements: list[LabelRecord],
@@ -251,7 +256,8 @@ class BoxTracker:
         self._predict_to(stamp_ns)
         self._drop_stale(stamp_ns)
         moving_frame = T_world_from_sensor is None and not self.config.static_sensor
-        self.sensor_xy = (0.0, 0.0) if T_world_from_sensor is None else tuple(np.asarray(T_world_from_sensor)[:2, 3])
+        lidar = np.append(self.sensor_xyz, 1.0)
+        self.sensor_xy = tuple(lidar[:2] if T_world_from_sensor is None else (np.asarray(T_world_from_sensor) @ lidar)[:2])
         for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, moving_frame):
             assigned[index] = track_id
         self.stamp_ns = stamp_ns

@@ -96,3 +96,20 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
         process.terminate()
         process.wait(timeout=20)
         spinner.close()
+
+
+def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
+    """``sight.sensor_xyz`` (prelabel ``--sensor-xyz``): re-fits see along rays from the LiDAR,
+    and a resized box keeps the corner it saw."""
+    from rclpy.parameter import Parameter
+
+    from latte_ros.nodes.box_tracker import BoxTrackerNode
+
+    node = BoxTrackerNode(context=ros_context, parameter_overrides=[
+        Parameter("sight.sensor_xyz", Parameter.Type.DOUBLE_ARRAY, [1.2, 0.0, 1.9])])
+    try:
+        assert node.refit_config.oneclick.sight.sensor_xyz == (1.2, 0.0, 1.9)
+        assert tuple(node.tracker.sensor_xyz) == (1.2, 0.0, 1.9) and node.tracker.sensor_xy == (1.2, 0.0)
+        assert node.refit_config.oneclick.cluster.stray_snap_m == 0.0  # the re-fit defaults stand
+    finally:
+        node.destroy_node()

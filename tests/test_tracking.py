@@ -161,6 +161,28 @@ def test_a_short_car_whose_length_was_seen_keeps_it_when_a_view_only_guesses_it(
     assert step.boxes[0].box.size[0] > true_length + 0.3
 
 
+def test_a_resized_box_keeps_the_corner_the_lidar_saw_where_the_lidar_is_not_the_origin():
+    """As above, but the cloud's frame is a base_link whose origin is behind the car, and the
+    LiDAR sits at (25, -5) in it, ahead of the car: it sees the car's front, and the
+    completed 3.9 m views grow backwards from it."""
+    true_length, front_x = 3.2, 14.0
+    tracker = BoxTracker(sensor_xyz=(25.0, -5.0, 1.9))
+    for k in range(10):
+        length = true_length if k < 5 else 3.9
+        record = car(front_x - 0.5 * length, -5.0, size=(length, 1.6, 1.5), source="proposal")
+        record.extra.update(num_points=500, visible_lw=[true_length, 1.6] if k < 5 else [1.6, 1.6])
+        box = tracker.step(k * NS // 10, [record]).boxes[0].box
+    assert box.size[0] == pytest.approx(true_length, abs=0.01)
+    assert box.center[0] + 0.5 * box.size[0] == pytest.approx(front_x, abs=0.02)  # the front stays
+    # with the odometry's pose, the LiDAR's place moves with it
+    moved = BoxTracker(sensor_xyz=(25.0, -5.0, 1.9))
+    T_world_from_cloud = np.eye(4)
+    T_world_from_cloud[:2, :2] = [[0.0, -1.0], [1.0, 0.0]]  # turned 90 deg, at (100, 50)
+    T_world_from_cloud[:2, 3] = (100.0, 50.0)
+    moved.step(0, [car(10.0, 0.0)], T_world_from_sensor=T_world_from_cloud)
+    assert moved.sensor_xy == pytest.approx((100.0 + 5.0, 50.0 + 25.0))
+
+
 def test_bad_measurements_and_time_jumps_never_corrupt_state():
     tracker = BoxTracker()
     tracker.step(NS, [car(10, 0)])

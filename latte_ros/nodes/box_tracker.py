@@ -12,7 +12,9 @@ Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
 (pre-labelling: the proposals topic) a frame is stepped once, when that topic's message for
 it arrives, with its boxes plus the re-fits of tracks they do not cover; otherwise every
 message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
-``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...).
+``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...), and ``sight.sensor_xyz``: where
+the LiDAR is in the cloud's frame, for the re-fits' lines of sight and the corner a resized
+box keeps.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
 from latte_ros.nodes.params import declare_config
+from latte_ros.occlusion import SightConfig
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
 from latte_ros.tracking_refit import RefitConfig, step_with_refits
 
@@ -52,9 +55,11 @@ class BoxTrackerNode(Node):
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
         self.pose_wait_s = self.declare_parameter("pose_wait_s", 2.0).value
         self.pending_since: dict[int, float] = {}
-        self.tracker = BoxTracker(declare_config(self, TrackerConfig))
+        sight = declare_config(self, SightConfig, "sight")  # sight.sensor_xyz: the LiDAR in the cloud's frame
+        self.tracker = BoxTracker(declare_config(self, TrackerConfig), sight.sensor_xyz)
         self.tracker.next_id = max(1, self.declare_parameter("first_track_id", 1).value)  # resumed runs go on
-        self.refit_config = RefitConfig()
+        defaults = RefitConfig()
+        self.refit_config = replace(defaults, oneclick=replace(defaults.oneclick, sight=sight))
         self.near_m = self.declare_parameter("refit_skip_near_m", 2.0).value
         self.frame_id = ""
         self.poses: OrderedDict[int, np.ndarray] = OrderedDict()
