@@ -368,9 +368,9 @@ def fit_box_to_prior(points_xyz: np.ndarray, prior: Box3D, ground_z: float | Non
     visible face. The heading is searched as ``class_heading`` does for ``cls``, a vehicle's
     on its outline as seen from ``sensor_xy``. A vehicle's box grows to hold its points (its
     earlier views may have been partial); a person's keeps the prior's size (grown, it would
-    swallow the wall beside them a little more every frame), and a pedestrian's (a class with no growth along the
-    ray) is centred on the person nearest the prior (``_person_centre``): it holds the swing
-    of arms and legs all round them."""
+    swallow the wall beside them a little more every frame), and a pedestrian's (a class
+    with no growth along the ray) is centred on the person nearest the prior
+    (``_person_centre``): it holds the swing of arms and legs all round them."""
     rigid = cls in RIGID_CLASSES
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     points = points[np.all(np.isfinite(points), axis=1)]
