@@ -221,7 +221,7 @@ class BoxTracker:
         self.stamp_ns: int | None = None
         self.period_ns = int(config.default_period_s * 1e9)
         self.sensor_xyz = np.asarray(sensor_xyz, dtype=float)
-        self.sensor_xy: tuple[float, float] = tuple(self.sensor_xyz[:2])  # the LiDAR in the tracks' frame
+        self.sensor_xy = (float(self.sensor_xyz[0]), float(self.sensor_xyz[1]))  # the LiDAR in the tracks' frame
 
     # ------------------------------------------------------------------ public
     def step(self, stamp_ns: int, measurements: list[LabelRecord],
@@ -257,7 +257,9 @@ class BoxTracker:
         self._drop_stale(stamp_ns)
         moving_frame = T_world_from_sensor is None and not self.config.static_sensor
         lidar = np.append(self.sensor_xyz, 1.0)
-        self.sensor_xy = tuple(lidar[:2] if T_world_from_sensor is None else (np.asarray(T_world_from_sensor) @ lidar)[:2])
+        if T_world_from_sensor is not None:
+            lidar = np.asarray(T_world_from_sensor) @ lidar
+        self.sensor_xy = (float(lidar[0]), float(lidar[1]))
         for index, track_id in self._associate_and_update(usable, stamp_ns, warnings, moving_frame):
             assigned[index] = track_id
         self.stamp_ns = stamp_ns
