@@ -466,9 +466,9 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     z_bottom = float(points[:, 2].min()) if ground_z is None or not np.isfinite(ground_z) else min(
         float(ground_z), float(points[:, 2].min()))
     visible = (*(maxs - mins), z_top - z_bottom)
+    top_cut = view is not None and view.top_cut(points)  # the top above the highest beam: taller than seen
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
-                               _upper_share(points, axes, mins, maxs, z_bottom, z_top),
-                               view is not None and view.top_cut(points))
+                               _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)
     if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
         theta = class_heading(xy, label, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)
@@ -492,7 +492,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     if config.complete_extent and label in RIGID_CLASSES:
         # a roof above the top beam or hidden behind another object is still there; above the
         # top beam nothing of its height was seen, so it is the class's
-        share = 1.0 if view is not None and view.top_cut(points) else RIGID_MIN_HEIGHT_SHARE
+        share = 1.0 if top_cut else RIGID_MIN_HEIGHT_SHARE
         height = max(height, share * TYPICAL_SIZE[label][2])
     box = Box3D((float(centre_xy[0]), float(centre_xy[1]), z_bottom + height / 2), (float(length), float(width),
                 float(height)), float(wrap_angle(yaw)))

@@ -94,29 +94,31 @@ def grow_region_graph(points_xyz: np.ndarray, seed_index: int, eps_m: float, min
     return np.sort(breadth_first_order(graph, seed_index, directed=True, return_predecessors=False))
 
 
+def _core(local: np.ndarray, candidates: np.ndarray, config: ClusterConfig) -> np.ndarray:
+    """Which of the ``candidates`` are core points (at least ``min_neighbors`` within eps)."""
+    # neighbours of the candidates can only lie within eps of them: count over that patch only
+    low, high = local[candidates].min(axis=0) - config.eps_m, local[candidates].max(axis=0) + config.eps_m
+    patch = local[np.all((local >= low) & (local <= high), axis=1)]
+    counts = np.array([len(n) - 1 for n in cKDTree(patch).query_ball_point(local[candidates], config.eps_m)])
+    return counts >= config.min_neighbors
+
+
 def _core_seed(local: np.ndarray, cost: np.ndarray, nearest: int, config: ClusterConfig) -> int:
     """The nearest point to the click that is a core point (a stray point on a wheel or a
     roof edge would grow a tiny region); the nearest point if none is within tolerance."""
     candidates = np.flatnonzero(cost <= cost[nearest] + config.snap_tolerance_m)
     candidates = candidates[np.argsort(cost[candidates])][:64]
-    # neighbours of the candidates can only lie within eps of them: count over that patch only
-    low, high = local[candidates].min(axis=0) - config.eps_m, local[candidates].max(axis=0) + config.eps_m
-    patch = local[np.all((local >= low) & (local <= high), axis=1)]
-    counts = np.array([len(n) - 1 for n in cKDTree(patch).query_ball_point(local[candidates], config.eps_m)])
-    core = candidates[counts >= config.min_neighbors]
+    core = candidates[_core(local, candidates, config)]
     return int(core[0]) if len(core) else nearest
 
 
 def _nearest_object_seed(local: np.ndarray, bev: np.ndarray, stray: np.ndarray, config: ClusterConfig) -> int | None:
     """The core point nearest the click (BEV, within ``stray_snap_m``) outside the stray
     region it landed on; None if there is none."""
-    candidates = np.flatnonzero(bev <= config.stray_snap_m)
-    candidates = candidates[~np.isin(candidates, stray)]
+    candidates = np.setdiff1d(np.flatnonzero(bev <= config.stray_snap_m), stray)
     if not len(candidates):
         return None
-    tree = cKDTree(local[bev <= config.stray_snap_m + config.eps_m])
-    counts = np.array([len(n) - 1 for n in tree.query_ball_point(local[candidates], config.eps_m)])
-    core = candidates[counts >= config.min_neighbors]
+    core = candidates[_core(local, candidates, config)]
     return int(core[np.argmin(bev[core])]) if len(core) else None
 
 

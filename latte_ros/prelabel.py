@@ -117,14 +117,13 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     start = store.next_frame
     started = time.monotonic()
     options = {"frames": synthetic_frames, "seed": synthetic_seed} if source == "synthetic" else bag_options
+    lidar_xyz = [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
                    **{player_parameter(k): v for k, v in bag_options.items()}},
-        "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None,
-                         "sight.sensor_xyz": [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]},
-        "box_tracker": {"first_track_id": store.max_track_id + 1,
-                        "sight.sensor_xyz": [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]},
+        "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None, "sight.sensor_xyz": lidar_xyz},
+        "box_tracker": {"first_track_id": store.max_track_id + 1, "sight.sensor_xyz": lidar_xyz},
         "label_recorder": {"out_dir": str(out), "source": source_key},
     }
     for node, params in (extra or {}).items():
