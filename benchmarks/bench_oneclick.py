@@ -3,7 +3,8 @@
 Ground, for latte_ros and, when installed (`.venv/bin/pip install -r requirements-bench.txt`),
 Patchwork++ (pypatchworkpp) and linefit, all in this process on the same scans:
 - ms per scan on the kitti_raw scans and the speed ratio of each peer to latte_ros;
-- precision / recall / F1 against the synthetic scene's exact per-point labels;
+- precision / recall / F1 against the synthetic scene's exact per-point labels, as a 64-, 32-
+  and 16-beam LiDAR sees it;
 - share of KITTI object GT-box points (more than 0.2 m above the box bottom) kept as non-ground.
 Click: p50/p95 of the core (cluster + box fit) over every GT object; the DDS round trip of the
 ClickToBox service is in bench_click_dds.py.
@@ -68,9 +69,10 @@ def ground_speed(methods: dict[str, GroundMethod]) -> None:
         print(f"ground {name:<12} {value:6.1f} ms/scan ({1e3 / value:5.1f} Hz) on {len(scans[0])}-point scans{ratio}")
 
 
-def ground_f1_synthetic(methods: dict[str, GroundMethod]) -> None:
+def ground_f1_synthetic(methods: dict[str, GroundMethod], beams: int = 64) -> None:
+    """On the synthetic street (its road rising 6 % past 22 m), as a ``beams``-beam LiDAR sees it."""
     rows: dict[str, list] = {name: [] for name in methods}
-    for frame in Synthetic(SyntheticConfig(frames=3, seed=11)):
+    for frame in Synthetic(SyntheticConfig(frames=3, seed=11, beams=beams)):
         xyz = xyz_array(frame.points).astype(np.float64)
         truth = frame.extra["point_class"] == CLASS_IDS["ground"]
         for name, method in methods.items():
@@ -80,7 +82,7 @@ def ground_f1_synthetic(methods: dict[str, GroundMethod]) -> None:
             rows[name].append((precision, recall, 2 * precision * recall / max(precision + recall, 1e-9)))
     for name, values in rows.items():
         p, r, f = np.mean(values, axis=0)
-        print(f"ground {name:<12} synthetic precision {p:.4f} recall {r:.4f} F1 {f:.4f}")
+        print(f"ground {name:<12} synthetic {beams:2d} beams precision {p:.4f} recall {r:.4f} F1 {f:.4f}")
 
 
 def ground_kept_share(methods: dict[str, GroundMethod]) -> None:
@@ -121,6 +123,7 @@ def click_core_latency() -> None:
 if __name__ == "__main__":
     methods = ground_methods()
     ground_speed(methods)
-    ground_f1_synthetic(methods)
+    for beams in (64, 32, 16):
+        ground_f1_synthetic(methods, beams)
     ground_kept_share(methods)
     click_core_latency()

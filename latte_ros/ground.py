@@ -1,4 +1,4 @@
-"""Ground removal: the paper's iterative plane fit, per polar segment, fully vectorized.
+"""Ground removal: the paper's iterative plane fit, per polar segment, vectorized over sectors.
 
 Each segment (azimuth sector x range bin) is seeded with its lowest points, a plane is fit
 (normal = smallest singular vector of the seeds' covariance), points within
@@ -6,6 +6,11 @@ Each segment (azimuth sector x range bin) is seeded with its lowest points, a pl
 segment whose plane is too steep, too sparse or too high above the ground seen nearer the
 sensor (a car side, a wall) inherits the plane of the segment inside it, so slopes and curbs
 survive while objects are not swallowed. The sensor height and tilt come from the data.
+
+The range bins are fitted from the sensor outwards, and each segment's fit takes in, at a
+small weight, the outermost ground ring of the segment inside it. Where a segment holds one
+ring of returns (a 16- or 32-beam LiDAR, or far out), its own points lie on an arc, which
+cannot show how the ground rises away from the sensor; the ring inside it does.
 """
 
 from __future__ import annotations
@@ -28,6 +33,11 @@ class GroundConfig:
     max_step_m: float = 0.35           # a plane may rise this much above its inner neighbour
     max_step_per_m: float = 0.05       # ... plus this per metre of distance between them
     max_normal_change_deg: float = 8.0 # and may tilt this much against it
+    # each segment's fit takes in the ground of the segment inside it within anchor_band_m of its
+    # farthest, at anchor_weight per point: enough to set the tilt an arc of one ring leaves
+    # open, too little to move a plane that the segment's own rings set
+    anchor_band_m: float = 1.0
+    anchor_weight: float = 0.01
 
 
 @dataclass
@@ -81,19 +91,23 @@ def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
     return ring * config.sectors + sector
 
 
-def _fit_planes(coords: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int):
+def _fit_planes(coords: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int,
+                weights: np.ndarray | None = None):
     """Least-squares planes of the selected points of every segment at once; ``coords``:
     the points as (3, N) rows x, y, z (contiguous rows make the masks and products fast)."""
     s = segment[selected]
     p = coords[:, selected]
-    n = np.bincount(s, minlength=count).astype(float)
-    safe = np.maximum(n, 1.0)
-    mean = np.stack([np.bincount(s, p[k], minlength=count) for k in range(3)], axis=1) / safe[:, None]
+    w = None if weights is None else weights[selected]
+    n = np.bincount(s, w, minlength=count).astype(float)
+    safe = np.where(n > 0, n, 1.0)
+    mean = np.stack([np.bincount(s, p[k] if w is None else w * p[k], minlength=count) for k in range(3)],
+                    axis=1) / safe[:, None]
     centred = p - np.take(mean.T, s, axis=1)
+    weighted = centred if w is None else centred * w
     cov = np.empty((count, 3, 3))
     for i in range(3):
         for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(s, centred[i] * centred[j], minlength=count) / safe
+            cov[:, i, j] = cov[:, j, i] = np.bincount(s, weighted[i] * centred[j], minlength=count) / safe
     _, vectors = np.linalg.eigh(cov + np.eye(3) * 1e-9)
     normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue = smallest singular vector
     normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
@@ -109,71 +123,145 @@ def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()
     if not finite.all():
         coords = np.where(finite, coords, 0.0)
     points = coords.T
-    bins = len(config.range_edges_m) - 1
-    count = bins * config.sectors
+    sectors, bins = config.sectors, len(config.range_edges_m) - 1
     segment = segment_index(points, config)
     segment[~finite] = 0
-
-    # Seeds: per segment, points within seed_height of the mean of its lowest seed_count points.
-    # By segment, then height: one sort on a combined key gives lexsort's order at a fraction
-    # of its cost (heights span far less than the 1000 m a segment step adds; points tied on
-    # both have the same height, so their order does not change the seeds' mean)
-    order = np.argsort(segment * 1000.0 + np.clip(coords[2], -400.0, 400.0))
-    sorted_segment = segment[order]
-    starts = np.searchsorted(sorted_segment, np.arange(count))
-    rank = np.arange(len(order)) - starts[sorted_segment]
-    lowest = order[(rank < config.seed_count) & finite[order]]
-    lpr = np.bincount(segment[lowest], coords[2, lowest], minlength=count) / np.maximum(
-        np.bincount(segment[lowest], minlength=count), 1)
-    selected = finite & (coords[2] < np.take(lpr, segment) + config.seed_height_m)
-
-    for _ in range(config.iterations):
-        normals, offsets, support, centroid = _fit_planes(coords, segment, selected, count)
-        distance = _plane_distance(points, segment, normals, offsets)
-        selected = finite & (np.abs(distance) < config.distance_threshold_m)
-
-    normals, offsets, valid = _validate(normals, offsets, support, centroid, config)
-    distance = _plane_distance(points, segment, normals, offsets)
-    ground = finite & (distance < config.distance_threshold_m)
-    height, tilt = _sensor_pose(normals, offsets, valid, config)
-    return GroundResult(ground, normals, offsets, valid, segment, distance, height, tilt, config)
-
-
-def _plane_distance(points: np.ndarray, segment: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Signed distance of each point above its segment's plane (``np.take`` gathers the
-    planes several times faster than fancy indexing)."""
-    return np.einsum("ij,ij->i", points, np.take(normals, segment, axis=0)) - np.take(offsets, segment)
-
-
-def _validate(normals, offsets, support, centroid, config: GroundConfig):
-    """Replace implausible segment planes by the plane of the segment inside them."""
-    sectors, bins = config.sectors, len(config.range_edges_m) - 1
-    normals, offsets = normals.copy(), offsets.copy()
-    cos_max = np.cos(np.deg2rad(config.max_slope_deg))
-    valid = (support >= config.min_points) & (normals[:, 2] >= cos_max)
-    centres = 0.5 * (np.asarray(config.range_edges_m[:-1]) + np.asarray(config.range_edges_m[1:]))
-    # the innermost ring sets the reference; a sector without a plane there borrows the median
+    planes = _Planes.empty(bins * sectors)
+    # non-finite rows sort first and belong to no bin; a stable sort of 16-bit keys is a radix
+    # sort, 7x faster than of 64-bit ones
+    keyed = np.where(finite, segment, -1).astype(np.int16 if bins * sectors < 2 ** 15 else np.int64)
+    by_bin = np.argsort(keyed, kind="stable")
+    bin_starts = np.searchsorted(keyed[by_bin], np.arange(bins + 1) * sectors)
+    reach = np.hypot(coords[0], coords[1])
+    anchors, anchor_sector = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     for b in range(bins):
+        members = by_bin[bin_starts[b]:bin_starts[b + 1]]
+        sector = segment[members] - b * sectors
+        local, by_sector, fitted = _fit_bin(coords, members, sector, anchors, anchor_sector, config)
+        _validate_bin(planes, fitted, b, config)
+        outer = _outer_ring(local, reach[members], sector, by_sector, planes.bin(b, sectors), config)
+        # a sector with no ground in this bin hands on the ring inside it
+        handed_on = np.isin(anchor_sector, sector[outer], invert=True)
+        anchors = np.concatenate([anchors[handed_on], members[outer]])
+        anchor_sector = np.concatenate([anchor_sector[handed_on], sector[outer]])
+    planes.fill_unset()
+    distance = _plane_distance(coords, segment, planes.normals, planes.offsets)
+    ground = finite & (distance < config.distance_threshold_m)
+    height, tilt = _sensor_pose(planes.normals, planes.offsets, planes.valid, config)
+    return GroundResult(ground, planes.normals, planes.offsets, planes.valid, segment, distance, height, tilt, config)
+
+
+def _plane_distance(rows: np.ndarray, segment: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Signed distance of each point (``rows``: (3, N) x, y, z) above its segment's plane
+    (``np.take`` of each normal component gathers several times faster than fancy indexing)."""
+    components = normals.T
+    return (np.take(components[0], segment) * rows[0] + np.take(components[1], segment) * rows[1]
+            + np.take(components[2], segment) * rows[2] - np.take(offsets, segment))
+
+
+@dataclass
+class _Planes:
+    """Every segment's plane n . p = d as the bins are fitted outwards; ``known``: a plane is
+    set (its own, or one inherited from the segment inside it)."""
+
+    normals: np.ndarray
+    offsets: np.ndarray
+    valid: np.ndarray
+    known: np.ndarray
+
+    @classmethod
+    def empty(cls, count: int) -> "_Planes":
+        normals = np.zeros((count, 3))
+        normals[:, 2] = 1.0
+        return cls(normals, np.zeros(count), np.zeros(count, dtype=bool), np.zeros(count, dtype=bool))
+
+    def bin(self, b: int, sectors: int) -> "_Planes":
         index = slice(b * sectors, (b + 1) * sectors)
-        if b == 0:
-            fallback_n, fallback_d = _median_plane(normals, offsets, valid)
-            bad = ~valid[index]
-            normals[index][bad], offsets[index][bad] = fallback_n, fallback_d
-            continue
-        inner = slice((b - 1) * sectors, b * sectors)
+        return _Planes(self.normals[index], self.offsets[index], self.valid[index], self.known[index])
+
+    def fill_unset(self) -> None:
+        """Segments with no plane inside them either take the median of the valid planes."""
+        normal, offset = _median_plane(self.normals, self.offsets, self.valid)
+        self.normals[~self.known], self.offsets[~self.known] = normal, offset
+
+
+def _fit_bin(coords: np.ndarray, members: np.ndarray, sector: np.ndarray, anchors: np.ndarray,
+             anchor_sector: np.ndarray, config: GroundConfig):
+    """One range bin's sectors: (its points as (3, n) rows, their order by sector then
+    height, and the planes as (normals, offsets, support, centroid)).
+
+    Each sector is seeded with its lowest points. The outermost ground of the sector inside
+    it (``anchors``) is fitted with them at ``anchor_weight``: where the bin's own ground
+    spans an area it sets the plane, but a sector holding a single ring (a sparse LiDAR, or
+    far out) cannot show how the ground rises away from the sensor, and the ring inside it
+    then does."""
+    sectors = config.sectors
+    both = np.ascontiguousarray(coords[:, np.concatenate([members, anchors])])
+    local = both[:, :len(members)]
+    by_sector = np.argsort(sector * 1000.0 + np.clip(local[2], -400.0, 400.0))
+    sorted_sector = sector[by_sector]
+    starts = np.searchsorted(sorted_sector, np.arange(sectors))
+    lowest = by_sector[np.arange(len(by_sector)) - starts[sorted_sector] < config.seed_count]
+    lowest_mean = np.bincount(sector[lowest], local[2, lowest], minlength=sectors) / np.maximum(
+        np.bincount(sector[lowest], minlength=sectors), 1)
+    own = local[2] < np.take(lowest_mean, sector) + config.seed_height_m
+    both_sector = np.concatenate([sector, anchor_sector])
+    weights = np.concatenate([np.ones(len(members)), np.full(len(anchors), config.anchor_weight)]) \
+        if len(anchors) else None
+    fixed = np.ones(len(anchors), dtype=bool)
+    for iteration in range(config.iterations):
+        normals, offsets, _, centroid = _fit_planes(both, both_sector, np.concatenate([own, fixed]), sectors, weights)
+        support = np.bincount(sector[own], minlength=sectors)  # the bin's own points: anchors make no plane
+        if iteration + 1 < config.iterations:
+            own = np.abs(_plane_distance(local, sector, normals, offsets)) < config.distance_threshold_m
+    return local, by_sector, (normals, offsets, support, centroid)
+
+
+def _validate_bin(planes: _Planes, fitted, b: int, config: GroundConfig) -> None:
+    """Keep bin ``b``'s planes that are plausible against the ones inside them; the others
+    inherit the inner plane. The first bin with valid planes sets the reference: its
+    sectors without one borrow the median of its planes."""
+    normals, offsets, support, centroid = fitted
+    sectors = config.sectors
+    here = planes.bin(b, sectors)
+    ok = (support >= config.min_points) & (normals[:, 2] >= np.cos(np.deg2rad(config.max_slope_deg)))
+    if b > 0:
+        inner = planes.bin(b - 1, sectors)
+        edges = config.range_edges_m
         # height of this plane vs. the inner plane, both evaluated at this segment's centroid
-        c = centroid[index]
         with np.errstate(divide="ignore", invalid="ignore"):
-            z_here = (offsets[index] - np.einsum("ij,ij->i", normals[index][:, :2], c[:, :2])) / normals[index][:, 2]
-            z_inner = (offsets[inner] - np.einsum("ij,ij->i", normals[inner][:, :2], c[:, :2])) / normals[inner][:, 2]
-        allowed = config.max_step_m + config.max_step_per_m * (centres[b] - centres[b - 1])
-        turn = np.einsum("ij,ij->i", normals[index], normals[inner])
-        ok = valid[index] & (np.abs(z_here - z_inner) <= allowed) & (
-            turn >= np.cos(np.deg2rad(config.max_normal_change_deg)))
-        normals[index] = np.where(ok[:, None], normals[index], normals[inner])
-        offsets[index] = np.where(ok, offsets[index], offsets[inner])
-        valid[index] = ok
-    return normals, offsets, valid
+            z_here = (offsets - np.einsum("ij,ij->i", normals[:, :2], centroid[:, :2])) / normals[:, 2]
+            z_inner = (inner.offsets - np.einsum("ij,ij->i", inner.normals[:, :2], centroid[:, :2])) / inner.normals[:, 2]
+        allowed = config.max_step_m + config.max_step_per_m * 0.5 * (edges[b + 1] - edges[b - 1])
+        turn = np.einsum("ij,ij->i", normals, inner.normals)
+        plausible = (np.abs(z_here - z_inner) <= allowed) & (turn >= np.cos(np.deg2rad(config.max_normal_change_deg)))
+        ok &= ~inner.known | plausible
+        here.normals[:] = np.where(ok[:, None], normals, inner.normals)
+        here.offsets[:] = np.where(ok, offsets, inner.offsets)
+        here.known[:] = ok | inner.known
+    else:
+        here.normals[:], here.offsets[:], here.known[:] = normals, offsets, ok
+    here.valid[:] = ok
+    if ok.any() and not planes.known[:b * sectors].any() and not here.known.all():
+        unset = ~here.known
+        here.normals[unset], here.offsets[unset] = _median_plane(normals, offsets, ok)
+        here.known[:] = True
+
+
+def _outer_ring(local: np.ndarray, reach: np.ndarray, sector: np.ndarray, by_sector: np.ndarray,
+                planes: _Planes, config: GroundConfig) -> np.ndarray:
+    """Mask of a bin's ground points within ``anchor_band_m`` of the farthest in their sector
+    (``reach``: their BEV range; ``by_sector``: an order sorting them by sector): what the
+    next bin out fits with its own."""
+    if len(reach) == 0:
+        return np.zeros(0, dtype=bool)
+    distance = _plane_distance(local, sector, planes.normals, planes.offsets)
+    ground = (np.abs(distance) < config.distance_threshold_m) & np.take(planes.known, sector)
+    ground_reach = np.where(ground, reach, -np.inf)[by_sector]
+    starts = np.searchsorted(sector[by_sector], np.arange(config.sectors))
+    farthest = np.maximum.reduceat(ground_reach, np.minimum(starts, len(reach) - 1))
+    farthest[np.diff(np.append(starts, len(reach))) == 0] = -np.inf  # a sector with no points
+    return ground & (reach >= np.take(farthest, sector) - config.anchor_band_m)
 
 
 def _median_plane(normals, offsets, valid):

@@ -125,7 +125,7 @@ def test_ground_on_synthetic_slopes_and_curbs():
     assert result.sensor_height_m == pytest.approx(1.73, abs=0.05) and result.tilt_deg < 1.0
     # on the slope far ahead the ground is still found
     far = truth & (xyz[:, 0] > 35)
-    assert result.ground[far].mean() > 0.8  # measured 0.835: the far sloped bins are where it loses
+    assert result.ground[far].mean() > 0.9  # measured 0.935 (0.816 before bins took in the ring inside them)
     # actors above 0.2 m are kept
     actors = np.isin(frame.extra["point_class"], [CLASS_IDS[c] for c in ("Car", "Pedestrian", "Cyclist")])
     assert (~result.ground[actors & (result.height_above_ground(xyz) > 0.2)]).mean() > 0.99
@@ -144,7 +144,7 @@ def test_ground_keeps_points_of_real_kitti_objects():
             inside = record.box.contains(xyz) & (xyz[:, 2] > record.box.bottom_z + 0.2)
             kept += (~ground[inside]).sum()
             total += inside.sum()
-    assert total > 400 and kept / total > 0.9  # measured 0.92 (target 0.99, see issue notes)
+    assert total > 400 and kept / total > 0.99  # measured 0.9982 (the issue's target: 0.99)
 
 
 def test_ground_handles_nan_and_empty():
