@@ -35,7 +35,7 @@ def stage_times(frames, model) -> dict[str, float]:
         t2 = time.perf_counter()
         point_labels = label_points(nonground, labels, projection)
         t3 = time.perf_counter()
-        proposals(nonground, point_labels, prepared.ground)
+        proposals(nonground, point_labels, prepared.ground, ground_xyz=prepared.ground_xyz)
         t4 = time.perf_counter()
         for key, value in zip(totals, (t1 - start, t2 - t1, t3 - t2, t4 - t3)):
             totals[key] += value

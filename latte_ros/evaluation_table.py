@@ -78,7 +78,7 @@ def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height)
             fused = proposals(nonground, label_points(nonground, model(frame.image), projection), prepared.ground,
-                              frame.stamp_ns)
+                              frame.stamp_ns, ground_xyz=prepared.ground_xyz)
             seconds = (time.perf_counter() - start) / max(len(gt), 1)
             score_boxes(frame.index, gt, ignored, fused, tallies["fusion"].per_class, tallies["fusion"].tally, seconds,
                         calib=frame.calib)

@@ -464,8 +464,8 @@ def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tupl
 
 
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,
-              config: FusionConfig = FusionConfig(), ground_under_points: np.ndarray | None = None
-              ) -> list[LabelRecord]:
+              config: FusionConfig = FusionConfig(), ground_under_points: np.ndarray | None = None,
+              ground_xyz: np.ndarray | None = None) -> list[LabelRecord]:
     """One box per labelled instance, fitted like a click's; its class weighs the image's
     evidence with what the points' extent allows (see ``most_likely_class``), and the
     instance's points in ``point_labels`` are relabelled with it. The ground is ``ground``
@@ -474,7 +474,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
     instance's footprint is found once for both of its fits."""
     out = []
     grounded = ground is not None or ground_under_points is not None
-    view = ScanView(points_xyz, config.oneclick.sight)
+    view = ScanView(points_xyz, config.oneclick.sight, ground_xyz)
     for index, instance in enumerate(point_labels.instances):
         members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:

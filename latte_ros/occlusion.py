@@ -8,7 +8,9 @@ something beyond the face's continuation crossed it at the object's height. It i
 when something stands in front of it (or on it: the same object split into two clusters);
 with no rays through it (nothing behind, too grazing, outside a cropped scan's view) there
 is no telling. The rays nearest the face's end decide: something in front of the
-continuation farther along does not hide an end seen free.
+continuation farther along does not hide an end seen free. The ground's returns count as
+rays too (``ground_xyz``): one that hit the road behind an object passed it, while the road
+in front of an object hides nothing.
 
 Points and questions are in the cloud's frame; the sensor is at ``SightConfig.sensor_xyz``
 there (the origin for a cloud in the LiDAR's own frame; e.g. (1.2, 0, 1.9) for one published
@@ -51,8 +53,10 @@ class ScanView:
     """The scan's points ordered by azimuth, for questions about lines of sight (ordered at
     the first question: most frames ask none)."""
 
-    def __init__(self, points_xyz: np.ndarray, config: SightConfig = SightConfig()) -> None:
+    def __init__(self, points_xyz: np.ndarray, config: SightConfig = SightConfig(),
+                 ground_xyz: np.ndarray | None = None) -> None:
         self.points_xyz = points_xyz
+        self.ground_xyz = np.zeros((0, 3)) if ground_xyz is None else ground_xyz
         self.config = config
         self.sensor = np.asarray(config.sensor_xyz, dtype=float)
 
@@ -61,14 +65,16 @@ class ScanView:
         return float(self.sensor[0]), float(self.sensor[1])
 
     @cached_property
-    def _ordered(self) -> tuple[np.ndarray, np.ndarray]:
-        """(sorted azimuths, the points in that order), about the sensor."""
-        points = np.asarray(self.points_xyz)[:, :3] - self.sensor
-        points = points[np.all(np.isfinite(points), axis=1)]
+    def _ordered(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(sorted azimuths, the points in that order about the sensor, which are ground)."""
+        objects, ground = (np.asarray(p, dtype=float)[:, :3] for p in (self.points_xyz, self.ground_xyz))
+        points = np.vstack([objects, ground]) - self.sensor
+        is_ground = np.arange(len(points)) >= len(objects)
+        finite = np.all(np.isfinite(points), axis=1)
+        points, is_ground = points[finite], is_ground[finite]
         azimuth = np.arctan2(points[:, 1], points[:, 0])
         order = np.argsort(azimuth)
-        azimuth = azimuth[order]
-        return azimuth, points[order]
+        return azimuth[order], points[order], is_ground[order]
 
     @cached_property
     def top_elevation(self) -> float:
@@ -92,9 +98,9 @@ class ScanView:
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
             return Sight.UNKNOWN
-        ranges, seg_range, crossing_z, low, high, along = rays
+        ranges, seg_range, crossing_z, low, high, along, is_ground = rays
         in_band = (crossing_z >= low) & (crossing_z <= high)
-        hiding = in_band & (ranges < seg_range + self.config.on_line_m)
+        hiding = in_band & (ranges < seg_range + self.config.on_line_m) & ~is_ground
         # a ray that hit something beyond crossed the line at this height: there it saw through
         seen_through = (ranges > seg_range + self.config.on_line_m) & in_band
         # the rays nearest the segment's start tell: free space right past a face's end ends
@@ -111,8 +117,8 @@ class ScanView:
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
             return False
-        ranges, seg_range, crossing_z, low, high, _ = rays
-        in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high)
+        ranges, seg_range, crossing_z, low, high, _, is_ground = rays
+        in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high) & ~is_ground
         return int(in_front.sum()) >= self.config.min_points
 
     def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
@@ -139,7 +145,7 @@ class ScanView:
             length * float(np.linalg.norm(middle)), 1e-9)
         if abs(span) < np.deg2rad(self.config.min_angle_deg) or incidence < np.sin(np.deg2rad(self.config.min_incidence_deg)):
             return None  # a ray grazing the line meets it anywhere along a small heading error
-        candidates = self._between(a0, span)
+        candidates, is_ground = self._between(a0, span)
         seg_range = _range_on_line(candidates[:, :2], start, direction)
         ranges = np.hypot(candidates[:, 0], candidates[:, 1])
         # a point in front of the line or on it is judged by its own height; a ray that went
@@ -151,18 +157,19 @@ class ScanView:
         with np.errstate(invalid="ignore"):
             crossing_xy = candidates[:, :2] / np.maximum(ranges, 1e-9)[:, None] * seg_range[:, None]
         along = (crossing_xy - start) @ unit
-        return ranges, seg_range, crossing_z, z_low + self.config.min_height_m, z_high, along
+        return ranges, seg_range, crossing_z, z_low + self.config.min_height_m, z_high, along, is_ground
 
-    def _between(self, a0: float, span: float) -> np.ndarray:
+    def _between(self, a0: float, span: float) -> tuple[np.ndarray, np.ndarray]:
+        """(the points with azimuths from ``a0`` over ``span``, which of them are ground)."""
         low, high = (a0, a0 + span) if span >= 0 else (a0 + span, a0)
         pieces = [(low, high)]
         if low < -np.pi:
             pieces = [(low + 2 * np.pi, np.pi), (-np.pi, high)]
         elif high > np.pi:
             pieces = [(low, np.pi), (-np.pi, high - 2 * np.pi)]
-        azimuth, xyz = self._ordered
-        chunks = [xyz[np.searchsorted(azimuth, lo):np.searchsorted(azimuth, hi, side="right")] for lo, hi in pieces]
-        return np.concatenate(chunks) if len(chunks) > 1 else chunks[0]
+        azimuth, xyz, is_ground = self._ordered
+        spans = [slice(np.searchsorted(azimuth, lo), np.searchsorted(azimuth, hi, side="right")) for lo, hi in pieces]
+        return np.concatenate([xyz[span] for span in spans]), np.concatenate([is_ground[span] for span in spans])
 
 
 def _highest_elevation(points_xyz: np.ndarray) -> float:

@@ -49,10 +49,14 @@ class PreparedFrame:
     def nonground_xyz(self) -> np.ndarray:
         return self.points_xyz[~self.ground.ground]
 
+    @property
+    def ground_xyz(self) -> np.ndarray:
+        return self.points_xyz[self.ground.ground]
+
     @cached_property
     def view(self) -> ScanView:
-        """The non-ground scan's lines of sight, made once for all of the frame's clicks."""
-        return ScanView(self.nonground_xyz, self.sight)
+        """The scan's lines of sight, made once for all of the frame's clicks."""
+        return ScanView(self.nonground_xyz, self.sight, self.ground_xyz)
 
 
 @dataclass

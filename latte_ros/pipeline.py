@@ -53,7 +53,8 @@ class PrelabelPipeline:
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
-            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion, under)
+            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion, under,
+                              xyz[result.ground])
         t2 = time.perf_counter()
         # as the player publishes it on /latte/odom: with the sensor's pose, tracks live in the world
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,

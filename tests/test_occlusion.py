@@ -284,3 +284,41 @@ def test_the_rays_nearest_a_faces_end_tell_whether_it_ends_there():
     view = ScanView(np.vstack([wall, post]))
     assert view.sight((10.0, 0.0), (10.0, 2.0), -1.0, 1.0) is Sight.FREE      # the post hides its far part
     assert view.sight((10.0, 1.9), (10.0, 0.4), -1.0, 1.0) is Sight.BLOCKED   # ... and here its near part
+
+
+def _open_road_scan(primitives, step_deg=0.2):
+    """The primitives on an empty flat road: past them the rays meet only the ground."""
+    azimuth = np.deg2rad(np.arange(-180.0, 180.0, step_deg))
+    elevation = np.deg2rad(np.linspace(-24.8, 2.0, 64))
+    az, el = np.meshgrid(azimuth, elevation)
+    dirs = np.column_stack([(np.cos(el) * np.cos(az)).ravel(), (np.cos(el) * np.sin(az)).ravel(), np.sin(el).ravel()])
+    origin = np.array([0.0, 0.0, SENSOR_Z])
+    distance = np.min([ray_height_plane(origin, dirs, 0.0, GROUND_Z)] + [ray_box(origin, dirs, p) for p in primitives],
+                      axis=0)
+    keep = np.isfinite(distance) & (distance < 80.0)
+    return origin + dirs[keep] * distance[keep, None]
+
+
+def test_the_road_behind_an_object_shows_where_it_ends():
+    """On an empty road nothing but the ground lies past a car's faces: a ray that hit the
+    road behind it passed its end, so the narrow car keeps the width it showed."""
+    primitive, truth = _box_on_ground((20.0, -6.0), (3.8, 1.42, 1.5), 0.05)
+    points = _open_road_scan([primitive])
+    on_ground = points[:, 2] < GROUND_Z + 0.01
+    ground, nonground = points[on_ground], points[~on_ground]
+    cluster = nonground[truth.contains(nonground, margin_m=0.1)]
+    objects_only = fit_box(cluster, GROUND_Z, cls="Car", view=ScanView(nonground))[0]
+    assert objects_only.size[1] == pytest.approx(1.6, abs=0.01)  # no ray beyond: no telling
+    seeing = fit_box(cluster, GROUND_Z, cls="Car", view=ScanView(nonground, ground_xyz=ground))[0]
+    assert abs(seeing.size[1] - 1.42) < 0.1 * 1.42 and bev_iou(seeing, truth) > 0.9
+
+
+def test_the_road_in_front_of_a_line_hides_nothing():
+    """A return off the road nearer than a line is not something standing in front of it."""
+    road = _open_road_scan([])
+    segment = ((12.0, 2.0), (12.0, 4.0))
+    as_objects = ScanView(road)
+    assert as_objects.hidden_in_front(*segment, GROUND_Z - 0.5, GROUND_Z + 1.5)
+    as_ground = ScanView(np.zeros((0, 3)), ground_xyz=road)
+    assert not as_ground.hidden_in_front(*segment, GROUND_Z - 0.5, GROUND_Z + 1.5)
+    assert as_ground.sight(*segment, GROUND_Z - 0.5, GROUND_Z + 1.5) is Sight.FREE

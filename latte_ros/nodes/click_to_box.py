@@ -61,8 +61,9 @@ class ClickToBoxNode(Node):
         self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
                                      boxfit=declare_config(self, BoxFitConfig, "boxfit"),
                                      sight=declare_config(self, SightConfig, "sight"))
-        # by stamp: frame id, points and their lines of sight (ordered at the frame's first click)
-        self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView]] = OrderedDict()
+        # by stamp: frame id, points and their lines of sight (made at the frame's first click,
+        # with its ground cloud: the road behind an object shows where rays passed it)
+        self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView | None]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
         self.next_id = 0
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
@@ -83,8 +84,7 @@ class ClickToBoxNode(Node):
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")
         if xyz is not None:
-            view = ScanView(xyz, self.config.sight)
-            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, view))
+            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, None))
 
     def on_ground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "ground")
@@ -113,6 +113,9 @@ class ClickToBoxNode(Node):
             return ClickAnswer(f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})",
                                stamp, point.header.frame_id)
         frame_id, nonground, view = self.nonground[key]
+        if view is None:
+            view = ScanView(nonground, self.config.sight, self.ground.get(key))
+            self.nonground[key] = (frame_id, nonground, view)
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
             return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
         try:

@@ -1,8 +1,10 @@
 """image_fusion: non-ground cloud + image + camera info -> labelled points, proposals, overlay, crops.
 
 Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_diff_s``;
-a sensor_msgs/Image on ``/latte/image`` or a CompressedImage on ``/latte/image/compressed``),
-runs the image model, and publishes ``/latte/points/labeled`` (the cloud plus ``label``
+a sensor_msgs/Image on ``/latte/image`` or a CompressedImage on ``/latte/image/compressed``)
+and with the ground cloud of its stamp (``/latte/points/ground``, whose returns show where
+rays passed an object's end: see ``occlusion``; a frame whose ground does not come is fused
+without it once the next cloud arrives), runs the image model, and publishes ``/latte/points/labeled`` (the cloud plus ``label``
 (0 background, else 1 + index in Car, Van, Truck, Pedestrian, Cyclist, Tram), ``instance``
 and ``score`` fields), ``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay``
 (the image with points in class colours). For every box on ``/latte/click/boxes`` it
@@ -73,11 +75,13 @@ class ImageFusionNode(Node):
         self.images: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
+        self.grounds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pub_labeled = self.create_publisher(PointCloud2, TOPICS["labeled"], data_qos())
         self.pub_proposals = self.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
         self.pub_overlay = self.create_publisher(Image, TOPICS["overlay"], data_qos())
         self.pub_crop = self.create_publisher(Image, TOPICS["crop"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_cloud, data_qos())
+        self.create_subscription(PointCloud2, TOPICS["ground"], self.on_ground, data_qos())
         self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos())
         # image_transport's compressed stream of the same camera (remap it onto this name)
         self.create_subscription(CompressedImage, f"{TOPICS['image']}/compressed", self.on_image, data_qos())
@@ -92,17 +96,34 @@ class ImageFusionNode(Node):
             self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
             return
         self._remember(self.images, stamp, (msg.header.frame_id, rgb))
-        for cloud_stamp in [s for s in self.pending if abs(s - stamp) <= self.tolerance_ns]:
-            self._fuse(self.pending.pop(cloud_stamp))
+        self._fuse_ready()
+
+    def on_ground(self, msg: PointCloud2) -> None:
+        decoded = decode_points(self, msg, "ground cloud")
+        if decoded is not None:
+            self._remember(self.grounds, stamp_to_ns(msg.header.stamp), decoded[1])
+            self._fuse_ready()
 
     def on_cloud(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
-        if self.model is None or self._image_for(stamp) is not None:
+        if self._ready(stamp):
             self._fuse(msg)
-        else:  # the image of this frame may still be on its way
+        else:  # the image or the ground of this frame may still be on its way
             self._remember(self.pending, stamp, msg)
             if len(self.pending) > 1:
-                self._fuse(self.pending.popitem(last=False)[1])  # its image never came: no fusion
+                self._fuse(self.pending.popitem(last=False)[1])  # they never came: fused without them
+
+    def _ready(self, stamp: int) -> bool:
+        """Whether a cloud of ``stamp`` has what its fusion takes: its image, and its ground
+        where a node publishes ground clouds."""
+        if self.model is None:
+            return True
+        has_ground = stamp in self.grounds or not self.count_publishers(TOPICS["ground"])
+        return has_ground and self._image_for(stamp) is not None
+
+    def _fuse_ready(self) -> None:
+        for stamp in [s for s in self.pending if self._ready(s)]:
+            self._fuse(self.pending.pop(stamp))
 
     def on_click_boxes(self, msg: MarkerArray) -> None:
         errors: list[str] = []
@@ -157,7 +178,7 @@ class ImageFusionNode(Node):
         point_labels = label_points(xyz, self.model(rgb), projection, self.config)
         heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
         under = ground_under(xyz, heights) if heights is not None else None
-        boxes = proposals(xyz, point_labels, None, stamp, self.config, under)
+        boxes = proposals(xyz, point_labels, None, stamp, self.config, under, self.grounds.get(stamp))
         self._publish(msg, points, point_labels, boxes)
         self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
 
