@@ -91,28 +91,31 @@ def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
     return ring * config.sectors + sector
 
 
-def _fit_planes(coords: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int,
+PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _fit_planes(about: np.ndarray, reference: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int,
                 weights: np.ndarray | None = None):
-    """Least-squares planes of the selected points of every segment at once; ``coords``:
-    the points as (3, N) rows x, y, z (contiguous rows make the masks and products fast)."""
-    s = segment[selected]
-    p = coords[:, selected]
-    w = None if weights is None else weights[selected]
+    """Least-squares planes of the selected points of every segment at once, from their
+    moments; ``about``: the points as (3, N) rows x, y, z less their segment's ``reference``
+    point (there the second moments have no large terms to cancel)."""
+    index = np.flatnonzero(selected)
+    s = np.take(segment, index)
+    p = np.take(about, index, axis=1)
+    w = None if weights is None else np.take(weights, index)
     n = np.bincount(s, w, minlength=count).astype(float)
     safe = np.where(n > 0, n, 1.0)
     mean = np.stack([np.bincount(s, p[k] if w is None else w * p[k], minlength=count) for k in range(3)],
                     axis=1) / safe[:, None]
-    centred = p - np.take(mean.T, s, axis=1)
-    weighted = centred if w is None else centred * w
+    weighted = p if w is None else p * w
     cov = np.empty((count, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(s, weighted[i] * centred[j], minlength=count) / safe
+    for i, j in PAIRS:
+        cov[:, i, j] = cov[:, j, i] = np.bincount(s, weighted[i] * p[j], minlength=count) / safe - mean[:, i] * mean[:, j]
     _, vectors = np.linalg.eigh(cov + np.eye(3) * 1e-9)
     normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue = smallest singular vector
     normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
-    offsets = np.einsum("ij,ij->i", normals, mean)
-    return normals, offsets, n, mean
+    centroid = mean + reference
+    return normals, np.einsum("ij,ij->i", normals, centroid), n, centroid
 
 
 def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()) -> GroundResult:
@@ -206,11 +209,15 @@ def _fit_bin(coords: np.ndarray, members: np.ndarray, sector: np.ndarray, anchor
         np.bincount(sector[lowest], minlength=sectors), 1)
     own = local[2] < np.take(lowest_mean, sector) + config.seed_height_m
     both_sector = np.concatenate([sector, anchor_sector])
+    reference = np.stack([np.bincount(sector, local[k], minlength=sectors) for k in range(3)], axis=1) / np.maximum(
+        np.bincount(sector, minlength=sectors), 1)[:, None]
+    about = both - np.take(reference.T, both_sector, axis=1)
     weights = np.concatenate([np.ones(len(members)), np.full(len(anchors), config.anchor_weight)]) \
         if len(anchors) else None
     fixed = np.ones(len(anchors), dtype=bool)
     for iteration in range(config.iterations):
-        normals, offsets, _, centroid = _fit_planes(both, both_sector, np.concatenate([own, fixed]), sectors, weights)
+        normals, offsets, _, centroid = _fit_planes(about, reference, both_sector, np.concatenate([own, fixed]), sectors,
+                                                    weights)
         support = np.bincount(sector[own], minlength=sectors)  # the bin's own points: anchors make no plane
         if iteration + 1 < config.iterations:
             own = np.abs(_plane_distance(local, sector, normals, offsets)) < config.distance_threshold_m
