@@ -470,8 +470,9 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
     evidence with what the points' extent allows (see ``most_likely_class``), and the
     instance's points in ``point_labels`` are relabelled with it. The ground is ``ground``
     (as ``oneclick.fit_cluster`` takes it) or ``ground_under_points``, the ground below each
-    point (``ground.ground_under``), of which an instance uses its own points'. Each
-    instance's footprint is found once for both of its fits."""
+    point (``ground.ground_under``), of which an instance uses its own points'.
+    ``ground_xyz``: the scan's ground returns, which show where rays passed an object's end
+    (``occlusion``). Each instance's footprint is found once for both of its fits."""
     out = []
     grounded = ground is not None or ground_under_points is not None
     view = ScanView(points_xyz, config.oneclick.sight, ground_xyz)

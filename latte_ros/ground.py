@@ -91,7 +91,7 @@ def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
     return ring * config.sectors + sector
 
 
-PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+_MOMENT_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the covariance's upper triangle
 
 
 def _fit_planes(about: np.ndarray, reference: np.ndarray, segment: np.ndarray, selected: np.ndarray, count: int,
@@ -109,7 +109,7 @@ def _fit_planes(about: np.ndarray, reference: np.ndarray, segment: np.ndarray, s
                     axis=1) / safe[:, None]
     weighted = p if w is None else p * w
     cov = np.empty((count, 3, 3))
-    for i, j in PAIRS:
+    for i, j in _MOMENT_PAIRS:
         cov[:, i, j] = cov[:, j, i] = np.bincount(s, weighted[i] * p[j], minlength=count) / safe - mean[:, i] * mean[:, j]
     _, vectors = np.linalg.eigh(cov + np.eye(3) * 1e-9)
     normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue = smallest singular vector
@@ -201,13 +201,7 @@ def _fit_bin(coords: np.ndarray, members: np.ndarray, sector: np.ndarray, anchor
     sectors = config.sectors
     both = np.ascontiguousarray(coords[:, np.concatenate([members, anchors])])
     local = both[:, :len(members)]
-    by_sector = np.argsort(sector * 1000.0 + np.clip(local[2], -400.0, 400.0))
-    sorted_sector = sector[by_sector]
-    starts = np.searchsorted(sorted_sector, np.arange(sectors))
-    lowest = by_sector[np.arange(len(by_sector)) - starts[sorted_sector] < config.seed_count]
-    lowest_mean = np.bincount(sector[lowest], local[2, lowest], minlength=sectors) / np.maximum(
-        np.bincount(sector[lowest], minlength=sectors), 1)
-    own = local[2] < np.take(lowest_mean, sector) + config.seed_height_m
+    by_sector, own = _seeds(local[2], sector, config)
     both_sector = np.concatenate([sector, anchor_sector])
     reference = np.stack([np.bincount(sector, local[k], minlength=sectors) for k in range(3)], axis=1) / np.maximum(
         np.bincount(sector, minlength=sectors), 1)[:, None]
@@ -222,6 +216,21 @@ def _fit_bin(coords: np.ndarray, members: np.ndarray, sector: np.ndarray, anchor
         if iteration + 1 < config.iterations:
             own = np.abs(_plane_distance(local, sector, normals, offsets)) < config.distance_threshold_m
     return local, by_sector, (normals, offsets, support, centroid)
+
+
+def _seeds(z: np.ndarray, sector: np.ndarray, config: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(an order of the points by sector, then height; the seeds: in each sector, the points
+    within ``seed_height_m`` of the mean of its ``seed_count`` lowest). One sort on a combined
+    key gives lexsort's order at a fraction of its cost: heights span far less than the
+    1000 m a sector adds."""
+    sectors = config.sectors
+    by_sector = np.argsort(sector * 1000.0 + np.clip(z, -400.0, 400.0))
+    sorted_sector = sector[by_sector]
+    starts = np.searchsorted(sorted_sector, np.arange(sectors))
+    lowest = by_sector[np.arange(len(by_sector)) - starts[sorted_sector] < config.seed_count]
+    lowest_mean = np.bincount(sector[lowest], z[lowest], minlength=sectors) / np.maximum(
+        np.bincount(sector[lowest], minlength=sectors), 1)
+    return by_sector, z < np.take(lowest_mean, sector) + config.seed_height_m
 
 
 def _validate_bin(planes: _Planes, fitted, b: int, config: GroundConfig) -> None:

@@ -169,6 +169,8 @@ class ScanView:
             pieces = [(low, np.pi), (-np.pi, high - 2 * np.pi)]
         azimuth, xyz, is_ground = self._ordered
         spans = [slice(np.searchsorted(azimuth, lo), np.searchsorted(azimuth, hi, side="right")) for lo, hi in pieces]
+        if len(spans) == 1:
+            return xyz[spans[0]], is_ground[spans[0]]
         return np.concatenate([xyz[span] for span in spans]), np.concatenate([is_ground[span] for span in spans])
 
 

@@ -4,10 +4,11 @@ Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_
 a sensor_msgs/Image on ``/latte/image`` or a CompressedImage on ``/latte/image/compressed``)
 and with the ground cloud of its stamp (``/latte/points/ground``, whose returns show where
 rays passed an object's end: see ``occlusion``; a frame whose ground does not come is fused
-without it once the next cloud arrives), runs the image model, and publishes ``/latte/points/labeled`` (the cloud plus ``label``
-(0 background, else 1 + index in Car, Van, Truck, Pedestrian, Cyclist, Tram), ``instance``
-and ``score`` fields), ``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay``
-(the image with points in class colours). For every box on ``/latte/click/boxes`` it
+without it once the next cloud arrives), runs the image model, and publishes
+``/latte/points/labeled`` (the cloud plus ``label`` (0 background, else 1 + index in Car,
+Van, Truck, Pedestrian, Cyclist, Tram), ``instance`` and ``score`` fields),
+``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay`` (the image with
+points in class colours). For every box on ``/latte/click/boxes`` it
 publishes the image patch on ``/latte/click/crop`` (the paper's visual confirmation).
 
 The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-major) or the
