@@ -16,7 +16,7 @@ import numpy as np
 
 from latte_ros.geometry import Box3D, sight_axes, wrap_angle
 from latte_ros.occlusion import ScanView, Sight
-from latte_ros.sampling import azimuth_step_rad, outline, silhouette_edges
+from latte_ros.sampling import azimuth_step_rad, outline, silhouette_edges, top_edge_z
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
 TYPICAL_SIZE: dict[str, tuple[float, float, float]] = {
@@ -415,6 +415,16 @@ def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, sensor_xy=(0.0, 
     return centre
 
 
+def _likely_top(points_xyz: np.ndarray, z_top: float, sensor_xy, view: ScanView | None, config: BoxFitConfig) -> float:
+    """Where an object's top most probably is, for guessing its class: between the highest
+    beam that hit it and the next, which passed over (``top_edge_z``). A 16-beam LiDAR's
+    beams are 0.5 m apart 15 m out, so a van's points can show a car's height."""
+    if not config.complete_extent or len(points_xyz) < 3:
+        return z_top
+    sampled = top_edge_z(points_xyz, view.sensor if view is not None else (*sensor_xy, 0.0))
+    return z_top if sampled is None else max(z_top, sampled)
+
+
 def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0, top_cut: bool = False) -> str:
     """Class from the visible extent (used when nobody said what was clicked).
 
@@ -465,7 +475,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     z_top = float(points[:, 2].max())
     z_bottom = float(points[:, 2].min()) if ground_z is None or not np.isfinite(ground_z) else min(
         float(ground_z), float(points[:, 2].min()))
-    visible = (*(maxs - mins), z_top - z_bottom)
+    visible = (*(maxs - mins), _likely_top(points, z_top, sensor_xy, view, config) - z_bottom)
     top_cut = view is not None and view.top_cut(points)  # the top above the highest beam: taller than seen
     label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                                _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)

@@ -68,3 +68,34 @@ def outline(points_xy: np.ndarray, sensor_xy=(0.0, 0.0), bin_m: float = 0.1) -> 
     order = np.lexsort((ranges, slices))
     _, first = np.unique(slices[order], return_index=True)
     return np.asarray(points_xy)[order[first]]
+
+
+def top_edge_z(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | None:
+    """Where an object's top most probably is (m, z of the cloud's frame): half an elevation
+    step above its highest points, at their range, where its highest beam hit a face and the
+    beam above it passed over (the top lies between the two); None where that cannot be told:
+    fewer than two beams on it, uneven beams, or a top beam on a roof (the beam below it hit
+    the object about as high, so the points show the top's height)."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    if len(points) < 2:
+        return None
+    sensor = np.asarray(sensor_xyz, dtype=float)
+    horizontal = np.hypot(points[:, 0] - sensor[0], points[:, 1] - sensor[1])
+    elevation = np.arctan2(points[:, 2] - sensor[2], horizontal)
+    order = np.argsort(elevation)
+    # a beam's points lie within RING_BAND_DEG of each other; a larger gap starts the next beam
+    ring = np.concatenate([[0], np.cumsum(np.diff(elevation[order]) > np.deg2rad(RING_BAND_DEG))])
+    if ring[-1] < 1:
+        return None
+    beam_elevation = np.bincount(ring, elevation[order]) / np.bincount(ring)
+    steps = np.diff(beam_elevation)
+    step = float(np.median(steps))
+    if len(steps) >= 3 and np.percentile(steps, 75) > 2.0 * np.percentile(steps, 25):
+        return None  # beams missing from the object, or no one step: nothing to halve
+    top, below = order[ring == ring[-1]], order[ring == ring[-1] - 1]
+    reach = float(np.median(horizontal[top]))
+    rise = reach * np.tan(step)  # how far apart two beams are at the top's range
+    z_top = float(points[top, 2].max())
+    if z_top - float(points[below, 2].max()) < 0.5 * rise:
+        return None  # the beam below hit as high: a roof, seen from above
+    return z_top + 0.5 * rise

@@ -8,7 +8,7 @@ from latte_ros.boxfit import fit_box
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.sampling import azimuth_step_rad, silhouette_edges
+from latte_ros.sampling import azimuth_step_rad, silhouette_edges, top_edge_z
 
 STEP = np.deg2rad(0.2)
 
@@ -80,3 +80,68 @@ def test_no_step_in_points_scattered_through_a_volume():
     assert azimuth_step_rad(volume) is None
     box, _ = fit_box(volume, -1.7, cls="Car")
     assert box.size[1] == pytest.approx(np.ptp(volume[:, 1]), abs=0.02)
+
+
+GROUND = -1.73  # z of the road under a LiDAR 1.73 m up
+
+
+def _face_under_beams(range_m: float, top_m: float, step_deg: float, phase: float, width_m: float = 1.9) -> np.ndarray:
+    """A vertical face straight ahead at ``range_m``, from the road to ``top_m`` above it, hit
+    by beams every ``step_deg`` (offset by ``phase`` of a step) and rays every 0.2 deg."""
+    half = np.arctan2(width_m / 2, range_m)
+    azimuth = np.arange(-half, half, STEP)
+    points = []
+    for elevation in np.deg2rad(np.arange(-15.0, 15.0, step_deg) + phase * step_deg):
+        z = range_m * np.tan(elevation)
+        if GROUND <= z <= GROUND + top_m:
+            points.append(np.column_stack([np.full_like(azimuth, range_m), range_m * np.tan(azimuth),
+                                           np.full_like(azimuth, z)]))
+    return np.vstack(points)
+
+
+@pytest.mark.parametrize("step_deg", [2.0, 0.4])
+def test_the_top_lies_half_a_beam_step_above_the_highest_points(step_deg):
+    """A van's rear 2.2 m tall, 30 m ahead: between the highest beam that hit it and the next,
+    which passed over, the top is on average half the beams' spacing up (16 beams 2 deg apart:
+    0.52 m; 64: 0.1 m)."""
+    seen, sampled = [], []
+    for phase in np.linspace(0.05, 0.95, 10):
+        face = _face_under_beams(30.0, 2.2, step_deg, phase)
+        top = GROUND + 2.2
+        estimate = top_edge_z(face)
+        assert estimate is not None
+        seen.append(face[:, 2].max() - top)
+        sampled.append(estimate - top)
+    rise = 30.0 * np.tan(np.deg2rad(step_deg))
+    assert np.mean(seen) == pytest.approx(-0.5 * rise, abs=0.1 * rise)  # what the points miss
+    assert abs(np.mean(sampled)) < 0.1 * rise and np.mean(np.abs(sampled)) < 0.6 * np.mean(np.abs(seen))
+
+
+def test_no_top_step_on_a_roof_or_a_single_beam():
+    # a car's roof 1.43 m up seen from above: its two highest beams cross the roof, at its
+    # height, and the beams below them its rear
+    y = np.linspace(-0.8, 0.8, 20)
+    beams = []
+    for elevation_deg in (-1.6, -2.0, -4.0, -6.0):
+        elevation = np.deg2rad(elevation_deg)
+        reach = max(-0.3 / np.tan(elevation), 8.5)  # the rear at 8.5 m, the roof at z -0.3 beyond it
+        beams.append(np.column_stack([np.full_like(y, reach), y, np.full_like(y, reach * np.tan(elevation))]))
+    roof = np.vstack(beams)
+    assert np.ptp(roof[:40, 2]) < 1e-9  # the two highest beams are on the roof
+    assert top_edge_z(roof) is None
+    one_beam = _face_under_beams(30.0, 2.2, 2.0, 0.5)
+    one_beam = one_beam[one_beam[:, 2] == one_beam[:, 2].max()]
+    assert top_edge_z(one_beam) is None
+
+
+def test_a_van_under_sparse_beams_is_guessed_a_van():
+    """Under beams 2 deg apart, a 2.2 m van's rear 30 m away shows 1.15-2.1 m of height: most
+    often a car's (under 1.95 m). Its likely top, half a step above its points, is a van's."""
+    guesses, seen = [], []
+    for phase in np.linspace(0.05, 0.95, 10):
+        face = _face_under_beams(30.0, 2.2, 2.0, phase)
+        guesses.append(fit_box(face, GROUND)[1])
+        seen.append(face[:, 2].max() - GROUND)
+    assert sum(height > 1.95 for height in seen) <= 2  # by its points alone, a van 2 times in 10
+    assert guesses.count("Van") >= 7  # measured 7
+    assert set(guesses) <= {"Van", "Car"}
