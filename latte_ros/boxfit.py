@@ -415,13 +415,13 @@ def _person_centre(points_xy: np.ndarray, start_xy: np.ndarray, sensor_xy=(0.0, 
     return centre
 
 
-def _likely_top(points_xyz: np.ndarray, z_top: float, sensor_xy, view: ScanView | None, config: BoxFitConfig) -> float:
+def _likely_top(points_xyz: np.ndarray, z_top: float, sensor_xyz, config: BoxFitConfig) -> float:
     """Where an object's top most probably is, for guessing its class: between the highest
     beam that hit it and the next, which passed over (``top_edge_z``). A 16-beam LiDAR's
     beams are 0.5 m apart 15 m out, so a van's points can show a car's height."""
     if not config.complete_extent or len(points_xyz) < 3:
         return z_top
-    sampled = top_edge_z(points_xyz, view.sensor if view is not None else (*sensor_xy, 0.0))
+    sampled = top_edge_z(points_xyz, sensor_xyz)
     return z_top if sampled is None else max(z_top, sampled)
 
 
@@ -472,19 +472,21 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     else:
         raise ValueError(f"unknown box fit method {config.method!r} (lshape, pca)")
     axes, mins, maxs = _rectangle(xy, theta)
+    sensor_xyz = view.sensor if view is not None else (*sensor_xy, 0.0)
     z_top = float(points[:, 2].max())
     z_bottom = float(points[:, 2].min()) if ground_z is None or not np.isfinite(ground_z) else min(
         float(ground_z), float(points[:, 2].min()))
-    visible = (*(maxs - mins), _likely_top(points, z_top, sensor_xy, view, config) - z_bottom)
     top_cut = view is not None and view.top_cut(points)  # the top above the highest beam: taller than seen
-    label = cls or guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
-                               _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)
+    label = cls
+    if not label:
+        visible = (*(maxs - mins), _likely_top(points, z_top, sensor_xyz, config) - z_bottom)
+        label = guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
+                            _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)
     if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
         theta = class_heading(xy, label, sensor_xy, config, closest=theta)
         axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and len(points) >= 3:
-        mins, maxs = _sampling_corrected(points, axes, mins, maxs, view.sensor if view is not None else
-                                         (*sensor_xy, 0.0))
+        mins, maxs = _sampling_corrected(points, axes, mins, maxs, sensor_xyz)
         if label in TYPICAL_SIZE:
             mins, maxs = _complete(axes, mins, maxs, label, sensor_xy, view, (z_bottom, z_top), across_view_m)
     extent = np.maximum(maxs - mins, config.min_size_m[:2])

@@ -81,13 +81,15 @@ def ground_under(points_xyz: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
     return under
 
 
-def segment_index(points_xyz: np.ndarray, config: GroundConfig) -> np.ndarray:
+def segment_index(points_xyz: np.ndarray, config: GroundConfig, reach: np.ndarray | None = None) -> np.ndarray:
+    """Each point's segment (range bin x sectors + sector); ``reach``: their BEV ranges, where
+    the caller has them."""
     x, y = points_xyz[:, 0], points_xyz[:, 1]
     sector = ((np.arctan2(y, x) + np.pi) / (2 * np.pi) * config.sectors).astype(np.int64) % config.sectors
     # the edges a point's range reaches, past the first: a few vectorized comparisons beat a
     # binary search per point
     inner_edges = np.asarray(config.range_edges_m)[1:-1, None]
-    ring = (np.hypot(x, y)[None, :] >= inner_edges).sum(axis=0)
+    ring = ((np.hypot(x, y) if reach is None else reach)[None, :] >= inner_edges).sum(axis=0)
     return ring * config.sectors + sector
 
 
@@ -127,7 +129,8 @@ def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()
         coords = np.where(finite, coords, 0.0)
     points = coords.T
     sectors, bins = config.sectors, len(config.range_edges_m) - 1
-    segment = segment_index(points, config)
+    reach = np.hypot(coords[0], coords[1])
+    segment = segment_index(points, config, reach)
     segment[~finite] = 0
     planes = _Planes.empty(bins * sectors)
     # non-finite rows sort first and belong to no bin; a stable sort of 16-bit keys is a radix
@@ -135,20 +138,26 @@ def segment_ground(points_xyz: np.ndarray, config: GroundConfig = GroundConfig()
     keyed = np.where(finite, segment, -1).astype(np.int16 if bins * sectors < 2 ** 15 else np.int64)
     by_bin = np.argsort(keyed, kind="stable")
     bin_starts = np.searchsorted(keyed[by_bin], np.arange(bins + 1) * sectors)
-    reach = np.hypot(coords[0], coords[1])
+    distance = np.empty(len(segment))
     anchors, anchor_sector = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     for b in range(bins):
         members = by_bin[bin_starts[b]:bin_starts[b + 1]]
         sector = segment[members] - b * sectors
         local, by_sector, fitted = _fit_bin(coords, members, sector, anchors, anchor_sector, config)
         _validate_bin(planes, fitted, b, config)
-        outer = _outer_ring(local, reach[members], sector, by_sector, planes.bin(b, sectors), config)
+        here = planes.bin(b, sectors)
+        distance[members] = _plane_distance(local, sector, here.normals, here.offsets)
+        outer = _outer_ring(distance[members], reach[members], sector, by_sector, here, config)
         # a sector with no ground in this bin hands on the ring inside it
         handed_on = np.isin(anchor_sector, sector[outer], invert=True)
         anchors = np.concatenate([anchors[handed_on], members[outer]])
         anchor_sector = np.concatenate([anchor_sector[handed_on], sector[outer]])
+    unset = ~planes.known
     planes.fill_unset()
-    distance = _plane_distance(coords, segment, planes.normals, planes.offsets)
+    # the rows whose plane came only now: segments with none inside them, and non-finite rows
+    # (zeroed, in segment 0)
+    redo = np.flatnonzero(~finite | np.take(unset, segment))
+    distance[redo] = _plane_distance(coords[:, redo], segment[redo], planes.normals, planes.offsets)
     ground = finite & (distance < config.distance_threshold_m)
     height, tilt = _sensor_pose(planes.normals, planes.offsets, planes.valid, config)
     return GroundResult(ground, planes.normals, planes.offsets, planes.valid, segment, distance, height, tilt, config)
@@ -264,14 +273,13 @@ def _validate_bin(planes: _Planes, fitted, b: int, config: GroundConfig) -> None
         here.known[:] = True
 
 
-def _outer_ring(local: np.ndarray, reach: np.ndarray, sector: np.ndarray, by_sector: np.ndarray,
+def _outer_ring(distance: np.ndarray, reach: np.ndarray, sector: np.ndarray, by_sector: np.ndarray,
                 planes: _Planes, config: GroundConfig) -> np.ndarray:
     """Mask of a bin's ground points within ``anchor_band_m`` of the farthest in their sector
-    (``reach``: their BEV range; ``by_sector``: an order sorting them by sector): what the
-    next bin out fits with its own."""
+    (``distance``: their height above their plane; ``reach``: their BEV range; ``by_sector``:
+    an order sorting them by sector): what the next bin out fits with its own."""
     if len(reach) == 0:
         return np.zeros(0, dtype=bool)
-    distance = _plane_distance(local, sector, planes.normals, planes.offsets)
     ground = (np.abs(distance) < config.distance_threshold_m) & np.take(planes.known, sector)
     ground_reach = np.where(ground, reach, -np.inf)[by_sector]
     starts = np.searchsorted(sector[by_sector], np.arange(config.sectors))
