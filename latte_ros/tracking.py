@@ -135,7 +135,9 @@ class TrackerConfig:
     # machine boxes of vehicles and people never associated across kinds, measured on the
     # synthetic demo: 0.942 -> 0.924 operations per instance (precision 0.972 -> 0.976, recall
     # 0.915 -> 0.920); the ego driving 8 m/s and turning 6 deg/s: 1.762 -> 1.662 (precision 0.70
-    # -> 0.77); at 0.5 instead: 1.700.
+    # -> 0.77); at 0.5 instead: 1.700. Nor does a track farther from such a box than that
+    # vehicle take it (a young track's wide gate reached it): 9 synthetic scenes 3.280 -> 3.218
+    # operations per object, the turn scene's second box on a van gone (0.277 -> 0.215).
     part_overlap: float = 0.3
 
 
@@ -428,6 +430,10 @@ class BoxTracker:
             cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
             gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
                                if self._same_kind(t, r) else -1.0 for _, r in free] for t in candidates])
+            for col, (_, record) in enumerate(free):
+                host = self._host(record)
+                if host is not None:  # a part of that vehicle: no track farther than it takes the box
+                    gates[cost[:, col] > self._distance(host, record), col] = -1.0
             rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
             for row, col in zip(rows, cols):
                 if cost[row, col] <= gates[row, col]:
@@ -450,9 +456,9 @@ class BoxTracker:
         return done
 
     def _host(self, record: LabelRecord) -> Track | None:
-        """The vehicle track whose box holds most of a machine-made vehicle box no track's
-        centre gated: a part of that vehicle (a truck leaving the camera's view is proposed
-        from its visible end and completed the wrong way), not a new object."""
+        """The vehicle track whose box holds most of a machine-made vehicle box: a part of
+        that vehicle (a truck leaving the camera's view is proposed from its visible end and
+        completed the wrong way), not a new object, nor a measurement of a track farther off."""
         if record.source not in MACHINE_SOURCES or record.cls not in RIGID_CLASSES:
             return None
         area = record.box.size[0] * record.box.size[1]

@@ -475,3 +475,32 @@ def test_a_vehicle_proposal_never_takes_a_person_track_and_a_part_of_a_vehicle_i
     assert step.assigned == [truck_id] and len(tracker.tracks) == 2
     assert truck.yaw == pytest.approx(0.0) and truck.size_lwh[1] == pytest.approx(2.6)
     assert truck.kf.x[0, 0] < 14.5  # moved little toward the part's wrong centre (4.6 m ahead)
+
+
+def test_a_part_of_a_vehicle_feeds_no_young_track_farther_from_it():
+    """The synthetic turn scene: a false car proposal behind a van made a track; the van's
+    later proposals, called Truck by the image model and completed 2.3 m ahead of it, lay in
+    that young track's wide gate and fed it, a second box on the van for 8 frames."""
+    van_size, truck_size = (5.3, 2.1, 2.2), (10.0, 2.6, 3.3)
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    for k in range(4):
+        measured = [car(25.0, -10.0, source="proposal", cls="Van", size=van_size)]
+        if k == 3:
+            measured.append(car(21.0, -11.8, source="proposal", cls="Car"))  # the false one
+        tracker.step(k * NS // 10, measured)
+    van_id, young_id = sorted(t.track_id for t in tracker.tracks)
+    for k in range(4, 8):  # the van re-fitted, and its end proposed as a truck
+        step = tracker.step(k * NS // 10, [car(25.0, -10.0, source="refit", cls="Van", size=van_size),
+                                           car(27.3, -10.0, source="proposal", cls="Truck", size=truck_size)])
+        assert step.assigned == [van_id, -1]  # the part is dropped: its van has a measurement
+    young = next(t for t in tracker.tracks if t.track_id == young_id)
+    assert young.hits == 1
+    # a car of its own, parked in front of a truck whose box was completed over it, keeps its track
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    for k in range(4):
+        tracker.step(k * NS // 10, [car(20.0, 4.0, source="proposal", cls="Truck", size=truck_size),
+                                    car(23.0, 4.2, source="proposal", cls="Car")])
+    truck_id, car_id = sorted(t.track_id for t in tracker.tracks)
+    step = tracker.step(4 * NS // 10, [car(20.0, 4.0, source="proposal", cls="Truck", size=truck_size),
+                                       car(23.1, 4.2, source="proposal", cls="Car")])
+    assert step.assigned == [truck_id, car_id]
