@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from latte_ros.datasets.base import is_sequence
 from latte_ros.evaluation import BASELINE_OPERATIONS, ClassSummary, InstanceResult, evaluate_click, report
 from latte_ros.evaluation_fusion import FusionTally, _add_detection_keys, counted_gt, score_boxes
 from latte_ros.fusion import label_points, project, proposals
@@ -26,7 +27,7 @@ from latte_ros.geometry import bev_iou
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
-from latte_ros.tracking import BoxTracker
+from latte_ros.tracking import BoxTracker, TrackerConfig
 from latte_ros.tracking_refit import refit
 
 MODES = ("baseline", "fusion", "oneclick", "tracking", "full")
@@ -56,7 +57,9 @@ def _carried(tracker: BoxTracker, stamp: int, nonground: np.ndarray, ground,
 
 def evaluate_table(dataset, model=None, max_frames: int = -1, min_points: int = 10) -> dict:
     tallies = {mode: ModeTally() for mode in MODES}
-    trackers = {"tracking": BoxTracker(), "full": BoxTracker()}
+    # a KITTI object split's frames are unrelated: nothing is carried from one to the next
+    config = TrackerConfig(independent_frames=not is_sequence(dataset))
+    trackers = {"tracking": BoxTracker(config), "full": BoxTracker(config)}
     frames = 0
     for frame in dataset:
         if 0 <= max_frames <= frames:

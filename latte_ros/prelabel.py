@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from latte_ros.config_params import config_from_parameters
-from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter, points_at
+from latte_ros.datasets import BAG_OPTIONS, DatasetError, is_sequence, open_dataset, player_parameter, points_at
 from latte_ros.ground import GroundConfig
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -40,10 +40,13 @@ class PrelabelResult:
     summary: dict
 
 
-def source_length(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> int:
+def source_length(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None
+                  ) -> tuple[int, bool]:
+    """(the source's frames, whether they follow each other in time)."""
     if source == "synthetic":
-        return synthetic_frames
-    return len(open_dataset(source, **(bag_options or {})))
+        return synthetic_frames, True
+    dataset = open_dataset(source, **(bag_options or {}))
+    return len(dataset), is_sequence(dataset)
 
 
 class Progress:
@@ -100,7 +103,9 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     carry it back over the frames before its first box (``track_backfill``);
     ``sensor_xyz``: where the LiDAR is in the cloud's frame (m), for the lines of sight of box
     completion; None for a cloud merged from several LiDARs (no lines of sight). Last, the
-    labels bag (``bags/labels``) is written from the label files, with or without ``consensus``."""
+    labels bag (``bags/labels``) is written from the label files, with or without ``consensus``.
+    A source of unrelated snapshots (a KITTI object split) is labelled frame by frame: the
+    tracker carries nothing from one to the next, and there is no consensus."""
     stream = stream or sys.stderr
     out = Path(out).resolve()
     source_key = source if source == "synthetic" else str(Path(source).resolve())
@@ -111,7 +116,11 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     unknown = set(bag_options) - set(BAG_OPTIONS)
     if unknown:
         raise ValueError(f"unknown bag options {sorted(unknown)} (known: {', '.join(BAG_OPTIONS)})")
-    total = source_length(source, synthetic_frames, bag_options)
+    total, sequential = source_length(source, synthetic_frames, bag_options)
+    if not sequential:
+        print(f"prelabel: the frames of {source} are unrelated snapshots: each is labelled alone (no tracking, "
+              f"no track consensus or backfill)", file=stream)
+        consensus = False
     if max_frames >= 0:
         total = min(total, max_frames)
     start = store.next_frame
@@ -123,7 +132,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                    "synthetic_frames": synthetic_frames, "synthetic_seed": synthetic_seed,
                    **{player_parameter(k): v for k, v in bag_options.items()}},
         "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None, "sight.sensor_xyz": lidar_xyz},
-        "box_tracker": {"first_track_id": store.max_track_id + 1, "sight.sensor_xyz": lidar_xyz},
+        "box_tracker": {"first_track_id": store.max_track_id + 1, "sight.sensor_xyz": lidar_xyz,
+                        "independent_frames": not sequential},
         "label_recorder": {"out_dir": str(out), "source": source_key},
     }
     for node, params in (extra or {}).items():

@@ -129,6 +129,11 @@ class TrackerConfig:
     motion_heading_window_s: float = 1.5
     motion_heading_min_span_s: float = 0.5
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
+    # Each stamp is a scene of its own (a KITTI object split: snapshots of unrelated drives):
+    # nothing is carried from one frame to the next, and every measurement is reported, since
+    # no later frame will confirm it. Measurements at one stamp (a click after the proposals)
+    # still meet.
+    independent_frames: bool = False
     # A machine-made vehicle box that no track gates but whose footprint lies this much (of the
     # smaller of the two) inside a vehicle track's box is a part of that vehicle: it updates the
     # track as a turned measurement does, or is dropped when the track has one already. With
@@ -232,6 +237,8 @@ class BoxTracker:
         A second step at the same stamp adds measurements without moving time."""
         warnings: list[str] = []
         assigned = [-1] * len(measurements)
+        if self.config.independent_frames and self.stamp_ns != stamp_ns:
+            self.reset()
         if self.stamp_ns is not None:
             dt_ns = stamp_ns - self.stamp_ns
             if dt_ns < -self.config.loop_reset_s * 1e9 or dt_ns > self.config.max_gap_s * 1e9:
@@ -268,7 +275,10 @@ class BoxTracker:
         return self._report(stamp_ns, T_world_from_sensor, warnings, assigned)
 
     def predict(self, stamp_ns: int, T_world_from_sensor: np.ndarray | None = None) -> list[LabelRecord]:
-        """Boxes of the reported tracks at ``stamp_ns`` without changing any state."""
+        """Boxes of the reported tracks at ``stamp_ns`` without changing any state (none of
+        another stamp for independent frames)."""
+        if self.config.independent_frames and stamp_ns != self.stamp_ns:
+            return []
         out = []
         for track in self._reported():
             dt = max(stamp_ns - track.stamp_ns, 0) / 1e9
@@ -487,8 +497,8 @@ class BoxTracker:
 
     # ------------------------------------------------------------------ output
     def _reported(self) -> list[Track]:
-        return [t for t in self.tracks
-                if t.confirmations >= self.config.min_hits or t.first_points >= self.config.instant_min_points]
+        return [t for t in self.tracks if self.config.independent_frames or t.confirmations >= self.config.min_hits
+                or t.first_points >= self.config.instant_min_points]
 
     def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,
                 predicted: bool) -> LabelRecord:

@@ -129,6 +129,18 @@ def test_table_mode_on_synthetic():
     json.dumps(table)
 
 
+def test_table_mode_carries_nothing_between_real_kitti_object_frames():
+    """The split's three frames are unrelated scenes: boxes carried from one into the next
+    were all false (tracking precision 0, 4.57 operations per object for the hand's 4)."""
+    from conftest import shared_path
+    from latte_ros.datasets.kitti import KittiObject
+
+    table = evaluate_table(KittiObject(shared_path("kitti_object")))
+    tracking = table["tracking"]["overall"]
+    assert tracking["instances"] == 7 and tracking["recall"] == 0.0 and tracking["ops_per_instance"] == 4.0
+    assert table["full"]["overall"]["ops_per_instance"] <= table["oneclick"]["overall"]["ops_per_instance"]
+
+
 def test_demo_runs_the_graph(tmp_path, domain_id, monkeypatch, capsys):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     out = tmp_path / "demo"

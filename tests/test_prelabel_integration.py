@@ -216,6 +216,31 @@ def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
     assert (tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000002.txt").is_file()
 
 
+def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id, yolox):
+    """The KITTI object split's frames are unrelated snapshots. Labelled as a sequence, the
+    tracker held back every box of fewer than 100 points for a second sighting and the
+    consensus dropped the one left: 0 boxes in 3 frames, where the image model proposes 5."""
+    from conftest import MODELS, shared_path
+    from latte_ros.datasets.kitti import KittiObject
+    from latte_ros.evaluation_fusion import counted_gt, match
+
+    root = shared_path("kitti_object")
+    log = io.StringIO()
+    result = run_prelabel(str(root), tmp_path / "out", model=str(MODELS / "yolox_nano" / "yolox_nano.onnx"),
+                          stream=log, env=_env(domain_id))
+    assert result.code == 0 and result.frames_done == 3, log.getvalue()
+    assert "unrelated snapshots" in log.getvalue()
+    labels = [read_jsonl(tmp_path / "out" / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(3)]
+    ids = [r.track_id for frame in labels for r in frame]
+    assert len(ids) >= 5 and len(set(ids)) == len(ids)  # no track spans two scenes
+    frame = KittiObject(root)[2]
+    points = xyz_array(frame.points, np.float64)
+    gt, _ = counted_gt(frame, points)
+    cars = [r for r in gt if r.cls == "Car"]
+    pairs = match(cars, labels[2])
+    assert len(cars) == 2 and len(pairs) == 2 and min(iou for _, _, iou in pairs) > 0.6, log.getvalue()
+
+
 def test_pipeline_goes_on_through_empty_and_nan_clouds():
     from dataclasses import replace
 

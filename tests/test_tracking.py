@@ -504,3 +504,23 @@ def test_a_part_of_a_vehicle_feeds_no_young_track_farther_from_it():
     step = tracker.step(4 * NS // 10, [car(20.0, 4.0, source="proposal", cls="Truck", size=truck_size),
                                        car(23.1, 4.2, source="proposal", cls="Car")])
     assert step.assigned == [truck_id, car_id]
+
+
+def test_independent_frames_carry_nothing_and_report_every_measurement():
+    """A KITTI object split's frames are snapshots of unrelated drives stamped 0.1 s apart:
+    a sequence's tracker held every far object back for a second sighting that never comes
+    (prelabel wrote no box in two of its three frames) and carried boxes into the next scene."""
+    far_car = car(35.0, -13.8, source="proposal")
+    far_car.extra["num_points"] = 40  # fewer than instant_min_points
+    sequence = BoxTracker(TrackerConfig(min_hits=2))
+    assert sequence.step(0, [far_car]).boxes == []  # waits for a second sighting
+    assert len(sequence.predict(NS // 10)) == 0
+    snapshots = BoxTracker(TrackerConfig(min_hits=2, independent_frames=True))
+    first = snapshots.step(0, [far_car])
+    assert [b.cls for b in first.boxes] == ["Car"] and first.predictions == []
+    # a click at the same stamp still meets the proposal's track
+    click = snapshots.step(0, [car(35.1, -13.8, source="click")])
+    assert click.assigned == first.assigned
+    second = snapshots.step(NS // 10, [car(35.2, -13.7, source="proposal")])  # another scene
+    assert len(second.boxes) == 1 and second.boxes[0].track_id not in first.assigned
+    assert snapshots.step(2 * NS // 10, []).boxes == []  # nothing coasts into the next one

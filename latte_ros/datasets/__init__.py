@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from latte_ros.datasets.base import DatasetError, Frame  # noqa: F401
+from latte_ros.datasets.base import DatasetError, Frame, is_sequence  # noqa: F401
 
 # a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
 # are these names with ``_in``

@@ -101,6 +101,8 @@ def _pick_lidar(reader, connections: list, path: Path) -> Any:
 
 
 class Bag:
+    sequential = True
+
     def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
                  camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
                  T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True,

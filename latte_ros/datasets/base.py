@@ -44,9 +44,16 @@ class Dataset(Protocol):
     name: str
     has_gt: bool
     has_poses: bool  # frames carry extra["T_world_from_lidar"] (OXTS, odometry on /tf, a driving ego)
+    sequential: bool  # frames follow each other in time; False: unrelated snapshots (a KITTI object split)
 
     def __len__(self) -> int: ...
     def __iter__(self) -> Iterator[Frame]: ...
+
+
+def is_sequence(dataset) -> bool:
+    """Whether a dataset's frames follow each other in time, so a tracker may carry boxes
+    between them (a source that does not say is taken for a sequence)."""
+    return bool(getattr(dataset, "sequential", True))
 
 
 def points_from_xyzi(values: np.ndarray) -> np.ndarray:

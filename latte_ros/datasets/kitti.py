@@ -43,7 +43,10 @@ def _with_image_size(calib: Calibration, image: np.ndarray | None) -> Calibratio
 
 
 class KittiObject:
-    """``training/{velodyne,image_2,calib,label_2}/ID.*`` (``root`` may be the parent of training)."""
+    """``training/{velodyne,image_2,calib,label_2}/ID.*`` (``root`` may be the parent of training).
+    Its frames are snapshots of unrelated drives, stamped 0.1 s apart only to keep them in order."""
+
+    sequential = False
 
     def __init__(self, root: str | Path, split: str = "training") -> None:
         root = Path(root)
@@ -94,6 +97,8 @@ class KittiRaw:
     ``calib_cam_to_cam.txt`` + ``calib_velo_to_cam.txt`` in the drive or its date folder.
     """
 
+    sequential = True
+
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         self.scans = sorted((self.root / "velodyne_points" / "data").glob("*.bin"))
@@ -139,6 +144,8 @@ class KittiRaw:
 class KittiTracking:
     """A tracking sequence: ``velodyne/SEQ/*.bin``, ``image_02/SEQ/*.png``, ``calib/SEQ.txt``,
     ``label_02/SEQ.txt``. Labels alone are enough: frames then have empty clouds."""
+
+    sequential = True
 
     def __init__(self, root: str | Path, sequence: str | int, split: str = "training") -> None:
         root = Path(root)

@@ -191,6 +191,8 @@ class SceneSampler:
 class Synthetic:
     """A synthetic sequence as a dataset; frames are generated on demand and are exact."""
 
+    sequential = True
+
     def __init__(self, config: SyntheticConfig | None = None) -> None:
         self.config = config or SyntheticConfig()
         sampler = SceneSampler(self.config)
