@@ -164,6 +164,7 @@ class Track:
     measured_xy: tuple[float, float] | None = None  # centre of the latest measurement
     first_points: int = 0           # points of the measurement that started the track
     measured_points: int = 0        # points of the latest measurement (0: not known)
+    measured_score: float = 1.0     # the latest measurement's score (a proposal's: its detection's)
     path: list[tuple[int, float, float]] = field(default_factory=list)  # (stamp ns, x, y) measured lately
     # per dimension, whether a measurement's points showed it (not completed to the class's size)
     size_seen: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
@@ -311,7 +312,7 @@ class BoxTracker:
                       record.box.yaw, stamp_ns, stamp_ns, source=record.source, last_confirmed_ns=stamp_ns,
                       # a re-fit of a lost track is no fresh sighting: it waits for min_hits
                       first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
-                      measured_points=int(record.extra.get("num_points", 0)),
+                      measured_points=int(record.extra.get("num_points", 0)), measured_score=float(record.score),
                       path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record))
         self.next_id += 1
         return track
@@ -358,6 +359,7 @@ class BoxTracker:
                 self._take_motion_heading(track)
         track.last_measured_ns = stamp_ns
         track.measured_points = int(record.extra.get("num_points", 0))
+        track.measured_score = float(record.score)
         track.hits += 1
         track.source = record.source
         if record.source != "refit":
@@ -509,7 +511,8 @@ class BoxTracker:
         if not predicted and track.measured_points:
             extra["num_points"] = track.measured_points  # what the box was measured from, for consensus
         return LabelRecord(frame=-1, cls=track.cls, box=box, track_id=track.track_id,
-                           score=float(min(1.0, track.hits / 3.0)),
+                           # a snapshot's box has its one measurement behind it, a track its hits
+                           score=track.measured_score if self.config.independent_frames else min(1.0, track.hits / 3.0),
                            source="predicted" if predicted else "tracker", stamp_ns=stamp_ns, extra=extra)
 
     def _reported_state(self, track: Track, stamp_ns: int) -> np.ndarray:

@@ -4,6 +4,7 @@ trajectories and the synthetic full loop."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -510,7 +511,7 @@ def test_independent_frames_carry_nothing_and_report_every_measurement():
     """A KITTI object split's frames are snapshots of unrelated drives stamped 0.1 s apart:
     a sequence's tracker held every far object back for a second sighting that never comes
     (prelabel wrote no box in two of its three frames) and carried boxes into the next scene."""
-    far_car = car(35.0, -13.8, source="proposal")
+    far_car = replace(car(35.0, -13.8, source="proposal"), score=0.62)
     far_car.extra["num_points"] = 40  # fewer than instant_min_points
     sequence = BoxTracker(TrackerConfig(min_hits=2))
     assert sequence.step(0, [far_car]).boxes == []  # waits for a second sighting
@@ -518,6 +519,7 @@ def test_independent_frames_carry_nothing_and_report_every_measurement():
     snapshots = BoxTracker(TrackerConfig(min_hits=2, independent_frames=True))
     first = snapshots.step(0, [far_car])
     assert [b.cls for b in first.boxes] == ["Car"] and first.predictions == []
+    assert first.boxes[0].score == pytest.approx(0.62)  # its detection's, not a track's hits
     # a click at the same stamp still meets the proposal's track
     click = snapshots.step(0, [car(35.1, -13.8, source="click")])
     assert click.assigned == first.assigned
