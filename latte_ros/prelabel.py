@@ -40,13 +40,18 @@ class PrelabelResult:
     summary: dict
 
 
-def source_length(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None
-                  ) -> tuple[int, bool]:
-    """(the source's frames, whether they follow each other in time)."""
+@dataclass(frozen=True)
+class SourceInfo:
+    frames: int
+    sequential: bool  # the frames follow each other in time (not a KITTI object split's snapshots)
+    frame_names: list[str] | None = None  # the source's own names of its frames, for the label files
+
+
+def describe_source(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> SourceInfo:
     if source == "synthetic":
-        return synthetic_frames, True
+        return SourceInfo(synthetic_frames, True)
     dataset = open_dataset(source, **(bag_options or {}))
-    return len(dataset), is_sequence(dataset)
+    return SourceInfo(len(dataset), is_sequence(dataset), getattr(dataset, "frame_names", None))
 
 
 class Progress:
@@ -116,7 +121,10 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     unknown = set(bag_options) - set(BAG_OPTIONS)
     if unknown:
         raise ValueError(f"unknown bag options {sorted(unknown)} (known: {', '.join(BAG_OPTIONS)})")
-    total, sequential = source_length(source, synthetic_frames, bag_options)
+    info = describe_source(source, synthetic_frames, bag_options)
+    total, sequential = info.frames, info.sequential
+    if info.frame_names:
+        store.name_frames(info.frame_names)
     if not sequential:
         print(f"prelabel: the frames of {source} are unrelated snapshots: each is labelled alone (no tracking, "
               f"no track consensus or backfill)", file=stream)

@@ -2,12 +2,16 @@
 
 Layout under ``root``::
 
-    labels/jsonl/000042.jsonl          one file per frame (the source of truth)
+    labels/jsonl/000042.jsonl          one file per frame (the source of truth), named by
+                                       its index, or by the source's own name of the frame
+                                       (a KITTI object split's id: 007347 for 007347.bin)
     labels/kitti_object/label_2/000042.txt   when a camera calibration is known
     labels/kitti_tracking/label_02/0000.txt  every frame of the run, rewritten as it grows
     labels/calib.txt                   the camera calibration the KITTI files were written with
     progress.json                      frames done (index -> stamp), frames unreadable
                                        (index -> why), highest track id
+    frame_names.json                   index -> the source's name of each frame, where it has
+                                       names (written once, before the first frame)
     bags/prelabel_000/ ...             one output bag per (resumed) run: the graph's topics
     bags/labels/                       the final labels (MarkerArray per frame), rewritten
                                        with the label files after the run
@@ -50,6 +54,10 @@ class LabelStore:
         self.max_track_id = 0
         self.calib: Calibration | None = None
         self.source = ""
+        self.names_path = self.root / "frame_names.json"
+        self.names: dict[int, str] = {}  # index -> the source's name of the frame, where it has one
+        if self.names_path.is_file():
+            self.names = self._load_names()
         if self.progress_path.is_file():
             self._load_progress()
         self._saved_calib = ""
@@ -69,7 +77,26 @@ class LabelStore:
             raise ValueError(f"{self.progress_path}: unreadable progress file ({error}); "
                              "remove it to start over") from error
         # a frame whose label file is missing is not done (the progress file may be newer)
-        self.done = {k: v for k, v in self.done.items() if (self.jsonl_dir / f"{k:06d}.jsonl").is_file()}
+        self.done = {k: v for k, v in self.done.items() if (self.jsonl_dir / f"{self.stem(k)}.jsonl").is_file()}
+
+    def stem(self, frame: int) -> str:
+        """The name of frame ``frame``'s label files."""
+        return self.names.get(frame, f"{frame:06d}")
+
+    def name_frames(self, names: list[str]) -> None:
+        """Name the label files after the source's frames (a KITTI object split's ids, so
+        that ``label_2/007347.txt`` goes with ``velodyne/007347.bin``); a run begun without
+        names keeps its index names."""
+        named = dict(enumerate(names))
+        if named != self.names and (self.names or not self.done):
+            self.names = named
+            write_text_atomic(self.names_path, json.dumps({str(k): v for k, v in named.items()}, indent=0) + "\n")
+
+    def _load_names(self) -> dict[int, str]:
+        try:
+            return {int(k): str(v) for k, v in json.loads(self.names_path.read_text()).items()}
+        except (ValueError, TypeError, AttributeError) as error:
+            raise ValueError(f"{self.names_path}: unreadable frame names ({error}); remove it to start over") from error
 
     def _load_calib(self) -> Calibration | None:
         try:
@@ -115,10 +142,10 @@ class LabelStore:
         self._write_progress()
 
     def _write_label_files(self, frame: int, records: list[LabelRecord]) -> None:
-        write_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl", records)
+        write_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl", records)
         if self.calib is not None:
             self._save_calib()
-            write_text_atomic(self.kitti_dir / f"{frame:06d}.txt", kitti_object_text(records, self.calib, True))
+            write_text_atomic(self.kitti_dir / f"{self.stem(frame)}.txt", kitti_object_text(records, self.calib, True))
         self.records[frame] = records
 
     def refine(self, consensus: ConsensusConfig | None = ConsensusConfig(),
@@ -175,7 +202,7 @@ class LabelStore:
     def all_records(self) -> list[LabelRecord]:
         for frame in self.done:
             if frame not in self.records:
-                self.records[frame] = read_jsonl(self.jsonl_dir / f"{frame:06d}.jsonl")
+                self.records[frame] = read_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl")
         return [r for frame in sorted(self.done) for r in self.records[frame]]
 
     def by_frame(self) -> dict[int, list[LabelRecord]]:

@@ -129,6 +129,30 @@ def test_table_mode_on_synthetic():
     json.dumps(table)
 
 
+def test_label_store_names_files_after_the_source_frames_and_resumes_by_them(tmp_path):
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    car = LabelRecord(-1, "Car", Box3D((10, 2, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
+    store = LabelStore(tmp_path)
+    store.calib = calib
+    store.name_frames(["000000", "000001", "007347"])
+    for k in range(3):
+        store.write_frame(k, k * 100, [car])
+    assert sorted(p.name for p in (tmp_path / "labels" / "kitti_object" / "label_2").iterdir()) == [
+        "000000.txt", "000001.txt", "007347.txt"]
+    again = LabelStore(tmp_path)
+    assert again.next_frame == 3 and again.stem(2) == "007347" and again.summary()["boxes"] == 3
+    (tmp_path / "labels" / "jsonl" / "007347.jsonl").unlink()  # as if the crash came first
+    assert LabelStore(tmp_path).next_frame == 2
+    # a run begun with index names keeps them when resumed
+    plain = LabelStore(tmp_path / "plain")
+    plain.write_frame(0, 0, [car])
+    resumed = LabelStore(tmp_path / "plain")
+    resumed.name_frames(["000005", "000009"])
+    resumed.write_frame(1, 100, [car])
+    assert sorted(p.name for p in (tmp_path / "plain" / "labels" / "jsonl").iterdir()) == ["000000.jsonl",
+                                                                                          "000001.jsonl"]
+
+
 def test_table_mode_carries_nothing_between_real_kitti_object_frames():
     """The split's three frames are unrelated scenes: boxes carried from one into the next
     were all false (tracking precision 0, 4.57 operations per object for the hand's 4)."""

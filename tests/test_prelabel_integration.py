@@ -219,7 +219,8 @@ def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
 def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id, yolox):
     """The KITTI object split's frames are unrelated snapshots. Labelled as a sequence, the
     tracker held back every box of fewer than 100 points for a second sighting and the
-    consensus dropped the one left: 0 boxes in 3 frames, where the image model proposes 5."""
+    consensus dropped the one left: 0 boxes in 3 frames, where the image model proposes 5.
+    And the labels of 007347.bin were written to label_2/000002.txt."""
     from conftest import MODELS, shared_path
     from latte_ros.datasets.kitti import KittiObject
     from latte_ros.evaluation_fusion import counted_gt, match
@@ -230,7 +231,10 @@ def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id,
                           stream=log, env=_env(domain_id))
     assert result.code == 0 and result.frames_done == 3, log.getvalue()
     assert "unrelated snapshots" in log.getvalue()
-    labels = [read_jsonl(tmp_path / "out" / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in range(3)]
+    # the files are named after the split's frames, not their order in it
+    ids = ["000000", "000001", "007347"]
+    assert sorted(p.stem for p in (tmp_path / "out" / "labels" / "kitti_object" / "label_2").glob("*.txt")) == ids
+    labels = [read_jsonl(tmp_path / "out" / "labels" / "jsonl" / f"{name}.jsonl") for name in ids]
     ids = [r.track_id for frame in labels for r in frame]
     assert len(ids) >= 5 and len(set(ids)) == len(ids)  # no track spans two scenes
     frame = KittiObject(root)[2]

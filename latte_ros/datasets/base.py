@@ -45,6 +45,8 @@ class Dataset(Protocol):
     has_gt: bool
     has_poses: bool  # frames carry extra["T_world_from_lidar"] (OXTS, odometry on /tf, a driving ego)
     sequential: bool  # frames follow each other in time; False: unrelated snapshots (a KITTI object split)
+    # optional ``frame_names``: the source's own name of each frame, for label files (a KITTI
+    # object split's ids); a source without it has its frames named by index
 
     def __len__(self) -> int: ...
     def __iter__(self) -> Iterator[Frame]: ...

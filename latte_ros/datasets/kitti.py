@@ -60,6 +60,7 @@ class KittiObject:
         self.name = f"kitti_object:{self.root}"
         self.has_gt = (self.root / "label_2").is_dir()
         self.has_poses = False
+        self.frame_names = self.ids  # label_2/007347.txt goes with velodyne/007347.bin
 
     def __len__(self) -> int:
         return len(self.ids)
