@@ -8,6 +8,8 @@ Layout under ``root``::
     labels/kitti_object/label_2/000042.txt   when a camera calibration is known
     labels/kitti_tracking/label_02/0000.txt  every frame of the run, rewritten as it grows
     labels/calib.txt                   the camera calibration the KITTI files were written with
+    labels/kitti_object/calib/000042.txt   a frame's own, where it differs (an object split's
+                                       frames come from drives calibrated each on its day)
     progress.json                      frames done (index -> stamp), frames unreadable
                                        (index -> why), highest track id
     frame_names.json                   index -> the source's name of each frame, where it has
@@ -63,6 +65,7 @@ class LabelStore:
         self._saved_calib = ""
         if self.calib_path.is_file():
             self.calib = self._load_calib()
+        self.frame_calibs: dict[int, Calibration] = {}  # frames whose calibration is not calib.txt's
         self.records: dict[int, list[LabelRecord]] = {}
         self._unsaved_tracking = 0
 
@@ -99,21 +102,21 @@ class LabelStore:
             raise ValueError(f"{self.names_path}: unreadable frame names ({error}); remove it to start over") from error
 
     def _load_calib(self) -> Calibration | None:
-        try:
-            calib = read_kitti_calib(self.calib_path)
-        except CalibrationError as error:
-            raise ValueError(f"{self.calib_path}: {error}; remove it to start over") from error
         self._saved_calib = self.calib_path.read_text()
-        words = next((line.split() for line in self._saved_calib.splitlines() if line.startswith("image_size:")), [])
-        return calib.with_image_size(int(words[1]), int(words[2])) if len(words) == 3 else calib
+        return _read_calib(self.calib_path)
 
     def _save_calib(self) -> None:
-        text = self.calib.to_kitti_text()
-        if self.calib.image_size is not None:
-            text += "image_size: {} {}\n".format(*self.calib.image_size)
+        text = _calib_text(self.calib)
         if text != self._saved_calib:
             write_text_atomic(self.calib_path, text)
             self._saved_calib = text
+
+    def _frame_calib(self, frame: int) -> Calibration | None:
+        """The calibration frame ``frame``'s KITTI files are in: its own where it was saved."""
+        path = self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt"
+        if frame not in self.frame_calibs and path.is_file():
+            self.frame_calibs[frame] = _read_calib(path)
+        return self.frame_calibs.get(frame, self.calib)
 
     @property
     def next_frame(self) -> int:
@@ -130,9 +133,15 @@ class LabelStore:
         index = len(list(bags.glob("prelabel_*")))
         return bags / f"prelabel_{index:03d}"
 
-    def write_frame(self, frame: int, stamp_ns: int, records: list[LabelRecord]) -> None:
-        """Write one frame's labels; the frame is done when this returns."""
+    def write_frame(self, frame: int, stamp_ns: int, records: list[LabelRecord],
+                    calib: Calibration | None = None) -> None:
+        """Write one frame's labels (``calib``: its camera's, for the KITTI files; the first
+        one known is the run's); the frame is done when this returns."""
         records = [replace(r, frame=frame) for r in records if r.box is not None]
+        self.calib = self.calib or calib
+        if calib is not None and _calib_text(calib) != _calib_text(self.calib):
+            write_text_atomic(self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt", _calib_text(calib))
+            self.frame_calibs[frame] = calib
         self._write_label_files(frame, records)
         self.done[frame] = stamp_ns
         self.max_track_id = max([self.max_track_id] + [r.track_id for r in records])
@@ -145,7 +154,8 @@ class LabelStore:
         write_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl", records)
         if self.calib is not None:
             self._save_calib()
-            write_text_atomic(self.kitti_dir / f"{self.stem(frame)}.txt", kitti_object_text(records, self.calib, True))
+            write_text_atomic(self.kitti_dir / f"{self.stem(frame)}.txt",
+                              kitti_object_text(records, self._frame_calib(frame), True))
         self.records[frame] = records
 
     def refine(self, consensus: ConsensusConfig | None = ConsensusConfig(),
@@ -220,3 +230,20 @@ class LabelStore:
         return {"frames": len(self.done), "unreadable": len(self.unreadable), "boxes": len(records),
                 "boxes_per_class": dict(sorted(Counter(r.cls for r in records).items())),
                 "tracks": len({r.track_id for r in records if r.track_id >= 0})}
+
+
+def _calib_text(calib: Calibration) -> str:
+    text = calib.to_kitti_text()
+    if calib.image_size is not None:
+        text += "image_size: {} {}\n".format(*calib.image_size)
+    return text
+
+
+def _read_calib(path: Path) -> Calibration:
+    """A calibration as ``_calib_text`` wrote it."""
+    try:
+        calib = read_kitti_calib(path)
+    except CalibrationError as error:
+        raise ValueError(f"{path}: {error}; remove it to start over") from error
+    words = next((line.split() for line in path.read_text().splitlines() if line.startswith("image_size:")), [])
+    return calib.with_image_size(int(words[1]), int(words[2])) if len(words) == 3 else calib

@@ -7,13 +7,14 @@ import io
 import json
 import os
 
+import numpy as np
 import pytest
 
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.demo import run_demo
 from latte_ros.evaluation_table import evaluate_table, format_table_modes
 from latte_ros.geometry import Box3D
-from latte_ros.labels import LabelRecord, read_kitti_tracking_labels
+from latte_ros.labels import LabelRecord, read_kitti_object_labels, read_kitti_tracking_labels
 from latte_ros.launcher import GraphError, GraphRun, NodeSpec, command_line, load_graph
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
@@ -151,6 +152,28 @@ def test_label_store_names_files_after_the_source_frames_and_resumes_by_them(tmp
     resumed.write_frame(1, 100, [car])
     assert sorted(p.name for p in (tmp_path / "plain" / "labels" / "jsonl").iterdir()) == ["000000.jsonl",
                                                                                           "000001.jsonl"]
+
+
+def test_label_store_writes_each_frame_in_its_own_camera(tmp_path):
+    """A KITTI object split's frames come from drives calibrated on different days."""
+    from conftest import shared_path
+    from latte_ros.datasets.kitti import KittiObject
+
+    frames = [KittiObject(shared_path("kitti_object"))[k] for k in range(2)]
+    root = tmp_path
+    store = LabelStore(root)
+    car = LabelRecord(-1, "Car", Box3D((35.0, -13.8, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
+    for k, frame in enumerate(frames):
+        store.write_frame(k, k * 100, [car], frame.calib)
+    assert (root / "labels" / "kitti_object" / "calib" / "000001.txt").is_file()
+    assert not (root / "labels" / "kitti_object" / "calib" / "000000.txt").exists()  # calib.txt's
+    for k, frame in enumerate(frames):
+        back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / f"{k:06d}.txt", frame.calib)
+        assert np.allclose(back[0].box.center, car.box.center, atol=0.02), k
+    resumed = LabelStore(root)  # rewrites (the track consensus) stay in each frame's camera
+    resumed._write_label_files(1, [car])
+    back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / "000001.txt", frames[1].calib)
+    assert np.allclose(back[0].box.center, car.box.center, atol=0.02)
 
 
 def test_table_mode_carries_nothing_between_real_kitti_object_frames():

@@ -21,10 +21,10 @@ from latte_ros.datasets.bag import Bag
 from latte_ros.datasets.bag_writer import write_bag
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_boxes
-from latte_ros.labels import read_jsonl
+from latte_ros.labels import read_jsonl, read_kitti_object_labels
 from latte_ros.labels_bag import read_labels_bag
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.pipeline import PrelabelPipeline
+from latte_ros.pipeline import PipelineConfig, PrelabelPipeline
 from latte_ros.prelabel import UNREADABLE_EXIT, run_prelabel
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
@@ -224,6 +224,8 @@ def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id,
     from conftest import MODELS, shared_path
     from latte_ros.datasets.kitti import KittiObject
     from latte_ros.evaluation_fusion import counted_gt, match
+    from latte_ros.geometry import image_box_area, image_box_intersection
+    from latte_ros.tracking import TrackerConfig
 
     root = shared_path("kitti_object")
     log = io.StringIO()
@@ -243,6 +245,22 @@ def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id,
     cars = [r for r in gt if r.cls == "Car"]
     pairs = match(cars, labels[2])
     assert len(cars) == 2 and len(pairs) == 2 and min(iou for _, _, iou in pairs) > 0.6, log.getvalue()
+    # 000001 is of another drive, with its own calibration. The graph fused it with the latest
+    # camera info, a frame in flight's (its truck 0.5 m off), and wrote its KITTI label in
+    # frame 0's camera (the truck's bottom 0.76 m off in height)
+    frame = KittiObject(root)[1]
+    alone = PrelabelPipeline(open_model(str(MODELS / "yolox_nano" / "yolox_nano.onnx")),
+                             PipelineConfig(tracker=TrackerConfig(independent_frames=True))).run_frame(frame)
+    pairs = match(labels[1], alone)
+    assert len(alone) == 1 and len(pairs) == 1 and pairs[0][2] > 0.95
+    assert (tmp_path / "out" / "labels" / "kitti_object" / "calib" / "000001.txt").is_file()
+    written = read_kitti_object_labels(tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000001.txt",
+                                       frame.calib)
+    truck = next(r for r in frame.gt if r.cls == "Truck")
+    bottom = [r.box.center[2] - 0.5 * r.box.size[2] for r in (written[0], truck)]
+    shared = image_box_intersection(written[0].bbox_2d, truck.bbox_2d)
+    assert len(written) == 1 and abs(bottom[0] - bottom[1]) < 0.4, (bottom, written[0].box)
+    assert shared / (image_box_area(written[0].bbox_2d) + image_box_area(truck.bbox_2d) - shared) > 0.8
 
 
 def test_pipeline_goes_on_through_empty_and_nan_clouds():

@@ -30,7 +30,7 @@ from latte_ros.msgs_util.convert import cloud_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import ScanView, SightConfig
 from latte_ros.oneclick import OneClickConfig, annotate_click
@@ -72,11 +72,6 @@ class ClickToBoxNode(Node):
         self.create_subscription(PointStamped, TOPICS["clicked_point"], self.on_clicked_point, control_qos())
         self.create_service(ClickToBox, "/latte/click_to_box", self.on_service)
 
-    def _remember(self, store: OrderedDict, stamp: int, value) -> None:
-        store[stamp] = value
-        while len(store) > self.history_size:
-            store.popitem(last=False)
-
     def _decode(self, msg: PointCloud2, what: str) -> np.ndarray | None:
         decoded = decode_points(self, msg, f"{what} cloud")
         return None if decoded is None else decoded[1]
@@ -84,12 +79,13 @@ class ClickToBoxNode(Node):
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")
         if xyz is not None:
-            self._remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, None))
+            remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, None),
+                     self.history_size)
 
     def on_ground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "ground")
         if xyz is not None:
-            self._remember(self.ground, stamp_to_ns(msg.header.stamp), xyz)
+            remember(self.ground, stamp_to_ns(msg.header.stamp), xyz, self.history_size)
 
     def _frame_for(self, stamp: int) -> int | None:
         if not self.nonground:

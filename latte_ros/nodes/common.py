@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import threading
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -41,6 +42,13 @@ def decode_points(node: Node, msg, what: str = "cloud") -> tuple[np.ndarray, np.
     except MalformedMessageError as error:
         node.get_logger().error(f"ignoring malformed {what} at stamp {stamp_to_ns(msg.header.stamp)}: {error}")
         return None
+
+
+def remember(store: OrderedDict, stamp_ns: int, value, limit: int) -> None:
+    """Keep ``value`` under ``stamp_ns`` in a history of the ``limit`` latest."""
+    store[stamp_ns] = value
+    while len(store) > limit:
+        store.popitem(last=False)
 
 
 def data_qos(depth: int = 5) -> QoSProfile:

@@ -42,7 +42,7 @@ from latte_ros.msgs_util.image import rgb_from_msg
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
 from latte_ros.segmentation import ModelError, open_model
@@ -96,13 +96,13 @@ class ImageFusionNode(Node):
         except (MalformedMessageError, ValueError) as error:
             self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
             return
-        self._remember(self.images, stamp, (msg.header.frame_id, rgb))
+        remember(self.images, stamp, (msg.header.frame_id, rgb), self.history)
         self._fuse_ready()
 
     def on_ground(self, msg: PointCloud2) -> None:
         decoded = decode_points(self, msg, "ground cloud")
         if decoded is not None:
-            self._remember(self.grounds, stamp_to_ns(msg.header.stamp), decoded[1])
+            remember(self.grounds, stamp_to_ns(msg.header.stamp), decoded[1], self.history)
             self._fuse_ready()
 
     def on_cloud(self, msg: PointCloud2) -> None:
@@ -110,7 +110,7 @@ class ImageFusionNode(Node):
         if self._ready(stamp):
             self._fuse(msg)
         else:  # the image or the ground of this frame may still be on its way
-            self._remember(self.pending, stamp, msg)
+            remember(self.pending, stamp, msg, self.history)
             if len(self.pending) > 1:
                 self._fuse(self.pending.popitem(last=False)[1])  # they never came: fused without them
 
@@ -130,7 +130,7 @@ class ImageFusionNode(Node):
         errors: list[str] = []
         for record in marker_array_to_boxes(msg, errors):
             image = self._image_for(record.stamp_ns)
-            calib = self._calibration(image[1] if image else None)
+            calib = self._calibration(image[1] if image else None, record.stamp_ns)
             if image is None or calib is None:
                 self.get_logger().warn(f"no crop for the {record.cls} box at {record.stamp_ns}: "
                                        f"{'no image of that stamp' if image is None else 'no camera calibration'}")
@@ -145,19 +145,15 @@ class ImageFusionNode(Node):
             self.get_logger().warn(f"click boxes: skipping {error}")
 
     # ----------------------------------------------------------------- fusion
-    def _remember(self, store: OrderedDict, stamp: int, value) -> None:
-        store[stamp] = value
-        while len(store) > self.history:
-            store.popitem(last=False)
-
     def _image_for(self, stamp: int) -> tuple[str, np.ndarray] | None:
         if not self.images:
             return None
         best = min(self.images, key=lambda s: abs(s - stamp))
         return self.images[best] if abs(best - stamp) <= self.tolerance_ns else None
 
-    def _calibration(self, image: np.ndarray | None) -> Calibration | None:
-        return self.camera.calibration((image.shape[1], image.shape[0]) if image is not None else None)
+    def _calibration(self, image: np.ndarray | None, stamp_ns: int) -> Calibration | None:
+        """The calibration of the frame at ``stamp_ns`` (its own, not the latest's)."""
+        return self.camera.calibration((image.shape[1], image.shape[0]) if image is not None else None, stamp_ns)
 
     def _fuse(self, msg: PointCloud2) -> None:
         decoded = decode_points(self, msg, "non-ground cloud")
@@ -165,9 +161,9 @@ class ImageFusionNode(Node):
             return
         points, xyz = decoded
         stamp = stamp_to_ns(msg.header.stamp)
-        self._remember(self.clouds, stamp, (msg.header.frame_id, xyz))
+        remember(self.clouds, stamp, (msg.header.frame_id, xyz), self.history)
         image = self._image_for(stamp)
-        calib = self._calibration(image[1] if image else None)
+        calib = self._calibration(image[1] if image else None, stamp)
         if self.model is None or image is None or calib is None:
             if self.model is not None:
                 why = "no image of that stamp" if image is None else "no camera info or extrinsic yet"

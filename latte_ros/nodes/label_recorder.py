@@ -150,8 +150,8 @@ class LabelRecorderNode(Node):
             frame = self._frame(stamp) or self.store.next_frame
         records = [r for r in self.labels.pop(stamp) if r.box is not None
                    and (self.include_predicted or r.source != "predicted")]
-        self.store.calib = self.store.calib or self.camera.calibration()  # KITTI files need a camera
-        self.store.write_frame(frame, stamp, records)
+        # KITTI files need the camera: the frame's own (an object split's frames have each theirs)
+        self.store.write_frame(frame, stamp, records, self.camera.calibration(stamp_ns=stamp))
         self.seen.pop(stamp, None)
         self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
 
