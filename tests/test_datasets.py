@@ -65,16 +65,24 @@ def test_kitti_tracking_labels_alone():
     assert len(frame.points) == 0 and frame.gt and all(r.track_id >= 0 for r in frame.gt if r.box is not None)
 
 
-def test_missing_calibration_is_named(tmp_path):
+def test_a_broken_file_makes_its_frame_unreadable_and_names_it(tmp_path):
+    """One frame's missing or wrong calibration, or truncated scan, stopped the player, and a
+    rerun stopped at the same frame: the split could never be labelled past it."""
     root = tmp_path / "training"
     (root / "velodyne").mkdir(parents=True)
-    np.zeros((5, 4), np.float32).tofile(root / "velodyne" / "000000.bin")
+    (root / "calib").mkdir()
+    for name in ("000000", "000001", "000002"):
+        np.zeros((5, 4), np.float32).tofile(root / "velodyne" / f"{name}.bin")
+    good = shared_path("kitti_object", "training", "calib", "000000.txt").read_text()
+    (root / "calib" / "000000.txt").write_text(good)
+    (root / "calib" / "000002.txt").write_text("P0: 1 2 3\n")  # no P2
     dataset = KittiObject(tmp_path)
-    with pytest.raises(DatasetError, match=r"calib.*000000\.txt"):
-        dataset[0]
+    frames = list(dataset)
+    assert [bool(f.error) for f in frames] == [False, True, True]
+    assert "calib" in frames[1].error and "000001.txt" in frames[1].error
+    assert "P2" in frames[2].error and len(frames[2].points) == 0
     (root / "velodyne" / "000000.bin").write_bytes(b"\0" * 10)
-    with pytest.raises(DatasetError, match="not a whole number"):
-        KittiObject(tmp_path)[0]
+    assert "not a whole number" in KittiObject(tmp_path)[0].error
 
 
 def test_synthetic_is_deterministic_and_exact(small_synthetic):

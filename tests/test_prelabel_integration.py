@@ -263,6 +263,26 @@ def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id,
     assert shared / (image_box_area(written[0].bbox_2d) + image_box_area(truck.bbox_2d) - shared) > 0.8
 
 
+def test_prelabel_goes_on_past_a_wrong_calibration_and_a_missing_last_image(tmp_path, domain_id, yolox):
+    """One wrong calibration file stopped the player, and every rerun stopped there again; a
+    last frame without its image waited for it until the player gave up (exit 4)."""
+    import shutil
+
+    from conftest import MODELS, shared_path
+
+    root = tmp_path / "kitti"
+    shutil.copytree(shared_path("kitti_object", "training"), root / "training")
+    (root / "training" / "calib" / "000001.txt").write_text("P0: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (root / "training" / "image_2" / "007347.png").unlink()
+    log = io.StringIO()
+    result = run_prelabel(str(root), tmp_path / "out", model=str(MODELS / "yolox_nano" / "yolox_nano.onnx"),
+                          stream=log, env=_env(domain_id))
+    assert result.code == UNREADABLE_EXIT and result.frames_done == 2, log.getvalue()
+    store = LabelStore(tmp_path / "out")
+    assert sorted(store.done) == [0, 2] and "000001.txt" in store.unreadable[1] and "P2" in store.unreadable[1]
+    assert [r.cls for r in store.by_frame()[0]] == ["Pedestrian"]
+
+
 def test_pipeline_goes_on_through_empty_and_nan_clouds():
     from dataclasses import replace
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from datetime import datetime
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
 from latte_ros.calibration import Calibration, CalibrationError, read_kitti_calib, read_kitti_raw_calib
 from latte_ros.datasets.base import POINT_DTYPE, DatasetError, Frame, read_rgb, read_velodyne_bin
-from latte_ros.labels import LabelRecord, read_kitti_object_labels, read_kitti_tracking_labels
+from latte_ros.labels import LabelFormatError, LabelRecord, read_kitti_object_labels, read_kitti_tracking_labels
 
 KITTI_PERIOD_NS = 100_000_000  # 10 Hz
 
@@ -36,6 +36,16 @@ def _load_calib(path: Path) -> Calibration:
         return read_kitti_calib(path)
     except CalibrationError as error:
         raise DatasetError(str(error)) from None
+
+
+def _readable(index: int, stamp_ns: int, read: Callable[[int], Frame]) -> Frame:
+    """Frame ``index``, or, where one of its files is broken (a truncated scan, a calibration
+    without P2, an image or a label that cannot be read), a frame that says why: a run
+    records it as unreadable and goes on with the others."""
+    try:
+        return read(index)
+    except (DatasetError, CalibrationError, LabelFormatError) as error:
+        return Frame(index=index, stamp_ns=stamp_ns, points=np.zeros(0, dtype=POINT_DTYPE), error=str(error))
 
 
 def _with_image_size(calib: Calibration, image: np.ndarray | None) -> Calibration:
@@ -66,6 +76,9 @@ class KittiObject:
         return len(self.ids)
 
     def __getitem__(self, index: int) -> Frame:
+        return _readable(index, index * KITTI_PERIOD_NS, self._read)
+
+    def _read(self, index: int) -> Frame:
         frame_id = self.ids[index]
         points = read_velodyne_bin(self.root / "velodyne" / f"{frame_id}.bin")
         image = read_rgb(self.root / "image_2" / f"{frame_id}.png")
@@ -133,6 +146,9 @@ class KittiRaw:
         return len(self.scans)
 
     def __getitem__(self, index: int) -> Frame:
+        return _readable(index, self.stamps[index], self._read)
+
+    def _read(self, index: int) -> Frame:
         scan = self.scans[index]
         image = read_rgb(self.root / "image_02" / "data" / f"{scan.stem}.png")
         return Frame(index=index, stamp_ns=self.stamps[index], points=read_velodyne_bin(scan), image=image,
@@ -179,6 +195,9 @@ class KittiTracking:
         return self.length
 
     def __getitem__(self, index: int) -> Frame:
+        return _readable(index, index * KITTI_PERIOD_NS, self._read)
+
+    def _read(self, index: int) -> Frame:
         scan = self.root / "velodyne" / self.sequence / f"{index:06d}.bin"
         points = read_velodyne_bin(scan) if scan.is_file() else np.zeros(0, dtype=POINT_DTYPE)
         image = read_rgb(self.root / "image_02" / self.sequence / f"{index:06d}.png")

@@ -3,8 +3,9 @@
 Pairs each non-ground cloud with the image nearest in stamp (within ``max_stamp_diff_s``;
 a sensor_msgs/Image on ``/latte/image`` or a CompressedImage on ``/latte/image/compressed``)
 and with the ground cloud of its stamp (``/latte/points/ground``, whose returns show where
-rays passed an object's end: see ``occlusion``; a frame whose ground does not come is fused
-without it once the next cloud arrives), runs the image model, and publishes
+rays passed an object's end: see ``occlusion``; a frame whose image or ground does not come is
+fused without it once the next cloud arrives, or, sent again by the player, after
+``resend_grace_s``), runs the image model, and publishes
 ``/latte/points/labeled`` (the cloud plus ``label`` (0 background, else 1 + index in Car,
 Van, Truck, Pedestrian, Cyclist, Tram), ``instance`` and ``score`` fields),
 ``/latte/fusion/proposals`` (MarkerArray) and ``/latte/fusion/overlay`` (the image with
@@ -57,6 +58,8 @@ class ImageFusionNode(Node):
         extrinsic = list(declare("T_cam_from_lidar", [0.0]).value)
         self.crop_margin = declare("crop_margin", 0.15).value
         self.history = declare("history_size", 10).value
+        # a cloud sent again waits this long (s) for its image and ground, re-sent with it
+        self.resend_grace_s = declare("resend_grace_s", 1.0).value
         self.config = declare_config(self, FusionConfig)  # min_component_share, max_size_ratio, ...
         self.config = replace(self.config, oneclick=replace(self.config.oneclick,
                                                             sight=declare_config(self, SightConfig, "sight")))
@@ -108,7 +111,13 @@ class ImageFusionNode(Node):
     def on_cloud(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         if self._ready(stamp):
+            self.pending.pop(stamp, None)
             self._fuse(msg)
+        elif stamp in self.pending:
+            # sent again: the player waited for it in vain, and a last frame has no next cloud
+            # to push it on; its image or ground, re-sent too, gets a moment to arrive
+            self.pending[stamp] = msg
+            self._fuse_after(stamp, self.resend_grace_s)
         else:  # the image or the ground of this frame may still be on its way
             remember(self.pending, stamp, msg, self.history)
             if len(self.pending) > 1:
@@ -125,6 +134,17 @@ class ImageFusionNode(Node):
     def _fuse_ready(self) -> None:
         for stamp in [s for s in self.pending if self._ready(s)]:
             self._fuse(self.pending.pop(stamp))
+
+    def _fuse_after(self, stamp: int, seconds: float) -> None:
+        """Fuse the pending cloud of ``stamp`` in ``seconds`` with whatever has come by then."""
+        def fire() -> None:
+            timer.cancel()
+            self.destroy_timer(timer)
+            if stamp in self.pending:
+                self.get_logger().warn(f"cloud {stamp} was sent again and its image or ground did not come: "
+                                       f"fusing it without")
+                self._fuse(self.pending.pop(stamp))
+        timer = self.create_timer(seconds, fire)
 
     def on_click_boxes(self, msg: MarkerArray) -> None:
         errors: list[str] = []
