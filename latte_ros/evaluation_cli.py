@@ -15,13 +15,17 @@ from latte_ros.io_util import write_text_atomic
 POSE = "T_world_from_lidar"
 
 
-class SensorFrameOnly:
-    """A dataset whose frames come without the LiDAR's pose: ``--sensor-frame``, to measure
-    what tracking in the world frame is worth."""
+class Evaluated:
+    """The dataset as evaluated: a frame that cannot be read is named on stderr as it is left
+    out (never silently), and with ``sensor_frame`` frames come without the LiDAR's pose
+    (``--sensor-frame``, to measure what tracking in the world frame is worth)."""
 
-    def __init__(self, dataset) -> None:
+    def __init__(self, dataset, sensor_frame: bool = False, stream=None) -> None:
         self.dataset = dataset
-        self.has_poses = False
+        self.sensor_frame = sensor_frame
+        self.stream = stream or sys.stderr
+        if sensor_frame:
+            self.has_poses = False
 
     def __getattr__(self, name: str):
         return getattr(self.dataset, name)
@@ -29,28 +33,31 @@ class SensorFrameOnly:
     def __len__(self) -> int:
         return len(self.dataset)
 
-    @staticmethod
-    def _strip(frame: Frame) -> Frame:
-        return replace(frame, extra={k: v for k, v in frame.extra.items() if k != POSE})
+    def _checked(self, frame: Frame) -> Frame:
+        if frame.error:
+            print(f"latte-ros evaluate: frame {frame.index} is unreadable and left out: {frame.error}",
+                  file=self.stream)
+        if self.sensor_frame:
+            frame = replace(frame, extra={k: v for k, v in frame.extra.items() if k != POSE})
+        return frame
 
     def __getitem__(self, index: int) -> Frame:
-        return self._strip(self.dataset[index])
+        return self._checked(self.dataset[index])
 
     def frame_labels(self, index: int) -> Frame:
         read = getattr(self.dataset, "frame_labels", self.dataset.__getitem__)
-        return self._strip(read(index))
+        return self._checked(read(index))
 
     def __iter__(self):
-        return (self._strip(frame) for frame in self.dataset)
+        return (self._checked(frame) for frame in self.dataset)
 
 
 def open_evaluated(data: str, options: argparse.Namespace, **dataset_options):
     """The dataset to evaluate: a synthetic scene with the ego driving as asked, and
-    without poses under ``--sensor-frame``."""
+    without poses under ``--sensor-frame``; unreadable frames are named as they are left out."""
     if data == "synthetic":
         dataset_options.update(ego_speed_mps=options.ego_speed, ego_yaw_rate_dps=options.ego_yaw_rate)
-    dataset = open_dataset(data, **dataset_options)
-    return SensorFrameOnly(dataset) if options.sensor_frame else dataset
+    return Evaluated(open_dataset(data, **dataset_options), options.sensor_frame)
 
 
 def tracking_sequences(data: str, options: argparse.Namespace) -> dict[str, object]:

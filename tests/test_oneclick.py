@@ -245,6 +245,18 @@ def test_oneclick_with_the_class_the_annotator_chose(tmp_path):
     assert given["overall"]["instances"] == guessed["overall"]["instances"]
 
 
+def test_evaluate_names_an_unreadable_frame_it_leaves_out(tmp_path, capsys):
+    import shutil
+
+    root = tmp_path / "kitti"
+    shutil.copytree(shared_path("kitti_object", "training"), root / "training")
+    (root / "training" / "calib" / "000001.txt").write_text("P0: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    out = tmp_path / "oneclick.json"
+    assert cli_main(["evaluate", str(root), "--mode", "oneclick", "--json", str(out)]) == 0
+    assert "frame 1 is unreadable and left out" in capsys.readouterr().err
+    assert json.loads(out.read_text())["overall"]["instances"] == 5  # 000001's truck and cyclist are out
+
+
 def test_oneclick_on_real_kitti():
     kitti = evaluate_oneclick(KittiObject(shared_path("kitti_object")))
     assert kitti["classes"]["Car"]["instances"] >= 2 and kitti["classes"]["Car"]["mean_bev_iou"] > 0.6
