@@ -65,7 +65,7 @@ class LabelStore:
         self._saved_calib = ""
         if self.calib_path.is_file():
             self.calib = self._load_calib()
-        self.frame_calibs: dict[int, Calibration] = {}  # frames whose calibration is not calib.txt's
+        self.frame_calibs: dict[int, Calibration | None] = {}  # a frame's own calibration (None: calib.txt's)
         self.records: dict[int, list[LabelRecord]] = {}
         self._unsaved_tracking = 0
 
@@ -113,10 +113,10 @@ class LabelStore:
 
     def _frame_calib(self, frame: int) -> Calibration | None:
         """The calibration frame ``frame``'s KITTI files are in: its own where it was saved."""
-        path = self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt"
-        if frame not in self.frame_calibs and path.is_file():
-            self.frame_calibs[frame] = _read_calib(path)
-        return self.frame_calibs.get(frame, self.calib)
+        if frame not in self.frame_calibs:  # looked for once: the tracking file asks for every frame
+            path = self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt"
+            self.frame_calibs[frame] = _read_calib(path) if path.is_file() else None
+        return self.frame_calibs[frame] or self.calib
 
     @property
     def next_frame(self) -> int:
@@ -222,7 +222,9 @@ class LabelStore:
 
     def write_tracking(self) -> None:
         if self.calib is not None and self.done:
-            write_text_atomic(self.tracking_path, kitti_tracking_text(self.all_records(), self.calib, True))
+            by_frame = self.by_frame()  # each frame in its own camera
+            write_text_atomic(self.tracking_path, "".join(
+                kitti_tracking_text(by_frame[frame], self._frame_calib(frame), True) for frame in sorted(by_frame)))
         self._unsaved_tracking = 0
 
     def summary(self) -> dict:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -171,9 +172,16 @@ def test_label_store_writes_each_frame_in_its_own_camera(tmp_path):
         back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / f"{k:06d}.txt", frame.calib)
         assert np.allclose(back[0].box.center, car.box.center, atol=0.02), k
     resumed = LabelStore(root)  # rewrites (the track consensus) stay in each frame's camera
-    resumed._write_label_files(1, [car])
+    resumed._write_label_files(1, [replace(car, frame=1)])
     back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / "000001.txt", frames[1].calib)
     assert np.allclose(back[0].box.center, car.box.center, atol=0.02)
+    resumed.write_tracking()
+    lines = (root / "labels" / "kitti_tracking" / "label_02" / "0000.txt").read_text().splitlines()
+    for k, frame in enumerate(frames):
+        one = root / f"tracking_{k}.txt"
+        one.write_text(lines[k] + "\n")
+        back = read_kitti_tracking_labels(one, frame.calib)
+        assert back[0].frame == k and np.allclose(back[0].box.center, car.box.center, atol=0.02), k
 
 
 def test_table_mode_carries_nothing_between_real_kitti_object_frames():
