@@ -9,7 +9,7 @@ two, and the throughput benchmark times each stage here.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,8 +34,12 @@ class PipelineConfig:
 
 class PrelabelPipeline:
     def __init__(self, model=None, config: PipelineConfig = PipelineConfig()) -> None:
+        # the LiDAR where fusion's lines of sight put it, for the tracker's re-fits too (as
+        # the graph's box_tracker takes ``sight.*``)
+        sight = config.fusion.oneclick.sight
+        config = replace(config, refit=replace(config.refit, oneclick=replace(config.refit.oneclick, sight=sight)))
         self.model, self.config = model, config
-        self.tracker = BoxTracker(config.tracker)
+        self.tracker = BoxTracker(config.tracker, sight.sensor_xyz)
         self.seconds: dict[str, float] = {"ground_segmentation": 0.0, "image_fusion": 0.0, "box_tracker": 0.0}
 
     def run_frame(self, frame: Frame) -> list[LabelRecord]:

@@ -298,6 +298,22 @@ def test_pipeline_goes_on_through_empty_and_nan_clouds():
     assert all(r.box is not None and np.all(np.isfinite(r.box.center)) for r in labels)
 
 
+def test_pipeline_puts_the_lidar_where_fusion_does_for_the_tracker_too():
+    """As the graph's box_tracker takes ``sight.sensor_xyz``: the in-process tracker and its
+    re-fits assumed the LiDAR at the origin of a cloud in base_link."""
+    from dataclasses import replace
+
+    from latte_ros.fusion import FusionConfig
+    from latte_ros.occlusion import SightConfig
+    from latte_ros.oneclick import OneClickConfig
+
+    lidar = (1.2, 0.0, 1.9)
+    fusion = FusionConfig(oneclick=OneClickConfig(sight=SightConfig(sensor_xyz=lidar)))
+    pipeline = PrelabelPipeline(None, replace(PipelineConfig(), fusion=fusion))
+    assert tuple(pipeline.tracker.sensor_xyz) == lidar
+    assert pipeline.config.refit.oneclick.sight.sensor_xyz == lidar
+
+
 def test_prelabel_labels_every_frame_of_a_topic_that_repeats_stamps(tmp_path, domain_id):
     """A driver that stamps several clouds alike (the real SICK bag's radar: 139 clouds under
     18 stamps): every stage keys frames by stamp, so the player sends a repeat 1 ns later and
