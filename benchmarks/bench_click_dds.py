@@ -5,11 +5,14 @@ each frame's non-ground and ground clouds, then calls the service once per objec
 request -> response: on the KITTI object frames a click per GT object (the evaluation's
 click), on the kitti_raw scans a click per Euclidean cluster (the point nearest its centre). The same clicks are timed
 through the core in this process, so the DDS + (de)serialization overhead is the difference.
-Run: .venv/bin/python benchmarks/bench_click_dds.py
+A person looks at a frame before clicking on it: the clicks start ``--look-s`` (0.5 s) after
+a frame's clouds are sent (0: at once, the worst case).
+Run: .venv/bin/python benchmarks/bench_click_dds.py [--look-s S]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import random
 import subprocess
@@ -64,6 +67,9 @@ def _clicks(frame, nonground: np.ndarray) -> list[np.ndarray]:
 
 
 def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--look-s", type=float, default=0.5, help="pause between a frame's clouds and its clicks")
+    look_s = parser.parse_args().look_s
     domain_id = random.randrange(150, 230)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     server = subprocess.Popen([str(Path(sys.executable).parent / "latte-ros-click-to-box")], env=env,
@@ -76,7 +82,7 @@ def main() -> int:
     client = node.create_client(ClickToBox, "/latte/click_to_box")
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    dds_ms, core_ms = [], []
+    dds_ms, core_ms, first_ms = [], [], []
     try:
         if not client.wait_for_service(timeout_sec=30):
             print("click_to_box did not come up", file=sys.stderr)
@@ -90,7 +96,8 @@ def main() -> int:
             pub_ground.publish(cloud_msg(make_xyz_points(ground.astype(np.float32)), stamp, "velodyne"))
             pub_nonground.publish(cloud_msg(make_xyz_points(nonground.astype(np.float32)), stamp, "velodyne"))
             clicks = _clicks(frame, nonground)
-            for click in clicks:
+            _wait(executor, lambda: False, look_s)
+            for number, click in enumerate(clicks):
                 for attempt in range(50):  # the first call may beat the cloud to the node
                     start = time.perf_counter()
                     future = client.call_async(_request(click, stamp))
@@ -99,6 +106,8 @@ def main() -> int:
                     if future.done() and "no cloud" not in future.result().message:
                         break
                 dds_ms.append(elapsed)
+                if number == 0:
+                    first_ms.append(elapsed)
                 start = time.perf_counter()
                 try:
                     annotate_click(nonground, click, ground)
@@ -113,9 +122,12 @@ def main() -> int:
         rclpy.shutdown(context=context)
         server.terminate()
         server.wait(timeout=10)
+    print(f"clicks from {look_s:.1f} s after each frame's clouds were sent")
     for name, values in (("service round trip (DDS)", dds_ms), ("core in-process", core_ms)):
         print(f"click {name:<26} p50 {np.percentile(values, 50):6.1f} ms  p95 {np.percentile(values, 95):6.1f} ms "
               f"over {len(values)} clicks")
+    print(f"first click on each frame (DDS): median {np.median(first_ms):.1f} ms over {len(first_ms)} frames "
+          f"(the others {np.median([v for v in dds_ms if v not in first_ms]):.1f} ms)")
     print(f"DDS overhead ratio (p50 round trip / p50 core): {np.percentile(dds_ms, 50) / np.percentile(core_ms, 50):.1f}x")
     return 0
 

@@ -64,6 +64,11 @@ class ScanView:
     def sensor_xy(self) -> tuple[float, float]:
         return float(self.sensor[0]), float(self.sensor[1])
 
+    def prepare(self) -> "ScanView":
+        """Sort the scan's rays now (the queries would at their first call)."""
+        _ = self._ordered, self.top_elevation
+        return self
+
     @cached_property
     def _ordered(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(sorted azimuths, the points in that order about the sensor, which are ground)."""

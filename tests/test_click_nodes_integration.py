@@ -113,3 +113,33 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
             process.terminate()
             process.wait(timeout=20)
         spinner.close()
+
+
+def test_click_to_box_sorts_a_frames_lines_of_sight_before_its_first_click(small_synthetic, ros_context):
+    """The first click on each frame waited 12-35 ms more than the others (kitti_raw, over
+    DDS) while the frame's rays were sorted; now they are sorted as its clouds arrive."""
+    from rclpy.parameter import Parameter as NodeParameter
+
+    from latte_ros.msgs_util.pointcloud2 import make_xyz_points
+    from latte_ros.nodes.click_to_box import ClickToBoxNode
+    from latte_ros.oneclick import prepare
+
+    frame = small_synthetic[0]
+    prepared = prepare(np.stack([frame.points[n] for n in "xyz"], 1).astype(np.float64))
+    clouds = [cloud_msg(make_xyz_points(xyz.astype(np.float32)), frame.stamp_ns, "velodyne")
+              for xyz in (prepared.nonground_xyz, prepared.ground_xyz)]
+    for eager in (True, False):
+        node = ClickToBoxNode(context=ros_context,
+                              parameter_overrides=[NodeParameter("prepare_views", value=eager)])
+        try:
+            node.on_nonground(clouds[0])
+            node.on_ground(clouds[1])
+            view = node.nonground[frame.stamp_ns][2]
+            assert (view is not None and "_ordered" in vars(view)) == eager
+            assert eager == (view is not None and len(view.ground_xyz) == len(prepared.ground_xyz))
+            inside = prepared.nonground_xyz[max((r for r in frame.gt if r.cls == "Car"),
+                                                key=lambda r: r.extra["num_points"]).box.contains(prepared.nonground_xyz)]
+            answer = node.answer(_stamped(inside[0], frame.stamp_ns))
+            assert answer.record is not None and answer.record.cls == "Car", answer.message
+        finally:
+            node.destroy_node()

@@ -5,7 +5,9 @@ earlier frame is answered against that frame. The box is fitted as the class the
 chose: the request's ``label``, else the ``label`` parameter (settable while running, for
 RViz's clicks, which carry none), else the class the points' shape suggests. Parameters:
 ``label``, ``history_size``,
-``stamp_tolerance_s`` (a click's stamp matches a cloud within this), the cluster, box-fit and
+``stamp_tolerance_s`` (a click's stamp matches a cloud within this), ``prepare_views`` (sort
+a frame's lines of sight as soon as its clouds arrive, while the annotator looks at it, not at
+its first click; false: at the first click, for a live stream no one clicks on), the cluster, box-fit and
 line-of-sight parameters under ``cluster.*``, ``boxfit.*`` and ``sight.*`` (``sight.sensor_xyz``:
 the LiDAR's position in the cloud's frame).
 """
@@ -58,11 +60,13 @@ class ClickToBoxNode(Node):
         self.declare_parameter("label", "")  # read at every click: `ros2 param set` changes it
         self.history_size = self.declare_parameter("history_size", 20).value
         self.tolerance_ns = int(self.declare_parameter("stamp_tolerance_s", 0.05).value * 1e9)
+        self.prepare_views = self.declare_parameter("prepare_views", True).value
         self.config = OneClickConfig(cluster=declare_config(self, ClusterConfig, "cluster"),
                                      boxfit=declare_config(self, BoxFitConfig, "boxfit"),
                                      sight=declare_config(self, SightConfig, "sight"))
-        # by stamp: frame id, points and their lines of sight (made at the frame's first click,
-        # with its ground cloud: the road behind an object shows where rays passed it)
+        # by stamp: frame id, points and their lines of sight (with its ground cloud: the road
+        # behind an object shows where rays passed it), made when both clouds are in or at the
+        # frame's first click
         self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView | None]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
         self.next_id = 0
@@ -79,13 +83,35 @@ class ClickToBoxNode(Node):
     def on_nonground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "non-ground")
         if xyz is not None:
-            remember(self.nonground, stamp_to_ns(msg.header.stamp), (msg.header.frame_id, xyz, None),
-                     self.history_size)
+            stamp = stamp_to_ns(msg.header.stamp)
+            remember(self.nonground, stamp, (msg.header.frame_id, xyz, None), self.history_size)
+            self._prepare(stamp)
 
     def on_ground(self, msg: PointCloud2) -> None:
         xyz = self._decode(msg, "ground")
         if xyz is not None:
-            remember(self.ground, stamp_to_ns(msg.header.stamp), xyz, self.history_size)
+            stamp = stamp_to_ns(msg.header.stamp)
+            remember(self.ground, stamp, xyz, self.history_size)
+            frame_id, nonground, view = self.nonground.get(stamp, ("", None, None))
+            if view is not None and not len(view.ground_xyz):  # made before its ground came
+                self.nonground[stamp] = (frame_id, nonground, None)
+            self._prepare(stamp)
+
+    def _prepare(self, stamp: int) -> None:
+        """Sort the frame's lines of sight once both of its clouds are in (its ground, when a
+        node publishes ground clouds), so its first click does not wait for it."""
+        if not self.prepare_views or stamp not in self.nonground:
+            return
+        if stamp not in self.ground and self.count_publishers(TOPICS["ground"]):
+            return
+        self._view(stamp).prepare()
+
+    def _view(self, stamp: int) -> ScanView:
+        frame_id, nonground, view = self.nonground[stamp]
+        if view is None:
+            view = ScanView(nonground, self.config.sight, self.ground.get(stamp))
+            self.nonground[stamp] = (frame_id, nonground, view)
+        return view
 
     def _frame_for(self, stamp: int) -> int | None:
         if not self.nonground:
@@ -108,10 +134,8 @@ class ClickToBoxNode(Node):
             known = f"{len(self.nonground)} frames held" if self.nonground else "no cloud received yet"
             return ClickAnswer(f"no cloud with stamp {stamp} (within {self.tolerance_ns / 1e9} s; {known})",
                                stamp, point.header.frame_id)
-        frame_id, nonground, view = self.nonground[key]
-        if view is None:
-            view = ScanView(nonground, self.config.sight, self.ground.get(key))
-            self.nonground[key] = (frame_id, nonground, view)
+        view = self._view(key)
+        frame_id, nonground, _ = self.nonground[key]
         if point.header.frame_id and frame_id and point.header.frame_id.lstrip("/") != frame_id.lstrip("/"):
             return ClickAnswer(f"click is in frame {point.header.frame_id!r}, the cloud in {frame_id!r}", key, frame_id)
         try:
