@@ -284,3 +284,25 @@ def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
     assert sorted(store.done) == list(range(6)), log.getvalue()
     assert sorted(store.done.values()) == [k * 100_000_000 for k in range(6)]  # each frame under its own stamp
     assert "no frame index" not in log.getvalue()
+
+
+def test_label_recorder_closes_its_bag_whatever_fails_before(tmp_path, ros_context):
+    """A failure writing the tracking file left the output bag without its index and metadata."""
+    from rclpy.parameter import Parameter as NodeParameter
+
+    from latte_ros.nodes.label_recorder import LabelRecorderNode
+
+    node = LabelRecorderNode(context=ros_context, parameter_overrides=[NodeParameter("out_dir", value=str(tmp_path))])
+
+    def broken() -> None:
+        raise OSError("disk full")
+
+    node.store.write_tracking = broken
+    try:
+        node.close()
+    except OSError:
+        pass
+    finally:  # closed once: destroying the node must not close it again
+        node.bag, node.store.write_tracking = None, lambda: None
+        node.destroy_node()
+    assert (tmp_path / "bags" / "prelabel_000" / "metadata.yaml").is_file()

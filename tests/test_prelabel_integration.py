@@ -79,6 +79,7 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
 
     assert "did not stop" not in log.getvalue(), log.getvalue()   # a recorder cut short leaves its bag unfinished
     bags = sorted((out / "bags").glob("prelabel_*"))
+    assert all((bag / "metadata.yaml").is_file() for bag in bags), log.getvalue()  # the recorder closed it
     with AnyReader(bags) as reader:
         topics = {c.topic for c in reader.connections}
         counts = {t: sum(1 for c in reader.connections if c.topic == t for _ in reader.messages([c]))

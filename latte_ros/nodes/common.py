@@ -123,9 +123,11 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         # a teardown this slow is stuck: where, in the node's log (a launcher waits 10 s)
         faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
+        try:
+            executor.shutdown()
+        finally:  # the node closes what it owns (the recorder's files) even if that failed
+            if node is not None:
+                node.destroy_node()
         _shutdown_or_exit()
         faulthandler.cancel_dump_traceback_later()
 

@@ -156,9 +156,11 @@ class LabelRecorderNode(Node):
         self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
 
     def close(self) -> None:
-        self.store.write_tracking()
-        if self.bag is not None:
-            self.bag.close()
+        try:
+            self.store.write_tracking()
+        finally:  # whatever fails, the bag gets its index and metadata
+            if self.bag is not None:
+                self.bag.close()
         summary = self.store.summary()
         # printed, not logged: at shutdown the context that carries log messages is gone
         print(f"label_recorder: {summary['frames']} frames, {summary['boxes']} boxes, {summary['tracks']} tracks "
