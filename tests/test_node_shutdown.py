@@ -28,3 +28,54 @@ def test_a_quick_shutdown_is_left_alone():
     quick = HANGING.replace("time.sleep(60)", "None").replace('print("not reached")', 'print("went on")')
     done = subprocess.run([sys.executable, "-c", quick], capture_output=True, text=True, timeout=30)
     assert done.returncode == 0 and "went on" in done.stdout and not done.stderr.strip()
+
+
+BUSY = """
+import sys, time
+from pathlib import Path
+from rclpy.node import Node
+from latte_ros.nodes.common import run_node
+
+marks = Path(sys.argv[1])
+
+class Busy(Node):
+    def __init__(self):
+        super().__init__("busy_writer")
+        self.create_timer(0.05, self.work)
+
+    def work(self):  # a callback in the middle of writing, as the recorder's bag write
+        (marks / "started").write_text("")
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            pass
+        (marks / "finished").write_text("")
+
+    def destroy_node(self):
+        (marks / "closed").write_text("")
+        super().destroy_node()
+
+sys.exit(run_node(Busy, []))
+"""
+
+
+def test_a_stop_signal_lets_the_callback_running_finish_and_the_node_close(tmp_path, domain_id):
+    """A SIGINT or SIGTERM was raised inside whatever callback was running (rclpy chains to
+    Python's KeyboardInterrupt): the recorder, cut off in a bag write, could not close its bag."""
+    import os
+    import signal
+
+    for number, stop in enumerate((signal.SIGINT, signal.SIGTERM)):
+        marks = tmp_path / str(number)
+        marks.mkdir()
+        process = subprocess.Popen([sys.executable, "-c", BUSY, str(marks)],
+                                   env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 20
+        while not (marks / "started").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        process.send_signal(stop)
+        _, stderr = process.communicate(timeout=20)
+        assert process.returncode == 0, stderr
+        assert (marks / "finished").exists(), f"{stop!r} cut the callback off: {stderr[-2000:]}"
+        assert (marks / "closed").exists()

@@ -96,22 +96,30 @@ TEARDOWN_REPORT_S = 6.0      # a node's teardown taking longer prints where it i
 DDS_SHUTDOWN_TIMEOUT_S = 3.0  # rclpy.shutdown() taking longer is given up
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
+_STOP = threading.Event()
+
+
+def _request_stop(signum, frame) -> None:
+    _STOP.set()
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """Standard process entry: init with ``--ros-args``, spin until Ctrl-C or SIGTERM, clean
-    shutdown. rclpy's own SIGTERM handling left nodes hanging in about 1 of 4 stops (measured):
-    SIGTERM raises KeyboardInterrupt here instead, which a spin with a timeout gets to see."""
+    shutdown. A signal only asks the spin loop to end, which it sees within a spin's timeout:
+    raised as KeyboardInterrupt, it cut a callback off halfway (the recorder's bag write, after
+    which its bag could not be closed: no index, no metadata). rclpy's own SIGINT handler, which
+    shuts the context down, calls the one set before it; its SIGTERM handling left nodes
+    hanging in about 1 of 4 stops (measured)."""
+    _STOP.clear()
+    signal.signal(signal.SIGINT, _request_stop)
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.SIGINT)
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, _request_stop)
     node = None
     executor = SingleThreadedExecutor()
     try:
         node = make_node()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.2)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
