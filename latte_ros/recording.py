@@ -114,9 +114,13 @@ class LabelStore:
     def _frame_calib(self, frame: int) -> Calibration | None:
         """The calibration frame ``frame``'s KITTI files are in: its own where it was saved."""
         if frame not in self.frame_calibs:  # looked for once: the tracking file asks for every frame
-            path = self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt"
+            path = self._own_calib_path(frame)
             self.frame_calibs[frame] = _read_calib(path) if path.is_file() else None
         return self.frame_calibs[frame] or self.calib
+
+    def _own_calib_path(self, frame: int) -> Path:
+        """Where a frame whose calibration is not calib.txt's keeps its own."""
+        return self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt"
 
     @property
     def next_frame(self) -> int:
@@ -140,7 +144,7 @@ class LabelStore:
         records = [replace(r, frame=frame) for r in records if r.box is not None]
         self.calib = self.calib or calib
         if calib is not None and _calib_text(calib) != _calib_text(self.calib):
-            write_text_atomic(self.kitti_dir.parent / "calib" / f"{self.stem(frame)}.txt", _calib_text(calib))
+            write_text_atomic(self._own_calib_path(frame), _calib_text(calib))
             self.frame_calibs[frame] = calib
         self._write_label_files(frame, records)
         self.done[frame] = stamp_ns

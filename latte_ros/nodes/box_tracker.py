@@ -33,7 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from latte_ros.datasets.transforms import pose_at, pose_matrix
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
@@ -136,9 +136,7 @@ class BoxTrackerNode(Node):
         decoded = decode_points(self, msg, "non-ground cloud")
         if decoded is None:
             return
-        self.clouds[stamp] = decoded[1]
-        while len(self.clouds) > 10:
-            self.clouds.popitem(last=False)
+        remember(self.clouds, stamp, decoded[1], 10)
         self.frame_id = msg.header.frame_id or self.frame_id
         if stamp in self.pending:
             self._step_frame(stamp, *self.pending.pop(stamp))
@@ -146,9 +144,7 @@ class BoxTrackerNode(Node):
             self._step_frame(stamp, [], msg.header.frame_id)
 
     def on_odometry(self, msg: Odometry) -> None:
-        self.poses[stamp_to_ns(msg.header.stamp)] = pose_matrix(msg.pose.pose)
-        while len(self.poses) > 200:
-            self.poses.popitem(last=False)
+        remember(self.poses, stamp_to_ns(msg.header.stamp), pose_matrix(msg.pose.pose), 200)
         self._step_overdue()  # frames that waited for this pose
 
     def _pose_at(self, stamp: int) -> np.ndarray | None:
@@ -168,9 +164,7 @@ class BoxTrackerNode(Node):
         self.frame_id = frame_id or self.frame_id
         for warning in result.warnings:
             self.get_logger().warn(warning)
-        self.stepped[stamp] = result
-        while len(self.stepped) > 20:
-            self.stepped.popitem(last=False)
+        remember(self.stepped, stamp, result, 20)
         self._publish(result)
         return result
 

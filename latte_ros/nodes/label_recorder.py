@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import marker_array_to_boxes
 from latte_ros.nodes.camera_input import CameraInput
-from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, run_node
+from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, remember, run_node
 from latte_ros.recording import LabelStore
 
 MSG_TYPES = {"sensor_msgs/msg/PointCloud2": PointCloud2, "sensor_msgs/msg/Image": Image,
@@ -101,9 +101,7 @@ class LabelRecorderNode(Node):
 
     def on_frame(self, msg: Header) -> None:
         stamp = stamp_to_ns(msg.stamp)
-        self.frame_of[stamp] = int(msg.frame_id)
-        while len(self.frame_of) > 1000:
-            self.frame_of.popitem(last=False)
+        remember(self.frame_of, stamp, int(msg.frame_id), 1000)
         self._maybe_complete(stamp)
 
     def on_unreadable(self, msg: String) -> None:
