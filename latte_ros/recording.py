@@ -40,6 +40,7 @@ from latte_ros.labels_bag import write_labels_bag
 from latte_ros.track_backfill import BACKFILL_SOURCE, BackfillConfig, backfill, without_backfill
 from latte_ros.track_consensus import ConsensusConfig, apply_consensus
 
+DEFAULT_OUT_DIR = "latte_out"  # the label recorder's out_dir when none is given
 TRACKING_REWRITE_EVERY = 25  # frames; the per-frame JSON lines always hold everything
 
 

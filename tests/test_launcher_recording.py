@@ -306,3 +306,32 @@ def test_label_recorder_closes_its_bag_whatever_fails_before(tmp_path, ros_conte
         node.bag, node.store.write_tracking = None, lambda: None
         node.destroy_node()
     assert (tmp_path / "bags" / "prelabel_000" / "metadata.yaml").is_file()
+
+
+def test_launch_sets_the_graph_up_for_a_source_of_snapshots(tmp_path):
+    """``latte-ros launch`` on a graph playing a KITTI object split: its frames are unrelated
+    snapshots, so the tracker is set to carry nothing between them and the recorder names its
+    files after the split's ids, as prelabel does; a drive is a sequence, and a setting the
+    graph file makes is kept."""
+    from conftest import shared_path
+    from latte_ros.launcher import LAUNCH_DIR, fit_to_source
+
+    def fitted(source: str, tracker: dict | None = None, out: str = "split") -> tuple[dict, str]:
+        graph = load_graph(LAUNCH_DIR / "prelabel.yaml", {"player": {"source": source}, "box_tracker": tracker or {},
+                                                          "label_recorder": {"out_dir": str(tmp_path / out)}})
+        log = io.StringIO()
+        graph = fit_to_source(graph, log)
+        return next(n.parameters for n in graph.nodes if n.name == "box_tracker"), log.getvalue()
+
+    split = str(shared_path("kitti_object"))
+    params, said = fitted(split)
+    assert params["independent_frames"] is True and "unrelated snapshots" in said
+    store = LabelStore(tmp_path / "split")
+    assert store.stem(2) == "007347" and store.stem(0) == "000000"
+    params, said = fitted(split, {"independent_frames": False})
+    assert params["independent_frames"] is False and said == ""
+    params, said = fitted(str(shared_path("kitti_raw_2011_09_26")), out="drive")
+    assert "independent_frames" not in params and said == ""
+    assert LabelStore(tmp_path / "drive").names == {}
+    params, _ = fitted("/no/such/folder", out="none")  # the player reports it
+    assert "independent_frames" not in params

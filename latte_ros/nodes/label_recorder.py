@@ -26,7 +26,7 @@ from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import marker_array_to_boxes
 from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos, remember, run_node
-from latte_ros.recording import LabelStore
+from latte_ros.recording import DEFAULT_OUT_DIR, LabelStore
 
 MSG_TYPES = {"sensor_msgs/msg/PointCloud2": PointCloud2, "sensor_msgs/msg/Image": Image,
              "visualization_msgs/msg/MarkerArray": MarkerArray}
@@ -64,7 +64,7 @@ class LabelRecorderNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("label_recorder", **kwargs)
         declare = self.declare_parameter
-        out_dir = declare("out_dir", "latte_out").value
+        out_dir = declare("out_dir", DEFAULT_OUT_DIR).value
         self.label_topic = declare("label_topic", TOPICS["tracker_boxes"]).value
         self.ack_requires = set(declare("ack_requires", [self.label_topic]).value)
         bag_topics = list(declare("bag_topics", DEFAULT_BAG_TOPICS).value)
