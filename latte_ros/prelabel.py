@@ -23,6 +23,7 @@ from latte_ros.datasets import BAG_OPTIONS, DatasetError, is_sequence, open_data
 from latte_ros.ground import GroundConfig
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.label_refine import refine_labels
 from latte_ros.recording import LabelStore
 from latte_ros.track_backfill import BackfillConfig, needed_frames
 from latte_ros.track_consensus import ConsensusConfig
@@ -218,8 +219,8 @@ class Refine:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}
         sensor_xy = tuple(self.sensor_xyz[:2]) if self.sensor_xyz is not None else (0.0, 0.0)
-        changed, added, dropped = store.refine(
-            ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
+        changed, added, dropped = refine_labels(
+            store, ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
             lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
         print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size, "
               f"were added or dropped; {added} carried back before a track's first frame, {dropped} dropped "

@@ -29,16 +29,11 @@ import json
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable
-
-import numpy as np
 
 from latte_ros.calibration import Calibration, CalibrationError, read_kitti_calib
 from latte_ros.io_util import write_text_atomic
 from latte_ros.labels import (LabelRecord, kitti_object_text, kitti_tracking_text, read_jsonl, write_jsonl)
 from latte_ros.labels_bag import write_labels_bag
-from latte_ros.track_backfill import BACKFILL_SOURCE, BackfillConfig, backfill, without_backfill
-from latte_ros.track_consensus import ConsensusConfig, apply_consensus
 
 DEFAULT_OUT_DIR = "latte_out"  # the label recorder's out_dir when none is given
 TRACKING_REWRITE_EVERY = 25  # frames; the per-frame JSON lines always hold everything
@@ -147,7 +142,7 @@ class LabelStore:
         if calib is not None and _calib_text(calib) != _calib_text(self.calib):
             write_text_atomic(self._own_calib_path(frame), _calib_text(calib))
             self.frame_calibs[frame] = calib
-        self._write_label_files(frame, records)
+        self.write_label_files(frame, records)
         self.done[frame] = stamp_ns
         self.max_track_id = max([self.max_track_id] + [r.track_id for r in records])
         self._unsaved_tracking += 1
@@ -155,43 +150,13 @@ class LabelStore:
             self.write_tracking()
         self._write_progress()
 
-    def _write_label_files(self, frame: int, records: list[LabelRecord]) -> None:
+    def write_label_files(self, frame: int, records: list[LabelRecord]) -> None:
         write_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl", records)
         if self.calib is not None:
             self._save_calib()
             write_text_atomic(self.kitti_dir / f"{self.stem(frame)}.txt",
                               kitti_object_text(records, self._frame_calib(frame), True))
         self.records[frame] = records
-
-    def refine(self, consensus: ConsensusConfig | None = ConsensusConfig(),
-               backfill_config: BackfillConfig | None = None,
-               points_of: Callable[[int], np.ndarray | None] | None = None) -> tuple[int, int]:
-        """Once a run is done: every machine track gets one class and size (``track_consensus``),
-        then is carried back over the frames before its first box (``track_backfill``; needs
-        ``points_of(frame)``, the frame's finite xyz). Both start from what the tracker wrote,
-        so running this again gives the same labels. Rewrites the frames that change, each
-        atomically; returns (boxes that changed, boxes carried back, boxes dropped: those of
-        tracks too weakly confirmed, ``ConsensusConfig.min_confirmed_frames``)."""
-        current = self.by_frame()
-        refined = without_backfill(current)
-        dropped = 0
-        if consensus is not None:
-            before = sum(len(records) for records in refined.values())
-            refined = apply_consensus(refined, consensus)
-            dropped = before - sum(len(records) for records in refined.values())
-        if backfill_config is not None and points_of is not None:
-            refined = backfill(refined, points_of, backfill_config, self.done)
-        changed = 0
-        for frame, records in refined.items():
-            differing = abs(len(records) - len(current[frame])) + sum(
-                a != b or a.extra != b.extra for a, b in zip(records, current[frame]))
-            if differing:
-                self._write_label_files(frame, records)
-                changed += differing
-        self.write_tracking()
-        added = sum(r.source == BACKFILL_SOURCE and r not in current[frame]
-                    for frame, records in refined.items() for r in records)
-        return changed, added, dropped
 
     @property
     def labels_bag_path(self) -> Path:

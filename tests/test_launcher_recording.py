@@ -172,7 +172,7 @@ def test_label_store_writes_each_frame_in_its_own_camera(tmp_path):
         back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / f"{k:06d}.txt", frame.calib)
         assert np.allclose(back[0].box.center, car.box.center, atol=0.02), k
     resumed = LabelStore(root)  # rewrites (the track consensus) stay in each frame's camera
-    resumed._write_label_files(1, [replace(car, frame=1)])
+    resumed.write_label_files(1, [replace(car, frame=1)])
     back = read_kitti_object_labels(root / "labels" / "kitti_object" / "label_2" / "000001.txt", frames[1].calib)
     assert np.allclose(back[0].box.center, car.box.center, atol=0.02)
     resumed.write_tracking()

@@ -104,6 +104,7 @@ def test_a_box_is_not_carried_onto_another_objects_box(scene):
 
 def test_label_store_refine_writes_the_carried_boxes_once(tmp_path, scene):
     from latte_ros.labels import read_jsonl
+    from latte_ros.label_refine import refine_labels
     from latte_ros.recording import LabelStore
 
     frames, points = scene
@@ -111,12 +112,12 @@ def test_label_store_refine_writes_the_carried_boxes_once(tmp_path, scene):
     store = LabelStore(tmp_path)
     for frame, records in _tracker_labels(frames, ids).items():
         store.write_frame(frame, 1000 * frame, records)
-    changed, added, _ = LabelStore(tmp_path).refine(points_of=points.get, backfill_config=BackfillConfig())
+    changed, added, _ = refine_labels(LabelStore(tmp_path), points_of=points.get, backfill_config=BackfillConfig())
     assert added >= 4.5 * len(ids) and changed >= added
     written = read_jsonl(tmp_path / "labels" / "jsonl" / f"{FIRST - 1:06d}.jsonl")
     assert sum(r.source == BACKFILL_SOURCE for r in written) == len(ids)
     assert all(r.stamp_ns == 1000 * (FIRST - 1) for r in written)
-    assert LabelStore(tmp_path).refine(points_of=points.get, backfill_config=BackfillConfig()) == (0, 0, 0)
+    assert refine_labels(LabelStore(tmp_path), points_of=points.get, backfill_config=BackfillConfig()) == (0, 0, 0)
 
 
 def test_the_backfill_segments_the_ground_as_its_config_says(scene):

@@ -100,6 +100,7 @@ def test_switches_turn_each_part_off():
 def test_label_store_rewrites_its_files_once_and_keeps_the_calibration(tmp_path):
     from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
     from latte_ros.labels import read_jsonl
+    from latte_ros.label_refine import refine_labels
     from latte_ros.recording import LabelStore
 
     calib = Synthetic(SyntheticConfig(frames=1))[0].calib
@@ -110,8 +111,8 @@ def test_label_store_rewrites_its_files_once_and_keeps_the_calibration(tmp_path)
     kitti_before = (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text()
     reopened = LabelStore(tmp_path)  # as prelabel does once the graph is done: no camera topic
     assert reopened.calib is not None and reopened.calib.image_size == calib.image_size
-    assert reopened.refine() == (4, 0, 0)  # 3 far boxes resized, 1 'Van' renamed
-    assert LabelStore(tmp_path).refine() == (0, 0, 0)  # a rerun (resume) changes nothing
+    assert refine_labels(reopened) == (4, 0, 0)  # 3 far boxes resized, 1 'Van' renamed
+    assert refine_labels(LabelStore(tmp_path)) == (0, 0, 0)  # a rerun (resume) changes nothing
     assert read_jsonl(tmp_path / "labels" / "jsonl" / "000000.jsonl")[0].box.size == pytest.approx(TRUE_SIZE)
     assert (tmp_path / "labels" / "kitti_object" / "label_2" / "000000.txt").read_text() != kitti_before
     tracking = (tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt").read_text().splitlines()

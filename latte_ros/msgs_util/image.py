@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, _as_bytes
@@ -76,6 +75,8 @@ def decode_compressed_rgb(msg: Any) -> np.ndarray:
     data = np.frombuffer(_as_bytes(msg.data), dtype=np.uint8)
     if data.size == 0:
         raise MalformedMessageError(f"compressed image (format {fmt!r}) has no data")
+    import cv2  # here, not above: most nodes handle no compressed image, and cv2 costs ~25 MiB a process
+
     image = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if image is None:
         raise MalformedMessageError(f"cannot decode {data.size} bytes of compressed image (format {fmt!r})")
@@ -93,6 +94,8 @@ def encode_compressed(image_rgb: np.ndarray, codec: str = "jpeg", quality: int =
     """(format, bytes) of an RGB image as image_transport's ``compressed`` plugin writes it."""
     if codec not in ("jpeg", "png"):
         raise ValueError(f"codec must be jpeg or png, got {codec!r}")
+    import cv2
+
     params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if codec == "jpeg" else []
     ok, data = cv2.imencode(".jpg" if codec == "jpeg" else ".png", np.ascontiguousarray(image_rgb[:, :, ::-1]), params)
     if not ok:
