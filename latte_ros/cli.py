@@ -1,4 +1,4 @@
-"""``latte-ros``: the command line of latte_ros (play, prelabel, demo, evaluate)."""
+"""``latte-ros``: the command line of latte_ros (play, prelabel, demo, evaluate, export, launch)."""
 
 from __future__ import annotations
 
@@ -51,6 +51,27 @@ def _prelabel(options: argparse.Namespace, ros_args: list[str]) -> int:
     from latte_ros.prelabel import main_prelabel
 
     return main_prelabel(options)
+
+
+def _export(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.datasets import DatasetError
+    from latte_ros.export_sustech import ExportError, export_run
+
+    try:
+        result = export_run(options.out, options.to, options.scene, options.force)
+    except (ExportError, DatasetError, ValueError) as error:
+        print(f"latte-ros export: {error}", file=sys.stderr)
+        return 2
+    scenes = result.scenes[0] if len(result.scenes) == 1 else f"{len(result.scenes)} scenes"
+    print(f"exported {result.frames} frames, {result.boxes} boxes to {options.to} ({scenes})")
+    if result.without_image:
+        print(f"  {len(result.without_image)} frames have no image (first {result.without_image[0]})")
+    if result.other_calibration:
+        print(f"  {len(result.other_calibration)} frames have another camera calibration than their scene's "
+              f"(first {result.other_calibration[0]}): their images will not line up in SUSTechPOINTS")
+    for frame, why in sorted(result.skipped.items()):
+        print(f"  frame {frame} not exported: {why}", file=sys.stderr)
+    return 0
 
 
 def _launch(options: argparse.Namespace, ros_args: list[str]) -> int:
@@ -121,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
                                "no tracks carried back before their first frame)")
     prelabel.add_argument("--verbose", action="store_true", help="show every node's INFO lines")
     prelabel.set_defaults(run=_prelabel)
+    export = sub.add_parser("export", help="a prelabel output as SUSTechPOINTS scenes, to correct the labels there")
+    export.add_argument("out", help="the --out folder of latte-ros prelabel")
+    export.add_argument("--to", required=True, help="SUSTechPOINTS' data folder (one scene folder is made in it)")
+    export.add_argument("--scene", default="", help="the scene's name (default: the source's name)")
+    export.add_argument("--force", action="store_true", help="overwrite label files already in the scene")
+    export.set_defaults(run=_export)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")
     launch.add_argument("graph")
     launch.set_defaults(run=_launch)

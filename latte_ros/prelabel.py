@@ -135,6 +135,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     start = store.next_frame
     started = time.monotonic()
     options = {"frames": synthetic_frames, "seed": synthetic_seed} if source == "synthetic" else bag_options
+    store.save_source_options(options)
     lidar_xyz = [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,

@@ -14,6 +14,8 @@ Layout under ``root``::
                                        (index -> why), highest track id
     frame_names.json                   index -> the source's name of each frame, where it has
                                        names (written once, before the first frame)
+    source.json                        how the source was opened (a bag's topics), so that
+                                       later steps (backfill, export) read it as the run did
     bags/prelabel_000/ ...             one output bag per (resumed) run: the graph's topics
     bags/labels/                       the final labels (MarkerArray per frame), rewritten
                                        with the label files after the run
@@ -56,6 +58,8 @@ class LabelStore:
         self.names: dict[int, str] = {}  # index -> the source's name of the frame, where it has one
         if self.names_path.is_file():
             self.names = self._load_names()
+        self.source_options_path = self.root / "source.json"
+        self.source_options: dict = self._load_source_options() if self.source_options_path.is_file() else {}
         if self.progress_path.is_file():
             self._load_progress()
         self._saved_calib = ""
@@ -90,6 +94,22 @@ class LabelStore:
         if named != self.names and (self.names or not self.done):
             self.names = named
             write_text_atomic(self.names_path, json.dumps({str(k): v for k, v in named.items()}, indent=0) + "\n")
+
+    def save_source_options(self, options: dict) -> None:
+        """How the run opens its source (``open_dataset`` options: a bag's topics, the synthetic
+        scene's frames and seed)."""
+        if options != self.source_options:
+            self.source_options = dict(options)
+            write_text_atomic(self.source_options_path, json.dumps(self.source_options, indent=1) + "\n")
+
+    def _load_source_options(self) -> dict:
+        try:
+            options = json.loads(self.source_options_path.read_text())
+        except ValueError as error:
+            raise ValueError(f"{self.source_options_path}: unreadable ({error}); remove it to start over") from error
+        if not isinstance(options, dict):
+            raise ValueError(f"{self.source_options_path}: expected a mapping of options, got {options!r}")
+        return options
 
     def _load_names(self) -> dict[int, str]:
         try:

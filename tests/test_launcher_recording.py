@@ -107,6 +107,11 @@ def test_label_store_writes_atomically_and_resumes(tmp_path):
         store.write_frame(k, k * 100, [car])
     store.write_tracking()
     assert not list(tmp_path.rglob("*.tmp"))
+    umask = os.umask(0o022)
+    os.umask(umask)
+    for path in (tmp_path / "labels" / "jsonl" / "000000.jsonl", tmp_path / "progress.json"):
+        # as any file is made (before, mkstemp's 0600: unreadable to a viewer or server run as another user)
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask
     again = LabelStore(tmp_path)
     assert again.next_frame == 3 and again.max_track_id == 7 and again.summary()["boxes"] == 3
     tracking = read_kitti_tracking_labels(tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt", calib)
