@@ -1,4 +1,4 @@
-"""``latte-ros``: the command line of latte_ros (play, prelabel, demo, evaluate, export, launch)."""
+"""``latte-ros``: the command line of latte_ros (play, prelabel, demo, evaluate, export, import, launch)."""
 
 from __future__ import annotations
 
@@ -71,6 +71,32 @@ def _export(options: argparse.Namespace, ros_args: list[str]) -> int:
               f"(first {result.other_calibration[0]}): their images will not line up in SUSTechPOINTS")
     for frame, why in sorted(result.skipped.items()):
         print(f"  frame {frame} not exported: {why}", file=sys.stderr)
+    return 0
+
+
+def _import(options: argparse.Namespace, ros_args: list[str]) -> int:
+    from latte_ros.export_sustech import default_scene
+    from latte_ros.import_sustech import CorrectionsError, import_sustechpoints
+    from latte_ros.recording import LabelStore
+
+    store = LabelStore(options.out)
+    if not store.done:
+        print(f"latte-ros import: {options.out} holds no labelled frame (not a prelabel output?)", file=sys.stderr)
+        return 2
+    try:
+        result = import_sustechpoints(store, options.source, options.scene or default_scene(store))
+    except CorrectionsError as error:
+        print(f"latte-ros import: {error}", file=sys.stderr)
+        return 2
+    share = result.kept / result.boxes_before if result.boxes_before else 1.0
+    print(f"imported {result.frames} frames: of {result.boxes_before} pre-labelled boxes {result.kept} kept as they "
+          f"were ({share:.1%}), {result.changed} corrected ({result.reclassed} of them re-classed), "
+          f"{result.deleted} deleted; {result.added} drawn by hand")
+    if result.tilted:
+        print(f"  {result.tilted} boxes had pitch or roll: kept upright (yaw only)")
+    if result.missing:
+        print(f"  {len(result.missing)} frames have no label file there and stay as they were "
+              f"(first {result.missing[0]})", file=sys.stderr)
     return 0
 
 
@@ -148,6 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--scene", default="", help="the scene's name (default: the source's name)")
     export.add_argument("--force", action="store_true", help="overwrite label files already in the scene")
     export.set_defaults(run=_export)
+    imports = sub.add_parser("import", help="labels corrected in SUSTechPOINTS back into a prelabel output")
+    imports.add_argument("out", help="the --out folder of latte-ros prelabel")
+    imports.add_argument("--from", dest="source", required=True, help="SUSTechPOINTS' data folder (export's --to)")
+    imports.add_argument("--scene", default="", help="the scene's name, as exported (default: the source's name)")
+    imports.set_defaults(run=_import)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")
     launch.add_argument("graph")
     launch.set_defaults(run=_launch)

@@ -148,5 +148,10 @@ def export_run(out: str | Path, target: str | Path, scene: str = "", force: bool
         dataset = open_dataset(store.source, **store.source_options)
     except DatasetError as error:
         raise ExportError(f"cannot read the source the labels were made from: {error}") from error
-    name = scene or (Path(store.source).stem if store.source != "synthetic" else "synthetic")
-    return export_sustechpoints(store, dataset, target, name, sequential=is_sequence(dataset), force=force)
+    return export_sustechpoints(store, dataset, target, scene or default_scene(store),
+                                sequential=is_sequence(dataset), force=force)
+
+
+def default_scene(store: LabelStore) -> str:
+    """A run's scene name: its source's (the bag's or the folder's name)."""
+    return Path(store.source).stem if store.source != "synthetic" else "synthetic"

@@ -197,7 +197,10 @@ class Refine:
     consensus: bool = True
 
     def run(self, store: LabelStore, stream) -> None:
-        if self.consensus:
+        if self.consensus and store.corrected:
+            print(f"prelabel: {store.root}'s labels hold a person's corrections (latte-ros import): the track "
+                  f"consensus and backfill are not run again, as they would undo deletions", file=stream)
+        elif self.consensus:
             self._consensus_and_backfill(store, stream)
         try:
             store.write_labels_bag()

@@ -16,6 +16,7 @@ Layout under ``root``::
                                        names (written once, before the first frame)
     source.json                        how the source was opened (a bag's topics), so that
                                        later steps (backfill, export) read it as the run did
+    corrected.json                     a person's corrections were imported (what changed)
     bags/prelabel_000/ ...             one output bag per (resumed) run: the graph's topics
     bags/labels/                       the final labels (MarkerArray per frame), rewritten
                                        with the label files after the run
@@ -94,6 +95,23 @@ class LabelStore:
         if named != self.names and (self.names or not self.done):
             self.names = named
             write_text_atomic(self.names_path, json.dumps({str(k): v for k, v in named.items()}, indent=0) + "\n")
+
+    @property
+    def corrected_path(self) -> Path:
+        return self.root / "corrected.json"
+
+    @property
+    def corrected(self) -> bool:
+        """A person's corrections were imported: the labels are no longer the machine's alone."""
+        return self.corrected_path.is_file()
+
+    def mark_corrected(self, info: dict) -> None:
+        """Record an import of corrections (``info``: from where, what changed) and the track
+        ids it added, so that a resumed run numbers new tracks after them."""
+        self.max_track_id = max([self.max_track_id] + [r.track_id for r in self.all_records()])
+        self._write_progress()
+        history = json.loads(self.corrected_path.read_text()) if self.corrected else []
+        write_text_atomic(self.corrected_path, json.dumps(history + [info], indent=1) + "\n")
 
     def save_source_options(self, options: dict) -> None:
         """How the run opens its source (``open_dataset`` options: a bag's topics, the synthetic
