@@ -123,6 +123,21 @@ def test_label_store_writes_atomically_and_resumes(tmp_path):
         LabelStore(tmp_path)
 
 
+def test_tracking_file_follows_a_rewritten_frame(tmp_path):
+    """The tracking file's lines are formatted once per frame (a long run rewrites the file
+    every 25 frames); a frame rewritten after (consensus, imported corrections) is formatted again."""
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    store = LabelStore(tmp_path)
+    store.calib = calib
+    car = LabelRecord(-1, "Car", Box3D((10, 2, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
+    for k in range(30):
+        store.write_frame(k, k * 100, [car])
+    store.write_label_files(3, [replace(car, frame=3, cls="Van")])
+    store.write_tracking()
+    tracking = read_kitti_tracking_labels(tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt", calib)
+    assert [r.cls for r in tracking] == ["Car"] * 3 + ["Van"] + ["Car"] * 26
+
+
 def test_table_mode_on_synthetic():
     table = evaluate_table(Synthetic(SyntheticConfig(frames=6, seed=7)), open_model("synthetic"))
     ops = {mode: table[mode]["overall"]["ops_per_instance"] for mode in ("baseline", "fusion", "oneclick",
