@@ -58,7 +58,7 @@ def _export(options: argparse.Namespace, ros_args: list[str]) -> int:
     from latte_ros.export_sustech import ExportError, export_run
 
     try:
-        result = export_run(options.out, options.to, options.scene, options.force)
+        result = export_run(options.out, options.to, options.scene, options.force, options.every, options.scene_frames)
     except (ExportError, DatasetError, ValueError) as error:
         print(f"latte-ros export: {error}", file=sys.stderr)
         return 2
@@ -173,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--to", required=True, help="SUSTechPOINTS' data folder (one scene folder is made in it)")
     export.add_argument("--scene", default="", help="the scene's name (default: the source's name)")
     export.add_argument("--force", action="store_true", help="overwrite label files already in the scene")
+    export.add_argument("--every", type=int, default=1, help="every N-th frame (5: 2 a second of a 10 Hz LiDAR)")
+    export.add_argument("--scene-frames", type=int, default=0,
+                        help="split into scenes of this many frames, SCENE_000, SCENE_001, ... (0: one scene)")
     export.set_defaults(run=_export)
     imports = sub.add_parser("import", help="labels corrected in SUSTechPOINTS back into a prelabel output")
     imports.add_argument("out", help="the --out folder of latte-ros prelabel")

@@ -84,23 +84,47 @@ def _refuse_overwriting_labels(scene_dir: Path) -> None:
                           f"corrections made in SUSTechPOINTS: export to another folder, or pass --force")
 
 
-def export_sustechpoints(store: LabelStore, dataset, target: str | Path, scene: str, sequential: bool = True,
-                         force: bool = False) -> ExportResult:
-    """Every done frame of ``store`` with its cloud, image and camera from ``dataset`` (the
-    run's source) under ``target``: one scene named ``scene``, or for a source of unrelated
-    snapshots (``sequential`` false) one per frame, ``scene_<frame name>``. Each file is
-    written atomically; label files already there are not overwritten unless ``force``."""
+@dataclass(frozen=True)
+class SceneLayout:
+    """Which frames go to which scene: every ``every``-th done frame (the tool's habit is to
+    annotate 2 of a 10 Hz LiDAR's frames a second), ``scene_frames`` of them a scene (0: all
+    in one); a source of unrelated snapshots has a scene per frame."""
+
+    scene: str
+    every: int = 1
+    scene_frames: int = 0
+
+    def scenes(self, store: LabelStore, sequential: bool) -> dict[int, str]:
+        """Frame index -> its scene, for the frames exported."""
+        if self.every < 1 or self.scene_frames < 0:
+            raise ExportError(f"every ({self.every}) must be >= 1 and scene_frames ({self.scene_frames}) >= 0")
+        frames = sorted(store.done)[::self.every]
+        if not sequential:
+            return {k: f"{self.scene}_{store.stem(k)}" for k in frames}
+        if not self.scene_frames:
+            return {k: self.scene for k in frames}
+        return {k: f"{self.scene}_{n // self.scene_frames:03d}" for n, k in enumerate(frames)}
+
+
+def export_sustechpoints(store: LabelStore, dataset, target: str | Path, scene: str | SceneLayout,
+                         sequential: bool = True, force: bool = False) -> ExportResult:
+    """The done frames of ``store`` (``SceneLayout``: which, in which scenes) with their
+    clouds, images and camera from ``dataset`` (the run's source) under ``target``: one scene,
+    or for a source of unrelated snapshots (``sequential`` false) one per frame,
+    ``scene_<frame name>``. Each file is written atomically; label files already there are
+    not overwritten unless ``force``."""
     if not store.done:
         raise ExportError(f"{store.root} has no labelled frame to export")
     target = Path(target)
-    scene_of = {k: scene if sequential else f"{scene}_{store.stem(k)}" for k in store.done}
+    layout = scene if isinstance(scene, SceneLayout) else SceneLayout(scene)
+    scene_of = layout.scenes(store, sequential)
     if not force:
         for name in sorted(set(scene_of.values())):
             _refuse_overwriting_labels(target / name)
     labels = store.by_frame()
     result = ExportResult(skipped={k: why for k, why in store.unreadable.items()})
     scene_calibs: dict[str, Calibration] = {}
-    remaining = set(store.done)
+    remaining = set(scene_of)
     for frame in dataset:
         if frame.index not in remaining:
             continue
@@ -135,7 +159,8 @@ def export_sustechpoints(store: LabelStore, dataset, target: str | Path, scene: 
     return result
 
 
-def export_run(out: str | Path, target: str | Path, scene: str = "", force: bool = False) -> ExportResult:
+def export_run(out: str | Path, target: str | Path, scene: str = "", force: bool = False, every: int = 1,
+               scene_frames: int = 0) -> ExportResult:
     """``latte-ros export OUT --to TARGET``: the labels of a ``prelabel`` output folder, with
     the source it was run on, read as the run read it (``source.json``)."""
     from latte_ros.datasets import DatasetError, is_sequence, open_dataset
@@ -148,8 +173,8 @@ def export_run(out: str | Path, target: str | Path, scene: str = "", force: bool
         dataset = open_dataset(store.source, **store.source_options)
     except DatasetError as error:
         raise ExportError(f"cannot read the source the labels were made from: {error}") from error
-    return export_sustechpoints(store, dataset, target, scene or default_scene(store),
-                                sequential=is_sequence(dataset), force=force)
+    layout = SceneLayout(scene or default_scene(store), every, scene_frames)
+    return export_sustechpoints(store, dataset, target, layout, sequential=is_sequence(dataset), force=force)
 
 
 def default_scene(store: LabelStore) -> str:

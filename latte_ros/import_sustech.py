@@ -81,11 +81,15 @@ def _unchanged(a: LabelRecord, b: LabelRecord) -> bool:
             and abs(wrap_angle(a.box.yaw - b.box.yaw)) <= SAME_RAD)
 
 
-def scene_label_file(target: Path, scene: str, stem: str) -> Path:
-    """Where export wrote a frame's labels: in the one scene, or in the frame's own
-    (``scene_<stem>``, a source of unrelated snapshots)."""
-    one = target / scene / "label" / f"{stem}.json"
-    return one if (target / scene / "label").is_dir() else target / f"{scene}_{stem}" / "label" / f"{stem}.json"
+def scene_label_files(target: Path, scene: str) -> dict[str, Path]:
+    """Frame name -> its label file, in the scene export wrote or in the scenes it split the
+    run into (``scene_000``, ...; a source of unrelated snapshots: ``scene_<frame name>``)."""
+    folders = [target / scene] + sorted(p for p in target.glob(f"{scene}_*") if p.is_dir())
+    files: dict[str, Path] = {}
+    for folder in folders:
+        for path in sorted((folder / "label").glob("*.json")):
+            files.setdefault(path.stem, path)
+    return files
 
 
 class _TrackIds:
@@ -154,9 +158,10 @@ def import_sustechpoints(store: LabelStore, target: str | Path, scene: str) -> I
     ids = _TrackIds(store, current)
     result = ImportResult()
     corrected: dict[int, list[LabelRecord]] = {}
+    files = scene_label_files(target, scene)
     for frame in sorted(current):
-        path = scene_label_file(target, scene, store.stem(frame))
-        if not path.is_file():
+        path = files.get(store.stem(frame))
+        if path is None:
             result.missing.append(frame)
             continue
         try:

@@ -160,3 +160,18 @@ def test_export_command_reads_the_source_as_the_run_did(tmp_path, capsys):
     assert "pass --force" in capsys.readouterr().err
     assert cli_main(["export", str(tmp_path / "nothing"), "--to", str(tmp_path / "data")]) == 2
     assert "not the output of latte-ros prelabel" in capsys.readouterr().err
+
+
+def test_a_long_run_exports_as_keyframes_in_scenes_of_a_few_frames(tmp_path):
+    from latte_ros.export_sustech import SceneLayout
+
+    frames = list(Synthetic(SyntheticConfig(frames=5)))
+    store = _store_of_gt(tmp_path / "run", frames)
+    result = export_sustechpoints(store, frames, tmp_path / "data", SceneLayout("drive", every=2, scene_frames=2))
+    assert result.scenes == ["drive_000", "drive_001"] and result.frames == 3
+    assert sorted(p.name for p in (tmp_path / "data").glob("*/label/*.json")) == [
+        "000000.json", "000002.json", "000004.json"]
+    assert sorted(p.stem for p in (tmp_path / "data" / "drive_001" / "lidar").iterdir()) == ["000004"]
+    assert (tmp_path / "data" / "drive_001" / "calib" / "camera" / "front.json").is_file()
+    with pytest.raises(ExportError, match="every"):
+        export_sustechpoints(store, frames, tmp_path / "other", SceneLayout("drive", every=0))

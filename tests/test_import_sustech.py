@@ -107,6 +107,17 @@ def test_a_box_copied_to_a_frame_the_machine_missed_keeps_its_track(tmp_path, fr
     assert ids.count(1) == 1 and len(set(ids)) == len(ids) and max(ids) == top_id + 1
 
 
+def test_keyframes_come_back_from_their_scenes_and_the_rest_stays(tmp_path, frames):
+    from latte_ros.export_sustech import SceneLayout
+
+    store, _ = _exported(tmp_path, frames)
+    export_sustechpoints(store, frames, tmp_path / "keys", SceneLayout("street", every=2, scene_frames=1))
+    _edit(tmp_path / "keys" / "street_001" / "label" / "000002.json", lambda objects: objects.pop())
+    result = import_sustechpoints(store, tmp_path / "keys", "street")
+    assert result.scenes == ["street_000", "street_001"] and result.missing == [1]
+    assert (result.frames, result.deleted) == (2, 1)
+
+
 def test_a_malformed_label_file_imports_nothing(tmp_path, frames):
     store, labels = _exported(tmp_path, frames)
     _edit(labels / "000000.json", lambda objects: objects[0].__setitem__("obj_type", "Truck"))
