@@ -98,13 +98,19 @@ def test_dds_profile_is_used_by_default(tmp_path, monkeypatch):
     assert os.path.isfile(run.env["FASTRTPS_DEFAULT_PROFILES_FILE"])
 
 
-def test_label_store_writes_atomically_and_resumes(tmp_path):
+def _store_of_one_car(root, frames: int):
+    """A label store of ``frames`` frames, each with the same car (track 7)."""
     calib = Synthetic(SyntheticConfig(frames=1)).calib
-    store = LabelStore(tmp_path)
+    store = LabelStore(root)
     store.calib = calib
     car = LabelRecord(-1, "Car", Box3D((10, 2, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
-    for k in range(3):
+    for k in range(frames):
         store.write_frame(k, k * 100, [car])
+    return store, car, calib
+
+
+def test_label_store_writes_atomically_and_resumes(tmp_path):
+    store, car, calib = _store_of_one_car(tmp_path, 3)
     store.write_tracking()
     assert not list(tmp_path.rglob("*.tmp"))
     umask = os.umask(0o022)
@@ -126,12 +132,7 @@ def test_label_store_writes_atomically_and_resumes(tmp_path):
 def test_tracking_file_follows_a_rewritten_frame(tmp_path):
     """The tracking file's lines are formatted once per frame (a long run rewrites the file
     every 25 frames); a frame rewritten after (consensus, imported corrections) is formatted again."""
-    calib = Synthetic(SyntheticConfig(frames=1)).calib
-    store = LabelStore(tmp_path)
-    store.calib = calib
-    car = LabelRecord(-1, "Car", Box3D((10, 2, -0.9), (4, 1.8, 1.5), 0.1), track_id=7, source="tracker")
-    for k in range(30):
-        store.write_frame(k, k * 100, [car])
+    store, car, calib = _store_of_one_car(tmp_path, 30)
     store.write_label_files(3, [replace(car, frame=3, cls="Van")])
     store.write_tracking()
     tracking = read_kitti_tracking_labels(tmp_path / "labels" / "kitti_tracking" / "label_02" / "0000.txt", calib)
