@@ -43,6 +43,10 @@ def graph_rate(model: str, bare_kib: int) -> None:
                       for name, kib in sorted(memory.peaks.items()))
     print(f"graph, {label:<16} peak RSS per node (x a bare rclpy process, {bare_kib / 1024:.0f} MiB): "
           f"{cells}")
+    cpu = "  ".join(f"{name} {seconds / max(result.frames_done, 1) * 1e3:5.0f} ms"
+                    for name, seconds in sorted(memory.cpu_s.items()))
+    print(f"graph, {label:<16} CPU per frame per node (start-up included, {sum(memory.cpu_s.values()):.1f} s "
+          f"in all): {cpu}")
 
 
 def per_node(model) -> None:

@@ -23,6 +23,7 @@ nodes:
     executable: latte-ros-image-fusion
     parameters:
       model_path: ""               # empty: fusion is off (proposals stay empty)
+      model_ahead: true            # the model runs on each image as it comes (the player's: one per cloud)
   - name: box_tracker
     executable: latte-ros-box-tracker
     parameters:

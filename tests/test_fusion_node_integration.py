@@ -47,9 +47,10 @@ class _Probe:
         self.cloud.publish(cloud_msg(nonground_points, frame.stamp_ns, "velodyne"))
 
 
-@pytest.mark.parametrize("codec", ["", "png"])
-def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, domain_id, codec):
-    """Raw images, and image_transport's compressed stream (after a corrupt one, logged)."""
+@pytest.mark.parametrize("codec, ahead", [("", False), ("png", False), ("png", True)])
+def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, domain_id, codec, ahead):
+    """Raw images, and image_transport's compressed stream (after a corrupt one, logged); and
+    with ``model_ahead``, images taken in and labelled on threads of their own."""
     frame = small_synthetic[1]
     prepared = prepare(xyz_array(frame.points, np.float64))
     keep = np.isfinite(xyz_array(frame.points)).all(axis=1)
@@ -58,7 +59,8 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
     probe = _Probe(node)
     spinner = Spinner(ros_context, node)
     log = tmp_path / "fusion.log"
-    process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", "model_path:=synthetic"], domain_id, log)
+    process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", "model_path:=synthetic",
+                                                      "-p", f"model_ahead:={'true' if ahead else 'false'}"], domain_id, log)
     try:
         images = probe.compressed if codec else probe.image
         assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1

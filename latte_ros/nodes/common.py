@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -104,8 +104,9 @@ def _request_stop(signum, frame) -> None:
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Standard process entry: init with ``--ros-args``, spin until Ctrl-C or SIGTERM, clean
-    shutdown. A signal only asks the spin loop to end, which it sees within a spin's timeout:
+    """Standard process entry: init with ``--ros-args``, spin (on one thread, or on
+    ``node.executor_threads``) until Ctrl-C or SIGTERM, clean shutdown. A signal only asks the
+    spin loop to end, which it sees within a spin's timeout:
     raised as KeyboardInterrupt, it cut a callback off halfway (the recorder's bag write, after
     which its bag could not be closed: no index, no metadata). rclpy's own SIGINT handler, which
     shuts the context down, calls the one set before it; its SIGTERM handling left nodes
@@ -115,9 +116,12 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.SIGINT)
     signal.signal(signal.SIGTERM, _request_stop)
     node = None
-    executor = SingleThreadedExecutor()
+    executor = None
     try:
         node = make_node()
+        # a node whose callback groups may run side by side says how many threads it wants
+        threads = int(getattr(node, "executor_threads", 1))
+        executor = MultiThreadedExecutor(threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.2)
@@ -132,7 +136,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         # a teardown this slow is stuck: where, in the node's log (a launcher waits 10 s)
         faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
         try:
-            executor.shutdown()
+            if executor is not None:
+                executor.shutdown()
         finally:  # the node closes what it owns (the recorder's files) even if that failed
             if node is not None:
                 node.destroy_node()

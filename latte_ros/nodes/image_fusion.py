@@ -15,7 +15,9 @@ publishes the image patch on ``/latte/click/crop`` (the paper's visual confirmat
 The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-major) or the
 latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the player sends the
 dataset's). Parameters: ``model_path`` (empty: fusion is off, proposals stay empty),
-``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, and
+``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, ``model_ahead``
+(run the model on each image as it comes, on a thread of its own, where every image has its
+cloud, as the player's have: offline, the model then works while earlier clouds are fused), and
 ``rectify_images`` (the image topic is a driver's raw, distorted one: remap each image to the
 camera info's P first; the player's images are rectified already), the ``FusionConfig`` fields
 and ``sight.*`` (``SightConfig``: where the LiDAR is in the cloud's frame, for box completion).
@@ -26,10 +28,13 @@ node keeps going (a frame without fusion still gets its, empty, proposals).
 from __future__ import annotations
 
 import sys
+import threading
 from collections import OrderedDict
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -76,7 +81,20 @@ class ImageFusionNode(Node):
             self.get_logger().info("fusion is off: no model_path configured (proposals stay empty)")
         self.camera = CameraInput(self, np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None,
                                   declare("rectify_images", False).value)
-        self.images: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        # stamp -> (frame id, RGB, the model's labels of it, being made). With ``model_ahead``
+        # images are taken in on a callback thread of their own, and the model runs on each as
+        # it comes, on a thread of its own too (onnxruntime lets go of the GIL), while earlier
+        # frames' clouds are fused. Only where every image has its cloud (the player's): a live
+        # camera faster than the LiDAR would keep a core busy for nothing.
+        self.images: OrderedDict[int, tuple[str, np.ndarray, Future | None]] = OrderedDict()
+        self.images_lock = threading.Lock()
+        ahead = bool(self.model) and declare("model_ahead", False).value
+        self.model_thread = ThreadPoolExecutor(1, thread_name_prefix="image_model") if ahead else None
+        self.executor_threads = 2 if ahead else 1
+        image_group = MutuallyExclusiveCallbackGroup() if ahead else None
+        # fusion itself stays on the node's own (mutually exclusive) group: an image taken in
+        # on its thread asks for the waiting clouds to be fused there
+        self.image_arrived = self.create_guard_condition(self._fuse_ready)
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
         self.grounds: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -86,9 +104,10 @@ class ImageFusionNode(Node):
         self.pub_crop = self.create_publisher(Image, TOPICS["crop"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_cloud, data_qos())
         self.create_subscription(PointCloud2, TOPICS["ground"], self.on_ground, data_qos())
-        self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos())
+        self.create_subscription(Image, TOPICS["image"], self.on_image, data_qos(), callback_group=image_group)
         # image_transport's compressed stream of the same camera (remap it onto this name)
-        self.create_subscription(CompressedImage, f"{TOPICS['image']}/compressed", self.on_image, data_qos())
+        self.create_subscription(CompressedImage, f"{TOPICS['image']}/compressed", self.on_image, data_qos(),
+                                 callback_group=image_group)
         self.create_subscription(MarkerArray, TOPICS["click_boxes"], self.on_click_boxes, control_qos())
 
     # ----------------------------------------------------------------- inputs
@@ -99,8 +118,13 @@ class ImageFusionNode(Node):
         except (MalformedMessageError, ValueError) as error:
             self.get_logger().error(f"ignoring image at stamp {stamp}: {error}")
             return
-        remember(self.images, stamp, (msg.header.frame_id, rgb), self.history)
-        self._fuse_ready()
+        labels = self.model_thread.submit(self.model, rgb) if self.model_thread else None
+        with self.images_lock:
+            remember(self.images, stamp, (msg.header.frame_id, rgb, labels), self.history)
+        if self.model_thread is None:
+            self._fuse_ready()
+        else:
+            self.image_arrived.trigger()
 
     def on_ground(self, msg: PointCloud2) -> None:
         decoded = decode_points(self, msg, "ground cloud")
@@ -165,11 +189,17 @@ class ImageFusionNode(Node):
             self.get_logger().warn(f"click boxes: skipping {error}")
 
     # ----------------------------------------------------------------- fusion
-    def _image_for(self, stamp: int) -> tuple[str, np.ndarray] | None:
-        if not self.images:
-            return None
-        best = min(self.images, key=lambda s: abs(s - stamp))
-        return self.images[best] if abs(best - stamp) <= self.tolerance_ns else None
+    def destroy_node(self) -> None:
+        if self.model_thread is not None:
+            self.model_thread.shutdown(cancel_futures=True)
+        super().destroy_node()
+
+    def _image_for(self, stamp: int) -> tuple[str, np.ndarray, Future | None] | None:
+        with self.images_lock:
+            if not self.images:
+                return None
+            best = min(self.images, key=lambda s: abs(s - stamp))
+            return self.images[best] if abs(best - stamp) <= self.tolerance_ns else None
 
     def _calibration(self, image: np.ndarray | None, stamp_ns: int) -> Calibration | None:
         """The calibration of the frame at ``stamp_ns`` (its own, not the latest's)."""
@@ -192,7 +222,7 @@ class ImageFusionNode(Node):
             return
         rgb = image[1]
         projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
-        point_labels = label_points(xyz, self.model(rgb), projection, self.config)
+        point_labels = label_points(xyz, image[2].result() if image[2] else self.model(rgb), projection, self.config)
         heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
         under = ground_under(xyz, heights) if heights is not None else None
         boxes = proposals(xyz, point_labels, None, stamp, self.config, under, self.grounds.get(stamp))
