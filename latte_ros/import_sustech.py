@@ -114,11 +114,17 @@ class _TrackIds:
         return track
 
 
+def _obj_id(obj: dict) -> str:
+    """The tool's object id as text ("" for none: null, missing, blank)."""
+    value = obj.get("obj_id")
+    return "" if value is None else str(value).strip()
+
+
 def _frame_records(objects, frame: int, stamp_ns: int, before: list[LabelRecord], ids: _TrackIds,
                    result: ImportResult) -> list[LabelRecord]:
     left = {id(r): r for r in before if r.box is not None}
     frame_id = next((r.box.frame_id for r in left.values() if r.box.frame_id), "")
-    objects = [(str(obj.get("obj_id", "")).strip(), obj) for obj in objects]
+    objects = [(_obj_id(obj), obj) for obj in objects]
     matches = {}
     for k, (obj_id, _) in enumerate(objects):  # first, the boxes that came back under their track's id
         match = next((r for r in left.values() if obj_id and str(r.track_id) == obj_id), None)

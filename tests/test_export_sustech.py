@@ -160,6 +160,9 @@ def test_export_command_reads_the_source_as_the_run_did(tmp_path, capsys):
     assert "pass --force" in capsys.readouterr().err
     assert cli_main(["export", str(tmp_path / "nothing"), "--to", str(tmp_path / "data")]) == 2
     assert "not the output of latte-ros prelabel" in capsys.readouterr().err
+    moved = _store_of_gt(tmp_path / "moved", frames[:1], source=str(tmp_path / "gone.mcap"))
+    assert moved.done and cli_main(["export", str(tmp_path / "moved"), "--to", str(tmp_path / "data2")]) == 2
+    assert "cannot read the source the labels were made from" in capsys.readouterr().err
 
 
 def test_a_long_run_exports_as_keyframes_in_scenes_of_a_few_frames(tmp_path):

@@ -96,15 +96,17 @@ def test_corrections_are_counted_and_written_to_every_label_file(tmp_path, frame
 
 def test_a_box_copied_to_a_frame_the_machine_missed_keeps_its_track(tmp_path, frames):
     """In the tool, obj_id is the object: a person pastes track 1's box into frame 2, where the
-    machine missed it; a second paste there is another object."""
+    machine missed it; a second paste there is another object, and so is each without an id."""
     store, labels = _exported(tmp_path, frames, missed=(2, 1))
     track_1 = next(o for o in json.loads((labels / "000001.json").read_text()) if o["obj_id"] == "1")
-    _edit(labels / "000002.json", lambda objects: objects.extend([track_1, track_1]))
+    unnamed = [dict(track_1, obj_id=None), {k: v for k, v in track_1.items() if k != "obj_id"}]
+    _edit(labels / "000002.json", lambda objects: objects.extend([track_1, track_1, *unnamed]))
     top_id = store.max_track_id
     result = import_sustechpoints(store, tmp_path / "data", "street")
-    assert (result.added, result.changed, result.deleted) == (2, 0, 0)
+    assert (result.added, result.changed, result.deleted) == (4, 0, 0)
     ids = [r.track_id for r in read_jsonl(tmp_path / "run" / "labels" / "jsonl" / "000002.jsonl")]
-    assert ids.count(1) == 1 and len(set(ids)) == len(ids) and max(ids) == top_id + 1
+    assert ids.count(1) == 1 and len(set(ids)) == len(ids)  # objects without an id are objects of their own
+    assert sorted(ids)[-3:] == [top_id + 1, top_id + 2, top_id + 3]
 
 
 def test_keyframes_come_back_from_their_scenes_and_the_rest_stays(tmp_path, frames):
