@@ -66,4 +66,6 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     print(f"demo: open {out / 'bags' / 'prelabel_000'} with {out / 'bags' / 'labels'} (mcap) in Foxglove or "
           f"Lichtblick: /latte/points/labeled coloured by 'label', the final labels on /latte/labels "
           f"(the graph's per-frame boxes on /latte/tracker/boxes); label files in {out / 'labels'}")
+    print(f"demo: to correct the labels in SUSTechPOINTS: latte-ros export {out} --to SUSTECHPOINTS/data, "
+          f"then latte-ros import {out} --from SUSTECHPOINTS/data")
     return 0
