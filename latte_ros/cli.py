@@ -84,7 +84,8 @@ def _import(options: argparse.Namespace, ros_args: list[str]) -> int:
         print(f"latte-ros import: {options.out} holds no labelled frame (not a prelabel output?)", file=sys.stderr)
         return 2
     try:
-        result = import_sustechpoints(store, options.source, options.scene or default_scene(store))
+        result = import_sustechpoints(store, options.source, options.scene or default_scene(store),
+                                      spread=not options.no_spread)
     except CorrectionsError as error:
         print(f"latte-ros import: {error}", file=sys.stderr)
         return 2
@@ -94,7 +95,11 @@ def _import(options: argparse.Namespace, ros_args: list[str]) -> int:
           f"{result.deleted} deleted; {result.added} drawn by hand")
     if result.tilted:
         print(f"  {result.tilted} boxes had pitch or roll: kept upright (yaw only)")
-    if result.missing:
+    if result.spread is not None:
+        spread = result.spread
+        print(f"  carried to the {len(result.missing)} frames between: {spread.deleted} boxes deleted, "
+              f"{spread.reclassed} re-classed, {spread.resized} resized, {spread.turned} turned about")
+    elif result.missing:
         print(f"  {len(result.missing)} frames have no label file there and stay as they were "
               f"(first {result.missing[0]})", file=sys.stderr)
     return 0
@@ -181,6 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     imports.add_argument("out", help="the --out folder of latte-ros prelabel")
     imports.add_argument("--from", dest="source", required=True, help="SUSTechPOINTS' data folder (export's --to)")
     imports.add_argument("--scene", default="", help="the scene's name, as exported (default: the source's name)")
+    imports.add_argument("--no-spread", action="store_true",
+                         help="leave the frames export left out (--every) as they were")
     imports.set_defaults(run=_import)
     launch = sub.add_parser("launch", help="start a node graph from a YAML file (see launch_scripts/)")
     launch.add_argument("graph")

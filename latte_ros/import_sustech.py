@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from latte_ros.geometry import Box3D, wrap_angle
+from latte_ros.label_spread import SpreadCounts, spread_corrections
 from latte_ros.labels import LabelRecord, record_to_dict
 from latte_ros.recording import LabelStore
 
@@ -40,8 +41,9 @@ class ImportResult:
     added: int = 0
     deleted: int = 0
     tilted: int = 0  # boxes whose pitch or roll (> 1 deg) was dropped
-    missing: list[int] = field(default_factory=list)  # done frames with no label file: left as they were
+    missing: list[int] = field(default_factory=list)  # done frames with no label file (not exported)
     scenes: list[str] = field(default_factory=list)
+    spread: SpreadCounts | None = None  # the corrections carried to the frames with no label file
 
     @property
     def boxes_before(self) -> int:
@@ -155,10 +157,11 @@ def _frame_records(objects, frame: int, stamp_ns: int, before: list[LabelRecord]
     return out
 
 
-def import_sustechpoints(store: LabelStore, target: str | Path, scene: str) -> ImportResult:
-    """Read every done frame's label file under ``target`` (as export wrote them), then
-    rewrite the label files of the frames that changed, the KITTI tracking file and the
-    labels bag; returns what the person changed."""
+def import_sustechpoints(store: LabelStore, target: str | Path, scene: str, spread: bool = True) -> ImportResult:
+    """Read every done frame's label file under ``target`` (as export wrote them), carry the
+    corrections to the frames export left out (``--every``; ``label_spread``) unless not
+    ``spread``, then rewrite the label files of the frames that changed, the KITTI tracking
+    file and the labels bag; returns what the person changed."""
     target = Path(target)
     current = store.by_frame()
     ids = _TrackIds(store, current)
@@ -184,10 +187,13 @@ def import_sustechpoints(store: LabelStore, target: str | Path, scene: str) -> I
             result.scenes.append(scene_name)
     if not corrected:
         raise CorrectionsError(f"no label file of {store.root}'s frames under {target} (scene {scene!r})")
+    result.frames = len(corrected)
+    if spread and result.missing:
+        carried, result.spread = spread_corrections(current, corrected)
+        corrected.update(carried)
     for frame, records in corrected.items():
         if records != current[frame] or len(records) != len(current[frame]):
             store.write_label_files(frame, records)
-        result.frames += 1
     store.write_tracking()
     store.mark_corrected({"from": str(target.resolve()), **asdict(result)})
     store.write_labels_bag()

@@ -109,15 +109,23 @@ def test_a_box_copied_to_a_frame_the_machine_missed_keeps_its_track(tmp_path, fr
     assert sorted(ids)[-3:] == [top_id + 1, top_id + 2, top_id + 3]
 
 
-def test_keyframes_come_back_from_their_scenes_and_the_rest_stays(tmp_path, frames):
+def test_keyframes_come_back_from_their_scenes_and_carry_to_the_frames_between(tmp_path, frames):
     from latte_ros.export_sustech import SceneLayout
 
     store, _ = _exported(tmp_path, frames)
     export_sustechpoints(store, frames, tmp_path / "keys", SceneLayout("street", every=2, scene_frames=1))
-    _edit(tmp_path / "keys" / "street_001" / "label" / "000002.json", lambda objects: objects.pop())
+    false_id = store.by_frame()[0][-1].track_id
+    for keyframe in ("street_000/label/000000.json", "street_001/label/000002.json"):
+        _edit(tmp_path / "keys" / keyframe, lambda objects: objects.pop())  # the last box: gone in both
+    _edit(tmp_path / "keys" / "street_000" / "label" / "000000.json",
+          lambda objects: objects[0].__setitem__("obj_type", "Van"))
     result = import_sustechpoints(store, tmp_path / "keys", "street")
     assert result.scenes == ["street_000", "street_001"] and result.missing == [1]
-    assert (result.frames, result.deleted) == (2, 1)
+    assert (result.frames, result.deleted) == (2, 2)
+    between = read_jsonl(tmp_path / "run" / "labels" / "jsonl" / "000001.jsonl")
+    assert false_id not in {r.track_id for r in between}  # deleted in the keyframes on both sides
+    assert between[0].cls == "Van" and between[0].source == "tracker" and "spread" in between[0].extra
+    assert (result.spread.deleted, result.spread.reclassed) == (1, 1)
 
 
 def test_a_malformed_label_file_imports_nothing(tmp_path, frames):

@@ -1,0 +1,113 @@
+"""A person's corrections of some frames (keyframes) carried to the machine's boxes of the
+frames between them, track by track: what a team corrects at 2 frames a second then holds at
+the LiDAR's 10.
+
+For a machine box of track T in a frame that was not corrected, the nearest corrected frames
+before and after it that had T's box decide:
+- both deleted it (or the only one there is did): the box is deleted too (a false track);
+- else the nearest one that kept it gives its class; its size, for a vehicle or a cyclist
+  (one size throughout: a walker's box follows the stride), resized about the box's corner
+  nearest the sensor (the part the LiDAR saw); and its heading, where the person turned the
+  box about (the machine took its rear for its front, which a track keeps).
+A person's moves are not carried: the machine's position errors change from frame to frame
+(carrying them took the 9 synthetic scenes' operations per object between keyframes from 1.62
+to 2.73). Boxes a person made (``correction``, ``click``, ...) and the frames the person
+corrected are left as they are.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_left
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from latte_ros.boxfit import RIGID_CLASSES
+from latte_ros.geometry import Box3D, resized_about_near_corner, wrap_angle
+from latte_ros.labels import LabelRecord
+
+MACHINE_SOURCES = ("tracker", "predicted", "refit", "proposal", "backfill")  # boxes no person made
+ONE_SIZE_CLASSES = RIGID_CLASSES + ("Cyclist",)
+TURNED_ABOUT_RAD = np.radians(150.0)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a person did to a machine box of a keyframe: deleted it (``record`` None), or
+    left or made it ``record``; ``machine`` is the box as it was."""
+
+    machine: LabelRecord
+    record: LabelRecord | None
+
+    @property
+    def turned_about(self) -> bool:
+        """The person reversed the box's heading."""
+        return abs(wrap_angle(self.record.box.yaw - self.machine.box.yaw)) > TURNED_ABOUT_RAD
+
+
+@dataclass
+class SpreadCounts:
+    deleted: int = 0
+    reclassed: int = 0
+    resized: int = 0
+    turned: int = 0
+
+
+def outcomes(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRecord]]) -> dict[int, dict[int, Outcome]]:
+    """track id -> keyframe -> what the person did to that track's machine box there."""
+    out: dict[int, dict[int, Outcome]] = {}
+    for frame, records in after.items():
+        by_track = {r.track_id: r for r in records}
+        for machine in before.get(frame, []):
+            if machine.track_id >= 0 and machine.box is not None and machine.source in MACHINE_SOURCES:
+                out.setdefault(machine.track_id, {})[frame] = Outcome(machine, by_track.get(machine.track_id))
+    return out
+
+
+def _neighbours(keyframes: list[int], frame: int) -> list[int]:
+    k = bisect_left(keyframes, frame)
+    return [keyframes[j] for j in (k - 1, k) if 0 <= j < len(keyframes)]
+
+
+def spread_record(record: LabelRecord, frame: int, by_keyframe: dict[int, Outcome],
+                  sensor_xy: tuple[float, float], counts: SpreadCounts) -> LabelRecord | None:
+    """``record`` (track T's machine box in an uncorrected ``frame``) as T's corrections in
+    the keyframes ``by_keyframe`` make it; None: deleted."""
+    near = _neighbours(sorted(by_keyframe), frame)
+    if not near or all(by_keyframe[k].record is None for k in near):
+        counts.deleted += bool(near)
+        return None if near else record
+    kept = sorted((k for k in near if by_keyframe[k].record is not None), key=lambda k: abs(k - frame))
+    nearest = by_keyframe[kept[0]]
+    box, cls = record.box, nearest.record.cls
+    if nearest.turned_about:
+        box = Box3D(box.center, box.size, wrap_angle(box.yaw + np.pi), box.frame_id)
+        counts.turned += 1
+    if cls in ONE_SIZE_CLASSES and not np.allclose(box.size, nearest.record.box.size):
+        box = resized_about_near_corner(box, nearest.record.box.size, sensor_xy)
+        counts.resized += 1
+    counts.reclassed += cls != record.cls
+    if box == record.box and cls == record.cls:
+        return record
+    spread = {"from_keyframe": kept[0], "machine": {"class": record.cls, "center": list(record.box.center),
+                                                    "size": list(record.box.size), "yaw": record.box.yaw}}
+    return replace(record, cls=cls, box=box, extra={**record.extra, "spread": spread})
+
+
+def spread_corrections(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRecord]],
+                       sensor_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[dict[int, list[LabelRecord]], SpreadCounts]:
+    """The frames of ``before`` (the machine's labels) that ``after`` (the corrected keyframes)
+    lacks, with the keyframes' corrections carried over; (frame -> records of the frames that
+    changed, counts)."""
+    by_track = outcomes(before, after)
+    counts = SpreadCounts()
+    changed: dict[int, list[LabelRecord]] = {}
+    for frame in sorted(set(before) - set(after)):
+        records = []
+        for record in before[frame]:
+            keyed = by_track.get(record.track_id) if record.source in MACHINE_SOURCES and record.box is not None else None
+            records.append(spread_record(record, frame, keyed, sensor_xy, counts) if keyed else record)
+        records = [r for r in records if r is not None]
+        if records != before[frame] or len(records) != len(before[frame]):
+            changed[frame] = records
+    return changed, counts
