@@ -80,7 +80,7 @@ def main() -> None:
             cells.append(f"{overall['ops_per_instance']:.3f} (P {overall['precision']:.3f} R {overall['recall']:.3f})")
         print(f"{name:6s} between keyframes, ops per object: machine {cells[0]}  carried {cells[1]}  "
               f"[{counts.deleted} deleted, {counts.reclassed} re-classed, {counts.resized} resized, "
-              f"{counts.turned} turned]", flush=True)
+              f"{counts.turned} turned, {counts.interpolated} drawn boxes interpolated]", flush=True)
     print(f"sum over {len(options.scenes)} scenes: machine {totals[0]:.3f}, corrections carried {totals[1]:.3f} "
           f"({totals[1] / totals[0]:.2f}x)")
 

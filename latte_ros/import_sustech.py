@@ -189,7 +189,7 @@ def import_sustechpoints(store: LabelStore, target: str | Path, scene: str, spre
         raise CorrectionsError(f"no label file of {store.root}'s frames under {target} (scene {scene!r})")
     result.frames = len(corrected)
     if spread and result.missing:
-        carried, result.spread = spread_corrections(current, corrected)
+        carried, result.spread = spread_corrections(current, corrected, stamps=store.done)
         corrected.update(carried)
     for frame, records in corrected.items():
         if records != current[frame] or len(records) != len(current[frame]):

@@ -9,6 +9,10 @@ before and after it that had T's box decide:
   (one size throughout: a walker's box follows the stride), resized about the box's corner
   nearest the sensor (the part the LiDAR saw); and its heading, where the person turned the
   box about (the machine took its rear for its front, which a track keeps).
+An object the person drew in two keyframes in a row, where the machine had no box of it, gets
+a box in each frame between, interpolated (centre and heading; the size of the nearer
+keyframe), unless a box there already covers it. In the LiDAR's frame, a straight line between
+keyframes half a second apart is off by millimetres for a turning ego (20 m out at 6 deg/s).
 A person's moves are not carried: the machine's position errors change from frame to frame
 (carrying them took the 9 synthetic scenes' operations per object between keyframes from 1.62
 to 2.73). Boxes a person made (``correction``, ``click``, ...) and the frames the person
@@ -23,12 +27,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from latte_ros.boxfit import RIGID_CLASSES
-from latte_ros.geometry import Box3D, resized_about_near_corner, wrap_angle
+from latte_ros.geometry import Box3D, bev_iou, resized_about_near_corner, wrap_angle
 from latte_ros.labels import LabelRecord
 
 MACHINE_SOURCES = ("tracker", "predicted", "refit", "proposal", "backfill")  # boxes no person made
 ONE_SIZE_CLASSES = RIGID_CLASSES + ("Cyclist",)
 TURNED_ABOUT_RAD = np.radians(150.0)
+INTERPOLATED_SOURCE = "interpolated"
+COVERED_IOU = 0.3  # a box between that overlaps an interpolated one this much is the same object
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,7 @@ class SpreadCounts:
     reclassed: int = 0
     resized: int = 0
     turned: int = 0
+    interpolated: int = 0
 
 
 def outcomes(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRecord]]) -> dict[int, dict[int, Outcome]]:
@@ -95,19 +102,61 @@ def spread_record(record: LabelRecord, frame: int, by_keyframe: dict[int, Outcom
 
 
 def spread_corrections(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRecord]],
-                       sensor_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[dict[int, list[LabelRecord]], SpreadCounts]:
+                       sensor_xy: tuple[float, float] = (0.0, 0.0), stamps: dict[int, int] | None = None
+                       ) -> tuple[dict[int, list[LabelRecord]], SpreadCounts]:
     """The frames of ``before`` (the machine's labels) that ``after`` (the corrected keyframes)
-    lacks, with the keyframes' corrections carried over; (frame -> records of the frames that
-    changed, counts)."""
-    by_track = outcomes(before, after)
+    lacks, with the keyframes' corrections carried over (``stamps``: frame -> its stamp, for
+    the boxes made); (frame -> records of the frames that changed, counts). Boxes an earlier
+    spread interpolated are made again from these keyframes."""
+    by_track, drawn, keyframes = outcomes(before, after), drawn_tracks(before, after), sorted(after)
     counts = SpreadCounts()
     changed: dict[int, list[LabelRecord]] = {}
     for frame in sorted(set(before) - set(after)):
         records = []
-        for record in before[frame]:
+        for record in (r for r in before[frame] if r.source != INTERPOLATED_SOURCE):
             keyed = by_track.get(record.track_id) if record.source in MACHINE_SOURCES and record.box is not None else None
             records.append(spread_record(record, frame, keyed, sensor_xy, counts) if keyed else record)
         records = [r for r in records if r is not None]
+        records += _interpolated(frame, (stamps or {}).get(frame, 0), records, drawn, keyframes, counts)
         if records != before[frame] or len(records) != len(before[frame]):
             changed[frame] = records
     return changed, counts
+
+
+def drawn_tracks(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRecord]]) -> dict[int, dict[int, LabelRecord]]:
+    """track id -> keyframe -> the box a person drew there, of an object the machine had no box of."""
+    out: dict[int, dict[int, LabelRecord]] = {}
+    for frame, records in after.items():
+        machine = {r.track_id for r in before.get(frame, []) if r.source in MACHINE_SOURCES}
+        for record in records:
+            if record.track_id >= 0 and record.box is not None and record.source not in MACHINE_SOURCES \
+                    and record.track_id not in machine:
+                out.setdefault(record.track_id, {})[frame] = record
+    return out
+
+
+def _interpolated(frame: int, stamp_ns: int, records: list[LabelRecord], drawn: dict[int, dict[int, LabelRecord]],
+                  keyframes: list[int], counts: SpreadCounts) -> list[LabelRecord]:
+    """Boxes in ``frame`` of the objects drawn in both keyframes around it, where none of
+    ``records`` has them or covers them."""
+    near = _neighbours(keyframes, frame)
+    if len(near) != 2:
+        return []
+    first, last = near
+    share = (frame - first) / (last - first)
+    out = []
+    for track_id, by_keyframe in drawn.items():
+        if first not in by_keyframe or last not in by_keyframe or any(r.track_id == track_id for r in records):
+            continue
+        a, b = by_keyframe[first], by_keyframe[last]
+        center = tuple(float(x + share * (y - x)) for x, y in zip(a.box.center, b.box.center))
+        yaw = wrap_angle(a.box.yaw + share * wrap_angle(b.box.yaw - a.box.yaw))
+        box = Box3D(center, (a if share <= 0.5 else b).box.size, yaw, a.box.frame_id)
+        if any(r.box is not None and bev_iou(r.box, box) > COVERED_IOU for r in records + out):
+            continue
+        cls = (a if share <= 0.5 else b).cls
+        out.append(LabelRecord(frame, cls, box, track_id=track_id, score=1.0, source=INTERPOLATED_SOURCE,
+                               stamp_ns=stamp_ns,
+                               extra={"between_keyframes": [first, last]}))
+        counts.interpolated += 1
+    return out

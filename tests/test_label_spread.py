@@ -68,3 +68,19 @@ def test_a_heading_turned_about_turns_the_frames_between():
     assert [math.remainder(changed[k][0].box.yaw - 0.1 - math.pi, 2 * math.pi) for k in (1, 2)] == pytest.approx([0, 0])
     assert 3 not in changed and 4 not in changed  # nearer frame 5, which the person left
     assert counts.turned == 2
+
+
+def test_an_object_drawn_in_two_keyframes_gets_boxes_between_unless_one_covers_it():
+    machine = {k: [_car(k)] for k in range(6)}
+    drawn = [LabelRecord(k, "Pedestrian", Box3D((4.0 + 0.2 * k, -3.0, -1.0), (0.6, 0.6, 1.7), 0.1 * k), track_id=50,
+                         source="correction") for k in (0, 5)]
+    machine[3].append(LabelRecord(3, "Pedestrian", Box3D((4.6, -3.0, -1.0), (0.6, 0.6, 1.7), 0.3), track_id=7,
+                                  source="tracker"))  # the machine saw it here, as track 7
+    changed, counts = spread_corrections(machine, {0: [machine[0][0], drawn[0]], 5: [machine[5][0], drawn[1]]},
+                                         stamps={k: 100 * k for k in range(6)})
+    made = {k: [r for r in changed.get(k, []) if r.track_id == 50] for k in range(1, 5)}
+    assert [len(made[k]) for k in (1, 2, 3, 4)] == [1, 1, 0, 1] and counts.interpolated == 3
+    assert made[2][0].box.center == pytest.approx((4.4, -3.0, -1.0)) and made[2][0].box.yaw == pytest.approx(0.2)
+    assert made[2][0].source == "interpolated" and made[2][0].stamp_ns == 200
+    again, _ = spread_corrections({**machine, **changed}, {0: [machine[0][0]], 5: [machine[5][0], drawn[1]]})
+    assert not any(r.track_id == 50 for k in again for r in again[k])  # gone once a keyframe has it no more
