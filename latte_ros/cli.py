@@ -98,7 +98,8 @@ def _import(options: argparse.Namespace, ros_args: list[str]) -> int:
     if result.spread is not None:
         spread = result.spread
         print(f"  carried to the {len(result.missing)} frames between: {spread.deleted} boxes deleted, "
-              f"{spread.reclassed} re-classed, {spread.resized} resized, {spread.turned} turned about")
+              f"{spread.reclassed} re-classed, {spread.resized} resized, {spread.turned} turned about, "
+              f"{spread.interpolated} interpolated between boxes you drew")
     elif result.missing:
         print(f"  {len(result.missing)} frames have no label file there and stay as they were "
               f"(first {result.missing[0]})", file=sys.stderr)
