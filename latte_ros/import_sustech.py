@@ -186,7 +186,9 @@ def import_sustechpoints(store: LabelStore, target: str | Path, scene: str, spre
         if scene_name not in result.scenes:
             result.scenes.append(scene_name)
     if not corrected:
-        raise CorrectionsError(f"no label file of {store.root}'s frames under {target} (scene {scene!r})")
+        scenes = sorted(p.parent.name for p in target.glob("*/label") if p.is_dir())
+        raise CorrectionsError(f"no label file of {store.root}'s frames under {target} (scene {scene!r}; "
+                               f"scenes there: {', '.join(scenes) or 'none'}; name one with --scene)")
     result.frames = len(corrected)
     if spread and result.missing:
         carried, result.spread = spread_corrections(current, corrected, stamps=store.done)

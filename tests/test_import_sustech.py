@@ -137,7 +137,7 @@ def test_a_malformed_label_file_imports_nothing(tmp_path, frames):
         import_sustechpoints(store, tmp_path / "data", "street")
     assert {p.name: p.read_text() for p in (tmp_path / "run" / "labels" / "jsonl").iterdir()} == jsonl
     assert not LabelStore(tmp_path / "run").corrected
-    with pytest.raises(CorrectionsError, match="no label file"):
+    with pytest.raises(CorrectionsError, match="no label file.*scenes there: street; name one with --scene"):
         import_sustechpoints(store, tmp_path / "data", "another_scene")
 
 
