@@ -148,8 +148,8 @@ def _frame_records(objects, frame: int, stamp_ns: int, before: list[LabelRecord]
                 continue
             result.changed += 1
             result.reclassed += record.cls != match.cls
-            machine = {key: value for key, value in record_to_dict(match).items() if key != "extra"}
-            record = replace(record, extra={"machine": machine})  # what was proposed, for the team's statistics
+            # what was proposed, for the team's statistics
+            record = replace(record, extra={"machine": record_to_dict(match, with_extra=False)})
         else:
             result.added += 1
         out.append(record)

@@ -28,9 +28,12 @@ import numpy as np
 
 from latte_ros.boxfit import RIGID_CLASSES
 from latte_ros.geometry import Box3D, bev_iou, resized_about_near_corner, wrap_angle
-from latte_ros.labels import LabelRecord
+from latte_ros.labels import LabelRecord, record_to_dict
+from latte_ros.track_backfill import BACKFILL_SOURCE
+from latte_ros.track_consensus import TRACKER_SOURCES
+from latte_ros.tracking import MACHINE_SOURCES
 
-MACHINE_SOURCES = ("tracker", "predicted", "refit", "proposal", "backfill")  # boxes no person made
+MACHINE_MADE = TRACKER_SOURCES + MACHINE_SOURCES + (BACKFILL_SOURCE,)  # every box no person made
 ONE_SIZE_CLASSES = RIGID_CLASSES + ("Cyclist",)
 TURNED_ABOUT_RAD = np.radians(150.0)
 INTERPOLATED_SOURCE = "interpolated"
@@ -66,7 +69,7 @@ def outcomes(before: dict[int, list[LabelRecord]], after: dict[int, list[LabelRe
     for frame, records in after.items():
         by_track = {r.track_id: r for r in records}
         for machine in before.get(frame, []):
-            if machine.track_id >= 0 and machine.box is not None and machine.source in MACHINE_SOURCES:
+            if machine.track_id >= 0 and machine.box is not None and machine.source in MACHINE_MADE:
                 out.setdefault(machine.track_id, {})[frame] = Outcome(machine, by_track.get(machine.track_id))
     return out
 
@@ -96,8 +99,7 @@ def spread_record(record: LabelRecord, frame: int, by_keyframe: dict[int, Outcom
     counts.reclassed += cls != record.cls
     if box == record.box and cls == record.cls:
         return record
-    spread = {"from_keyframe": kept[0], "machine": {"class": record.cls, "center": list(record.box.center),
-                                                    "size": list(record.box.size), "yaw": record.box.yaw}}
+    spread = {"from_keyframe": kept[0], "machine": record_to_dict(record, with_extra=False)}
     return replace(record, cls=cls, box=box, extra={**record.extra, "spread": spread})
 
 
@@ -114,7 +116,7 @@ def spread_corrections(before: dict[int, list[LabelRecord]], after: dict[int, li
     for frame in sorted(set(before) - set(after)):
         records = []
         for record in (r for r in before[frame] if r.source != INTERPOLATED_SOURCE):
-            keyed = by_track.get(record.track_id) if record.source in MACHINE_SOURCES and record.box is not None else None
+            keyed = by_track.get(record.track_id) if record.source in MACHINE_MADE and record.box is not None else None
             records.append(spread_record(record, frame, keyed, sensor_xy, counts) if keyed else record)
         records = [r for r in records if r is not None]
         records += _interpolated(frame, (stamps or {}).get(frame, 0), records, drawn, keyframes, counts)
@@ -127,9 +129,9 @@ def drawn_tracks(before: dict[int, list[LabelRecord]], after: dict[int, list[Lab
     """track id -> keyframe -> the box a person drew there, of an object the machine had no box of."""
     out: dict[int, dict[int, LabelRecord]] = {}
     for frame, records in after.items():
-        machine = {r.track_id for r in before.get(frame, []) if r.source in MACHINE_SOURCES}
+        machine = {r.track_id for r in before.get(frame, []) if r.source in MACHINE_MADE}
         for record in records:
-            if record.track_id >= 0 and record.box is not None and record.source not in MACHINE_SOURCES \
+            if record.track_id >= 0 and record.box is not None and record.source not in MACHINE_MADE \
                     and record.track_id not in machine:
                 out.setdefault(record.track_id, {})[frame] = record
     return out

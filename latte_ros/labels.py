@@ -196,13 +196,13 @@ def write_kitti_tracking_labels(path: str | Path, records: Iterable[LabelRecord]
 
 # ---------------------------------------------------------------- JSON lines
 
-def record_to_dict(record: LabelRecord) -> dict:
+def record_to_dict(record: LabelRecord, with_extra: bool = True) -> dict:
     out = {"frame": record.frame, "stamp_ns": record.stamp_ns, "track_id": record.track_id,
            "class": record.cls, "score": record.score, "source": record.source, "box": None}
     if record.box is not None:
         out["box"] = {"center": list(record.box.center), "size": list(record.box.size),
                       "yaw": record.box.yaw, "frame_id": record.box.frame_id}
-    if record.extra:
+    if record.extra and with_extra:
         out["extra"] = record.extra
     return out
 

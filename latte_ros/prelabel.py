@@ -149,7 +149,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     for node, params in (extra or {}).items():
         overrides.setdefault(node, {}).update(params)
     graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
-    refine = Refine(source_key, options, sensor_xyz, _node_config(graph, "ground_segmentation", GroundConfig),
+    refine = Refine(sensor_xyz, _node_config(graph, "ground_segmentation", GroundConfig),
                     consensus)
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
@@ -188,10 +188,9 @@ def _node_config(graph, node_name: str, config_type: type):
 class Refine:
     """What runs after the graph: the track consensus and backfill (unless ``consensus`` is
     off), then the labels bag, so that it shows what the label files now hold. The backfill
-    segments the ground with ``ground``, the graph's ground_segmentation settings."""
+    segments the ground with ``ground``, the graph's ground_segmentation settings; it reads the
+    source as the run did (the store's ``source`` and ``source_options``)."""
 
-    source: str
-    options: dict
     sensor_xyz: tuple[float, float, float] | None
     ground: GroundConfig
     consensus: bool = True
@@ -218,7 +217,8 @@ class Refine:
         started = time.monotonic()
         wanted = needed_frames(store.by_frame())
         try:
-            clouds = points_at(open_dataset(self.source, **self.options), sorted(wanted)) if wanted else {}
+            clouds = (points_at(open_dataset(store.source, **store.source_options), sorted(wanted))
+                      if wanted else {})
         except DatasetError as error:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}

@@ -41,7 +41,7 @@ def test_deletions_classes_and_a_vehicles_size_reach_the_frames_between():
     assert car[1].cls == car[2].cls == "Car" and car[1].box == machine[1][0].box  # nearer the frame kept as was
     for frame in (3, 4, 6, 7, 8, 9):  # nearer frame 5, or frame 10 deleted it alone: kept, as frame 5 made it
         assert car[frame].cls == "Van" and car[frame].box.size == pytest.approx(longer)
-        assert car[frame].extra["spread"]["machine"]["size"] == list(machine[frame][0].box.size)
+        assert car[frame].extra["spread"]["machine"]["box"]["size"] == list(machine[frame][0].box.size)
         # resized about the corner nearest the sensor, the part it saw: the near rear corner stays
         assert car[frame].box.bev_corners().min(axis=0) == pytest.approx(machine[frame][0].box.bev_corners().min(axis=0))
     walker = next(r for r in changed[4] if r.track_id == 3)

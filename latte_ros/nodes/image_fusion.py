@@ -94,7 +94,7 @@ class ImageFusionNode(Node):
         image_group = MutuallyExclusiveCallbackGroup() if ahead else None
         # fusion itself stays on the node's own (mutually exclusive) group: an image taken in
         # on its thread asks for the waiting clouds to be fused there
-        self.image_arrived = self.create_guard_condition(self._fuse_ready)
+        self.image_arrived = self.create_guard_condition(self._fuse_ready) if ahead else None
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.pending: OrderedDict[int, PointCloud2] = OrderedDict()
         self.grounds: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -121,7 +121,7 @@ class ImageFusionNode(Node):
         labels = self.model_thread.submit(self.model, rgb) if self.model_thread else None
         with self.images_lock:
             remember(self.images, stamp, (msg.header.frame_id, rgb, labels), self.history)
-        if self.model_thread is None:
+        if self.image_arrived is None:
             self._fuse_ready()
         else:
             self.image_arrived.trigger()
