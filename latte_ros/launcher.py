@@ -204,24 +204,26 @@ def fit_to_source(graph: Graph, out: TextIO | None = None) -> Graph:
     object split's frames are unrelated snapshots, so each tracker not told otherwise carries
     nothing between them (``independent_frames``), and each recorder names its label files
     after the split's ids (``label_2/007347.txt`` for ``velodyne/007347.bin``)."""
-    from latte_ros.datasets import DatasetError, is_sequence, open_dataset
+    from latte_ros.datasets import DatasetError, dataset_type, open_dataset
     from latte_ros.recording import DEFAULT_OUT_DIR, LabelStore
 
     sources = {str(n.parameters["source"]) for n in _nodes_of(graph, "latte-ros-player") if n.parameters.get("source")}
-    if len(sources) != 1 or sources == {"synthetic"}:
+    if len(sources) != 1:
         return graph
     source = sources.pop()
     try:
+        # told from the path: a bag's index is read (an unclosed mcap salvaged) by the player alone
+        if dataset_type(source).sequential:
+            return graph
         dataset = open_dataset(source)
     except (DatasetError, OSError, ValueError):
         return graph  # the player names what is wrong with its source
-    if not is_sequence(dataset):
-        trackers = [n for n in _nodes_of(graph, "latte-ros-box-tracker") if "independent_frames" not in n.parameters]
-        for node in trackers:
-            node.parameters["independent_frames"] = True
-        if trackers:
-            print(f"[launch] the frames of {source} are unrelated snapshots: {', '.join(n.name for n in trackers)} "
-                  f"carries nothing between them (independent_frames)", file=out or sys.stdout, flush=True)
+    trackers = [n for n in _nodes_of(graph, "latte-ros-box-tracker") if "independent_frames" not in n.parameters]
+    for node in trackers:
+        node.parameters["independent_frames"] = True
+    if trackers:
+        print(f"[launch] the frames of {source} are unrelated snapshots: {', '.join(n.name for n in trackers)} "
+              f"carries nothing between them (independent_frames)", file=out or sys.stdout, flush=True)
     names = getattr(dataset, "frame_names", None)
     for node in _nodes_of(graph, "latte-ros-label-recorder") if names else ():
         LabelStore(Path(str(node.parameters.get("out_dir", DEFAULT_OUT_DIR)))).name_frames(names)

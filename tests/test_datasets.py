@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import cut_cloud, distorted_view, rewrite_bag, shared_path
-from latte_ros.datasets import DatasetError, open_dataset
+from latte_ros.datasets import DatasetError, dataset_type, open_dataset
 from latte_ros.datasets.bag import Bag
 from latte_ros.datasets.bag_writer import write_bag
 from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
@@ -183,6 +183,21 @@ def test_synthetic_written_as_kitti_reads_back(tmp_path, small_synthetic):
         assert len(read) == len(gt)
         for a, b in zip(read, gt):
             assert np.allclose(a.box.center, b.box.center, atol=0.02) and a.cls == b.cls
+
+
+def test_the_kind_of_a_source_is_told_from_its_path_alone(tmp_path, small_synthetic):
+    small_synthetic.write_kitti(tmp_path / "trk", layout="tracking")
+    small_synthetic.write_kitti(tmp_path / "obj", layout="object")
+    (tmp_path / "garbage.mcap").write_bytes(b"not an mcap at all")  # a bag, though unreadable
+    kinds = {name: dataset_type(tmp_path / name) for name in ("trk", "obj", "garbage.mcap")}
+    assert kinds == {"trk": KittiTracking, "obj": KittiObject, "garbage.mcap": Bag}
+    assert [kind.sequential for kind in kinds.values()] == [True, False, True]
+    assert dataset_type("synthetic") is Synthetic
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DatasetError, match="not a bag, KITTI"):
+        dataset_type(tmp_path / "empty")
+    with pytest.raises(DatasetError):  # only opening it reads it
+        open_dataset(tmp_path / "garbage.mcap")
 
 
 @pytest.mark.parametrize("storage,name", [("mcap", "seq_mcap"), ("sqlite3", "seq_db3"), ("ros1", "seq.bag")])

@@ -21,9 +21,29 @@ def player_parameter(option: str) -> str:
 def open_dataset(source: str | Path, **options):
     """A dataset from a path: a bag (file or ROS 2 folder), a KITTI object split, raw drive or
     tracking folder (``sequence`` option), or ``synthetic`` for the embedded scene."""
+    kind = dataset_type(source)
     if str(source) == "synthetic":
-        from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
-        return Synthetic(SyntheticConfig(**options))
+        from latte_ros.datasets.synthetic import SyntheticConfig
+        return kind(SyntheticConfig(**options))
+    from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
+
+    path = Path(source)
+    if kind in (KittiObject, KittiRaw, KittiTracking):
+        for option in set(BAG_OPTIONS) & set(options):
+            raise DatasetError(f"{path}: {option} applies to bags only, and this is not a bag")
+    if kind is KittiTracking:
+        sequence = options.pop("sequence", None) or kind.sequences(path)[0]
+        return kind(path, sequence, **options)
+    return kind(path, **options)
+
+
+def dataset_type(source: str | Path) -> type:
+    """The dataset class that reads ``source``, told from its path alone (nothing is read:
+    a bag's index is not opened), so a caller can ask, e.g., whether its frames are a
+    sequence (``sequential``) before a player opens it."""
+    if str(source) == "synthetic":
+        from latte_ros.datasets.synthetic import Synthetic
+        return Synthetic
     from latte_ros.datasets.bag_salvage import storage_files
 
     path = Path(source)
@@ -32,18 +52,15 @@ def open_dataset(source: str | Path, **options):
     if path.is_file() and path.suffix in (".bag", ".mcap", ".db3") or (path / "metadata.yaml").is_file() \
             or path.is_dir() and storage_files(path):
         from latte_ros.datasets.bag import Bag
-        return Bag(path, **options)
-    for option in set(BAG_OPTIONS) & set(options):
-        raise DatasetError(f"{path}: {option} applies to bags only, and this is not a bag")
+        return Bag
     from latte_ros.datasets.kitti import KittiObject, KittiRaw, KittiTracking
     base = path / "training" if (path / "training").is_dir() else path
     if (base / "label_02").is_dir() or ((base / "velodyne").is_dir() and any((base / "velodyne").glob("*/"))):
-        sequence = options.pop("sequence", None) or KittiTracking.sequences(path)[0]
-        return KittiTracking(path, sequence, **options)
+        return KittiTracking
     if (base / "velodyne").is_dir():
-        return KittiObject(path, **options)
+        return KittiObject
     if (path / "velodyne_points").is_dir():
-        return KittiRaw(path, **options)
+        return KittiRaw
     raise DatasetError(f"{path}: not a bag, KITTI object/raw/tracking folder")
 
 
