@@ -191,7 +191,7 @@ def import_sustechpoints(store: LabelStore, target: str | Path, scene: str, spre
                                f"scenes there: {', '.join(scenes) or 'none'}; name one with --scene)")
     result.frames = len(corrected)
     if spread and result.missing:
-        carried, result.spread = spread_corrections(current, corrected, stamps=store.done)
+        carried, result.spread = spread_corrections(current, corrected, store.sensor_xy, store.done)
         corrected.update(carried)
     for frame, records in corrected.items():
         if records != current[frame] or len(records) != len(current[frame]):

@@ -136,6 +136,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     started = time.monotonic()
     options = {"frames": synthetic_frames, "seed": synthetic_seed} if source == "synthetic" else bag_options
     store.save_source_options(options)
+    store.save_sensor_xyz(sensor_xyz)
     lidar_xyz = [float(v) for v in sensor_xyz or (0.0, 0.0, 0.0)]
     overrides = {
         "player": {"source": source_key, "start": start, "max_frames": total - start,
@@ -149,8 +150,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     for node, params in (extra or {}).items():
         overrides.setdefault(node, {}).update(params)
     graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
-    refine = Refine(sensor_xyz, _node_config(graph, "ground_segmentation", GroundConfig),
-                    consensus)
+    refine = Refine(_node_config(graph, "ground_segmentation", GroundConfig), consensus)
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
         refine.run(store, stream)
@@ -189,9 +189,9 @@ class Refine:
     """What runs after the graph: the track consensus and backfill (unless ``consensus`` is
     off), then the labels bag, so that it shows what the label files now hold. The backfill
     segments the ground with ``ground``, the graph's ground_segmentation settings; it reads the
-    source as the run did (the store's ``source`` and ``source_options``)."""
+    source as the run did (the store's ``source`` and ``source_options``), and resizes boxes
+    about their corner nearest the LiDAR, where the run put it (the store's ``sensor_xyz``)."""
 
-    sensor_xyz: tuple[float, float, float] | None
     ground: GroundConfig
     consensus: bool = True
 
@@ -222,9 +222,8 @@ class Refine:
         except DatasetError as error:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}
-        sensor_xy = tuple(self.sensor_xyz[:2]) if self.sensor_xyz is not None else (0.0, 0.0)
         changed, added, dropped = refine_labels(
-            store, ConsensusConfig(sensor_xy=sensor_xy), BackfillConfig().with_ground(self.ground),
+            store, ConsensusConfig(sensor_xy=store.sensor_xy), BackfillConfig().with_ground(self.ground),
             lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
         print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size, "
               f"were added or dropped; {added} carried back before a track's first frame, {dropped} dropped "

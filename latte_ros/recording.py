@@ -16,6 +16,8 @@ Layout under ``root``::
                                        names (written once, before the first frame)
     source.json                        how the source was opened (a bag's topics), so that
                                        later steps (backfill, export) read it as the run did
+    sight.json                         where the LiDAR is in the cloud's frame (null: a cloud
+                                       merged from several), for the steps that resize boxes
     corrected.json                     a person's corrections were imported (what changed)
     bags/prelabel_000/ ...             one output bag per (resumed) run: the graph's topics
     bags/labels/                       the final labels (MarkerArray per frame), rewritten
@@ -61,6 +63,10 @@ class LabelStore:
             self.names = self._load_names()
         self.source_options_path = self.root / "source.json"
         self.source_options: dict = self._load_source_options() if self.source_options_path.is_file() else {}
+        self.sight_path = self.root / "sight.json"
+        # the LiDAR in the cloud's frame (m); the origin unless the run said otherwise
+        self.sensor_xyz: tuple[float, float, float] | None = (
+            self._load_sensor_xyz() if self.sight_path.is_file() else (0.0, 0.0, 0.0))
         if self.progress_path.is_file():
             self._load_progress()
         self._saved_calib = ""
@@ -120,6 +126,32 @@ class LabelStore:
         if options != self.source_options:
             self.source_options = dict(options)
             write_text_atomic(self.source_options_path, json.dumps(self.source_options, indent=1) + "\n")
+
+    def save_sensor_xyz(self, sensor_xyz: tuple[float, float, float] | None) -> None:
+        """Where the run put the LiDAR in the cloud's frame (m; None: no one line of sight)."""
+        xyz = None if sensor_xyz is None else tuple(float(v) for v in sensor_xyz)
+        if xyz != self.sensor_xyz or not self.sight_path.is_file():
+            self.sensor_xyz = xyz
+            write_text_atomic(self.sight_path, json.dumps({"sensor_xyz": None if xyz is None else list(xyz)}) + "\n")
+
+    @property
+    def sensor_xy(self) -> tuple[float, float]:
+        """The LiDAR's BEV position (m), about which a box is resized at its nearest corner
+        (the origin for a merged cloud: no better guess)."""
+        return (0.0, 0.0) if self.sensor_xyz is None else (self.sensor_xyz[0], self.sensor_xyz[1])
+
+    def _load_sensor_xyz(self) -> tuple[float, float, float] | None:
+        try:
+            value = json.loads(self.sight_path.read_text())["sensor_xyz"]
+            if value is None:
+                return None
+            xyz = tuple(float(v) for v in value)
+            if len(xyz) != 3:
+                raise ValueError(f"{len(xyz)} coordinates")
+            return xyz
+        except (ValueError, TypeError, KeyError) as error:
+            raise ValueError(f"{self.sight_path}: expected {{\"sensor_xyz\": [x, y, z] or null}} ({error}); "
+                             "remove it to start over") from error
 
     def _load_source_options(self) -> dict:
         try:

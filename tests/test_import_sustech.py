@@ -128,6 +128,46 @@ def test_keyframes_come_back_from_their_scenes_and_carry_to_the_frames_between(t
     assert (result.spread.deleted, result.spread.reclassed) == (1, 1)
 
 
+def test_a_size_carried_between_keyframes_keeps_the_corner_nearest_the_lidar_where_the_run_put_it(tmp_path, frames):
+    import numpy as np
+
+    from latte_ros.export_sustech import SceneLayout
+
+    store, _ = _exported(tmp_path, frames)
+    car = next(r for r in store.by_frame()[1] if r.cls == "Car")
+    # a LiDAR mirrored through the car from the origin sees the corner opposite the origin's
+    sensor_xy = 2 * np.asarray(car.box.center[:2])
+    store.save_sensor_xyz((float(sensor_xy[0]), float(sensor_xy[1]), 1.9))
+    export_sustechpoints(store, frames, tmp_path / "keys", SceneLayout("street", every=2, scene_frames=1))
+
+    def longer(objects):
+        target = next(o for o in objects if o["obj_id"] == str(car.track_id))
+        target["psr"]["scale"]["x"] += 1.0
+
+    for keyframe in ("street_000/label/000000.json", "street_001/label/000002.json"):
+        _edit(tmp_path / "keys" / keyframe, longer)
+    import_sustechpoints(LabelStore(tmp_path / "run"), tmp_path / "keys", "street")
+    between = next(r for r in read_jsonl(tmp_path / "run" / "labels" / "jsonl" / "000001.jsonl")
+                   if r.track_id == car.track_id)
+    assert between.box.size[0] == pytest.approx(car.box.size[0] + 1.0, abs=1e-3)
+    seen = car.box.bev_corners()[np.argmin(np.hypot(*(car.box.bev_corners() - sensor_xy).T))]
+    assert np.min(np.hypot(*(between.box.bev_corners() - seen).T)) < 1e-3
+    origin_side = car.box.bev_corners()[np.argmin(np.hypot(*car.box.bev_corners().T))]
+    assert np.min(np.hypot(*(between.box.bev_corners() - origin_side).T)) > 0.5
+
+
+def test_the_lidar_position_a_run_saved_reads_back_and_a_broken_file_is_named(tmp_path):
+    store = LabelStore(tmp_path / "run")
+    assert store.sensor_xyz == (0.0, 0.0, 0.0) and store.sensor_xy == (0.0, 0.0)  # a run that saved none
+    store.save_sensor_xyz((1.2, 0.0, 1.9))
+    assert LabelStore(tmp_path / "run").sensor_xyz == (1.2, 0.0, 1.9)
+    store.save_sensor_xyz(None)  # a merged cloud
+    assert LabelStore(tmp_path / "run").sensor_xyz is None and LabelStore(tmp_path / "run").sensor_xy == (0.0, 0.0)
+    store.sight_path.write_text('{"sensor_xyz": [1, 2]}')
+    with pytest.raises(ValueError, match="sight.json"):
+        LabelStore(tmp_path / "run")
+
+
 def test_a_malformed_label_file_imports_nothing(tmp_path, frames):
     store, labels = _exported(tmp_path, frames)
     _edit(labels / "000000.json", lambda objects: objects[0].__setitem__("obj_type", "Truck"))
