@@ -91,6 +91,12 @@ class Calibration:
         return cls(P=np.asarray(P), R0_rect=np.eye(3) if R_rect is None else np.asarray(R_rect),
                    Tr_velo_to_cam=np.asarray(T_cam_from_lidar)[:3, :], image_size=image_size)
 
+    def same_camera(self, other: "Calibration | None") -> bool:
+        """Whether ``other`` is this camera: the same image size, and matrices equal to float
+        noise (a CameraInfo and transform sent again, a calibration read back from text)."""
+        return other is not None and self.image_size == other.image_size and all(
+            np.allclose(getattr(self, name), getattr(other, name)) for name in ("P", "R0_rect", "Tr_velo_to_cam"))
+
     def with_image_size(self, width: int, height: int) -> "Calibration":
         return Calibration(self.P, self.R0_rect, self.Tr_velo_to_cam, (int(width), int(height)))
 

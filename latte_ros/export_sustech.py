@@ -73,10 +73,6 @@ def _jpeg(image_rgb: np.ndarray) -> bytes:
     return data.tobytes()
 
 
-def _same_calib(a: Calibration, b: Calibration) -> bool:
-    return all(np.allclose(getattr(a, name), getattr(b, name)) for name in ("P", "R0_rect", "Tr_velo_to_cam"))
-
-
 def _refuse_overwriting_labels(scene_dir: Path) -> None:
     existing = sorted((scene_dir / "label").glob("*.json"))
     if existing:
@@ -147,7 +143,7 @@ def export_sustechpoints(store: LabelStore, dataset, target: str | Path, scene: 
                 scene_calibs[name] = frame.calib
                 write_text_atomic(scene_dir / "calib" / "camera" / f"{CAMERA}.json",
                                   json.dumps(sustech_camera_calib(frame.calib)) + "\n")
-            elif not _same_calib(frame.calib, scene_calibs[name]):
+            elif not frame.calib.same_camera(scene_calibs[name]):
                 result.other_calibration.append(frame.index)
         write_text_atomic(scene_dir / "label" / f"{stem}.json", json.dumps([sustech_object(r) for r in records]))
         result.frames += 1

@@ -210,7 +210,7 @@ class LabelStore:
         one known is the run's); the frame is done when this returns."""
         records = [replace(r, frame=frame) for r in records if r.box is not None]
         self.calib = self.calib or calib
-        if calib is not None and _calib_text(calib) != _calib_text(self.calib):
+        if calib is not None and not calib.same_camera(self.calib):
             write_text_atomic(self._own_calib_path(frame), _calib_text(calib))
             self.frame_calibs[frame] = calib
         self.write_label_files(frame, records)

@@ -69,6 +69,17 @@ def test_camera_lidar_conversion_on_corners():
     assert rotation_y2 == pytest.approx(rotation_y, abs=5e-4)
 
 
+def test_a_camera_is_the_same_read_back_from_text_but_not_on_another_day(tmp_path):
+    calibs = {i: read_kitti_calib(shared_path("kitti_object", "training", "calib", f"{i}.txt"))
+              for i in ("000000", "000001")}
+    calib = calibs["000000"]
+    (tmp_path / "calib.txt").write_text(calib.to_kitti_text())
+    assert read_kitti_calib(tmp_path / "calib.txt").same_camera(calib)
+    assert not calib.same_camera(calibs["000001"])  # the split's frames: drives calibrated each on its day
+    assert not calib.same_camera(calib.with_image_size(1242, 375)) and not calib.same_camera(None)
+    assert calib.with_image_size(1242, 375).same_camera(calib.with_image_size(1242, 375))
+
+
 def test_kitti_2d_boxes_contain_projected_points_of_3d_boxes():
     from latte_ros.datasets.base import read_velodyne_bin
     from latte_ros.msgs_util.pointcloud2 import xyz_array
