@@ -5,10 +5,11 @@ the LiDAR's 10.
 For a machine box of track T in a frame that was not corrected, the nearest corrected frames
 before and after it that had T's box decide:
 - both deleted it (or the only one there is did): the box is deleted too (a false track);
-- else the nearest one that kept it gives its class; its size, for a vehicle or a cyclist
-  (one size throughout: a walker's box follows the stride), resized about the box's corner
-  nearest the sensor (the part the LiDAR saw); and its heading, where the person turned the
-  box about (the machine took its rear for its front, which a track keeps).
+- else the nearest one that kept it gives what the person changed there: the class; the size,
+  for a vehicle or a cyclist (one size throughout: a walker's box follows the stride), resized
+  about the box's corner nearest the sensor (the part the LiDAR saw); the heading, where the
+  person turned the box about (the machine took its rear for its front, which a track keeps).
+  A box the person left as it was changes nothing between: it tells nothing new.
 An object the person drew in two keyframes in a row, where the machine had no box of it, gets
 a box in each frame between, interpolated (centre and heading; the size of the nearer
 keyframe), unless a box there already covers it. In the LiDAR's frame, a straight line between
@@ -47,6 +48,14 @@ class Outcome:
 
     machine: LabelRecord
     record: LabelRecord | None
+
+    @property
+    def reclassed(self) -> bool:
+        return self.record.cls != self.machine.cls
+
+    @property
+    def resized(self) -> bool:
+        return not np.allclose(self.record.box.size, self.machine.box.size)
 
     @property
     def turned_about(self) -> bool:
@@ -89,11 +98,12 @@ def spread_record(record: LabelRecord, frame: int, by_keyframe: dict[int, Outcom
         return None if near else record
     kept = sorted((k for k in near if by_keyframe[k].record is not None), key=lambda k: abs(k - frame))
     nearest = by_keyframe[kept[0]]
-    box, cls = record.box, nearest.record.cls
+    # what the person changed there is carried; a box left as it was tells nothing new
+    box, cls = record.box, nearest.record.cls if nearest.reclassed else record.cls
     if nearest.turned_about:
         box = Box3D(box.center, box.size, wrap_angle(box.yaw + np.pi), box.frame_id)
         counts.turned += 1
-    if cls in ONE_SIZE_CLASSES and not np.allclose(box.size, nearest.record.box.size):
+    if cls in ONE_SIZE_CLASSES and nearest.resized and not np.allclose(box.size, nearest.record.box.size):
         box = resized_about_near_corner(box, nearest.record.box.size, sensor_xy)
         counts.resized += 1
     counts.reclassed += cls != record.cls

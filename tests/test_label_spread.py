@@ -49,6 +49,13 @@ def test_deletions_classes_and_a_vehicles_size_reach_the_frames_between():
     assert (counts.deleted, counts.reclassed) == (6, 10)  # track 2 in 1-4, 6, 7; the car in 3-9, the walker in 3-7
 
 
+def test_a_keyframe_left_as_it_was_changes_nothing_between():
+    # the machine's own sizes differ from frame to frame (a track the consensus could not give one size)
+    machine = {k: [_car(k, size=(4.2 if k % 2 == 0 else 3.6, 1.7, 1.5))] for k in range(5)}
+    changed, counts = spread_corrections(machine, {0: machine[0], 4: machine[4]})
+    assert changed == {} and (counts.resized, counts.reclassed) == (0, 0)
+
+
 def test_a_walkers_size_and_a_person_made_box_are_left():
     machine = _machine(6)
     drawn = _car(2, 9, source="correction")
