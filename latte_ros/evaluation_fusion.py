@@ -69,11 +69,13 @@ class FusionTally:
         self.outside_total += int(outside.sum())
 
 
-def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m: float = 0.5):
+def counted_gt(frame, points_xyz: np.ndarray, min_points: int = 10, min_depth_m: float = 0.5,
+               full_scan: bool = False):
     """(GT records that count: evaluated class, >= min_points points in the camera view when
-    there is a camera, else in the cloud; the other GT records, whose proposals are ignored:
+    there is a camera (``full_scan``: in the whole cloud, as a team labelling all around
+    counts them), else in the cloud; the other GT records, whose proposals are ignored:
     boxes that do not count, and DontCare image regions)."""
-    if frame.image is not None and frame.calib is not None:
+    if frame.image is not None and frame.calib is not None and not full_scan:
         height, width = frame.image.shape[:2]
         seen = project(points_xyz, frame.calib, width, height, min_depth_m).visible
     else:
@@ -96,12 +98,22 @@ def _ignored(proposal: LabelRecord, ignored: list, calib) -> bool:
     return area > 0 and any(image_box_intersection(seen, region) >= IGNORE_IMAGE_SHARE * area for region in regions)
 
 
+def _outside(proposal: LabelRecord, calib, view_size: tuple[int, int] | None) -> bool:
+    """Whether a box's centre lies outside the camera's view (``view_size``: the image's)."""
+    if view_size is None or calib is None:
+        return False
+    return not bool(project(np.array([proposal.box.center]), calib, *view_size).visible[0])
+
+
 def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_class: dict[str, ClassSummary],
                 tally: FusionTally, seconds_per_box: float = 0.0,
-                miss_ops: Callable[[LabelRecord], int] = lambda truth: BASELINE_OPERATIONS, calib=None) -> None:
+                miss_ops: Callable[[LabelRecord], int] = lambda truth: BASELINE_OPERATIONS, calib=None,
+                view_size: tuple[int, int] | None = None) -> None:
     """Match one frame's machine boxes to its GT and add the results (a miss costs
     ``miss_ops``, by default a manual box; a false box a delete; boxes on ignored GT count
-    neither way; ``calib`` places boxes in the image for DontCare regions)."""
+    neither way; ``calib`` places boxes in the image for DontCare regions). ``view_size``:
+    the image's (width, height) where GT counts in the camera's view alone, so a box
+    outside it, where nothing is counted, counts neither way either."""
     pairs = match(gt, boxes)
     matched_gt = {g: (p, iou) for g, p, iou in pairs}
     matched_boxes = {p for _, p, _ in pairs}
@@ -117,13 +129,15 @@ def score_boxes(frame_index: int, gt: list, ignored: list, boxes: list, per_clas
             summary.results.append(InstanceResult(frame_index, record.cls, 0.0, 0.0, miss_ops(record),
                                                   seconds_per_box, False))
     for p, proposal in enumerate(boxes):
-        if p in matched_boxes or _ignored(proposal, ignored, calib):
+        if p in matched_boxes or _ignored(proposal, ignored, calib) or _outside(proposal, calib, view_size):
             continue  # matched, or on an object GT has but does not count: not false
         tally.false[proposal.cls] = tally.false.get(proposal.cls, 0) + 1
 
 
-def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_points: int = 10) -> dict:
-    """Machine boxes already made (a pre-labelling run's labels, by frame index) against GT."""
+def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_points: int = 10,
+                   full_scan: bool = False) -> dict:
+    """Machine boxes already made (a pre-labelling run's labels, by frame index) against GT
+    (``full_scan``: all of it, not only what the camera sees)."""
     per_class: dict[str, ClassSummary] = {}
     tally = FusionTally()
     frames = 0
@@ -132,8 +146,10 @@ def evaluate_boxes(dataset, boxes_by_frame: dict[int, list], mode: str, min_poin
         frames += 1
         points = xyz_array(frame.points, np.float64)
         points = points[np.all(np.isfinite(points), axis=1)]
-        gt, ignored = counted_gt(frame, points, min_points)
-        score_boxes(index, gt, ignored, boxes_by_frame[index], per_class, tally, calib=frame.calib)
+        gt, ignored = counted_gt(frame, points, min_points, full_scan=full_scan)
+        in_view = frame.image is not None and frame.calib is not None and not full_scan
+        score_boxes(index, gt, ignored, boxes_by_frame[index], per_class, tally, calib=frame.calib,
+                    view_size=(frame.image.shape[1], frame.image.shape[0]) if in_view else None)
     result = report(mode, getattr(dataset, "name", str(dataset)), frames, per_class)
     _add_detection_keys(result, per_class, tally)
     return result

@@ -21,6 +21,7 @@ from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection, sight_axes
 from latte_ros.labels import LabelRecord
+from latte_ros.lidar_proposals import LidarProposalConfig, beside, lidar_proposals
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
@@ -75,6 +76,7 @@ class FusionConfig:
     adopt_component: bool = True
     min_glimpse_points: int = 2
     oneclick: OneClickConfig = field(default_factory=OneClickConfig)
+    lidar: LidarProposalConfig = field(default_factory=LidarProposalConfig)  # vehicles where no image looks
 
 
 @dataclass
@@ -463,19 +465,36 @@ def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tupl
     return component_of, np.bincount(component_of[among])
 
 
+def frame_proposals(points_xyz: np.ndarray, point_labels: PointLabels | None, seen: np.ndarray | None,
+                    config: FusionConfig = FusionConfig(), stamp_ns: int = 0,
+                    ground_under_points: np.ndarray | None = None,
+                    ground_xyz: np.ndarray | None = None) -> list[LabelRecord]:
+    """A frame's proposals: the image model's (``point_labels``: its labels of the points;
+    None: no model or no image), and the LiDAR's vehicles beside them (``config.lidar``)
+    where it looks at nothing (``seen``: the points in the camera's view; None: none)."""
+    view = ScanView(points_xyz, config.oneclick.sight, ground_xyz)
+    image = proposals(points_xyz, point_labels, None, stamp_ns, config, ground_under_points, ground_xyz,
+                      view) if point_labels is not None else []
+    lidar = lidar_proposals(points_xyz, ground_under_points, view, config.lidar, config.oneclick,
+                            seen if point_labels is not None else None, stamp_ns,
+                            first_id=len(point_labels.instances) if point_labels is not None else 0)
+    return beside(image, lidar, config.proposal_overlap_iou)
+
+
 def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, stamp_ns: int = 0,
               config: FusionConfig = FusionConfig(), ground_under_points: np.ndarray | None = None,
-              ground_xyz: np.ndarray | None = None) -> list[LabelRecord]:
+              ground_xyz: np.ndarray | None = None, view: ScanView | None = None) -> list[LabelRecord]:
     """One box per labelled instance, fitted like a click's; its class weighs the image's
     evidence with what the points' extent allows (see ``most_likely_class``), and the
     instance's points in ``point_labels`` are relabelled with it. The ground is ``ground``
     (as ``oneclick.fit_cluster`` takes it) or ``ground_under_points``, the ground below each
     point (``ground.ground_under``), of which an instance uses its own points'.
     ``ground_xyz``: the scan's ground returns, which show where rays passed an object's end
-    (``occlusion``). Each instance's footprint is found once for both of its fits."""
+    (``occlusion``); ``view``: the scan's lines of sight, where the caller made them. Each
+    instance's footprint is found once for both of its fits."""
     out = []
     grounded = ground is not None or ground_under_points is not None
-    view = ScanView(points_xyz, config.oneclick.sight, ground_xyz)
+    view = view if view is not None else ScanView(points_xyz, config.oneclick.sight, ground_xyz)
     for index, instance in enumerate(point_labels.instances):
         members, score = instance.members, instance.score
         if len(members) < config.min_instance_points:

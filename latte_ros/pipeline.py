@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from latte_ros.datasets.base import Frame
-from latte_ros.fusion import FusionConfig, label_points, project, proposals
+from latte_ros.fusion import FusionConfig, frame_proposals, label_points, project
 from latte_ros.ground import GroundConfig, ground_under, segment_ground
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import finite_xyz_mask, xyz_array
@@ -52,13 +52,14 @@ class PrelabelPipeline:
         # as the graph passes it on: the non-ground cloud's float32 height_above_ground field
         under = ground_under(nonground, result.heights_m[~result.ground].astype(np.float32))
         t1 = time.perf_counter()
-        boxes: list[LabelRecord] = []
+        point_labels, seen = None, None
         if self.model is not None and frame.image is not None and frame.calib is not None:
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
-            boxes = proposals(nonground, point_labels, None, frame.stamp_ns, self.config.fusion, under,
-                              xyz[result.ground])
+            seen = projection.visible
+        boxes = frame_proposals(nonground, point_labels, seen, self.config.fusion, frame.stamp_ns, under,
+                                xyz[result.ground])
         t2 = time.perf_counter()
         # as the player publishes it on /latte/odom: with the sensor's pose, tracks live in the world
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,

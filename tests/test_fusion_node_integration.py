@@ -1,5 +1,6 @@
 """image_fusion as its own process over real DDS with the shipped synthetic model: labelled
-cloud, proposals, overlay, crops; and without a usable model: fusion off, proposals empty."""
+cloud, proposals, overlay, crops; and without a usable model: fusion off, the LiDAR's own
+vehicle proposals."""
 
 from __future__ import annotations
 
@@ -10,10 +11,12 @@ import pytest
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
+from latte_ros.geometry import bev_iou
+from latte_ros.ground import HEIGHT_FIELD, segment_ground
 from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, compressed_image_msg, image_msg,
                                         transform_stamped_msg)
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
-from latte_ros.msgs_util.pointcloud2 import decode_cloud
+from latte_ros.msgs_util.pointcloud2 import decode_cloud, with_fields
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos
 from latte_ros.oneclick import prepare
 from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -112,9 +115,21 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
         assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1, 30), log.read_text()
         probe.cloud.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))  # no camera at all
         assert wait_until(lambda: probe.proposals and probe.labeled, 20), log.read_text()
+        # a cloud without its height above the ground tells nothing of what stands on it
         assert marker_array_to_boxes(probe.proposals[-1]) == []
         assert (decode_cloud(probe.labeled[-1])["label"] == 0).all()
         assert "fusion is off" in log.read_text() and process.poll() is None
+        # ground_segmentation's cloud: the LiDAR's own vehicles, over the whole scan
+        points = frame.points[np.isfinite(xyz_array(frame.points)).all(axis=1)]
+        result = segment_ground(xyz_array(points, np.float64))
+        nonground = with_fields(points[~result.ground], **{HEIGHT_FIELD: result.heights_m[~result.ground].astype(np.float32)})
+        probe.cloud.publish(cloud_msg(nonground, frame.stamp_ns + 100_000_000, "velodyne"))
+        assert wait_until(lambda: len(probe.proposals) >= 2, 20), log.read_text()
+        boxes = marker_array_to_boxes(probe.proposals[-1])
+        vehicles = [g for g in frame.gt if g.cls in ("Car", "Van") and g.extra["num_points"] >= 100]
+        found = [g for g in vehicles if any(bev_iou(b.box, g.box) >= 0.5 for b in boxes)]
+        assert boxes and {b.cls for b in boxes} <= {"Car", "Van"} and len(found) >= 0.5 * len(vehicles), \
+            ([b.box for b in boxes], [g.box for g in vehicles])
     finally:
         process.terminate()
         process.wait(timeout=20)
@@ -131,13 +146,16 @@ def test_image_fusion_takes_fusion_config_parameters(ros_context):
     node = ImageFusionNode(context=ros_context, parameter_overrides=[
         Parameter("min_component_share", Parameter.Type.DOUBLE, 0.55),
         Parameter("adopt_component", Parameter.Type.BOOL, False),
-        Parameter("sight.sensor_xyz", Parameter.Type.DOUBLE_ARRAY, [1.2, 0.0, 1.9])])
+        Parameter("sight.sensor_xyz", Parameter.Type.DOUBLE_ARRAY, [1.2, 0.0, 1.9]),
+        Parameter("lidar.where", Parameter.Type.STRING, "everywhere"),
+        Parameter("lidar.max_range_m", Parameter.Type.DOUBLE, 40.0)])
     try:
         assert node.config.min_component_share == 0.55 and node.config.adopt_component is False
         assert node.config.max_size_ratio == FusionConfig().max_size_ratio
         assert node.has_parameter("min_semantic_confidence")
         # lines of sight from the LiDAR where a base_link cloud has it (prelabel --sensor-xyz)
         assert node.config.oneclick.sight.sensor_xyz == (1.2, 0.0, 1.9) and node.config.oneclick.sight.enabled
+        assert (node.config.lidar.where, node.config.lidar.max_range_m) == ("everywhere", 40.0)
     finally:
         node.destroy_node()
 

@@ -63,7 +63,9 @@ def test_prelabel_bag_through_the_graph_matches_in_process(tmp_path, synthetic_b
     per_frame = {k: [online(r) for r in records] for k, records in without_backfill(graph_labels).items()}
     points = {f.index: xyz_array(f.points, np.float64) for f in frames}
     refined = backfill(apply_consensus(in_process), lambda k: points[k][np.all(np.isfinite(points[k]), axis=1)])
-    for expected, written in ((in_process, per_frame), (refined, graph_labels)):
+    kept = {r.track_id for records in refined.values() for r in records}  # the consensus drops one-frame tracks
+    in_process_kept = {k: [r for r in records if r.track_id in kept] for k, records in in_process.items()}
+    for expected, written in ((in_process_kept, per_frame), (refined, graph_labels)):
         for index in in_process:
             _assert_same_boxes(expected[index], written[index], index)
     tracks: dict[int, set] = {}
@@ -252,16 +254,18 @@ def test_prelabel_labels_each_real_kitti_object_frame_alone(tmp_path, domain_id,
     frame = KittiObject(root)[1]
     alone = PrelabelPipeline(open_model(str(MODELS / "yolox_nano" / "yolox_nano.onnx")),
                              PipelineConfig(tracker=TrackerConfig(independent_frames=True))).run_frame(frame)
-    pairs = match(labels[1], alone)
-    assert len(alone) == 1 and len(pairs) == 1 and pairs[0][2] > 0.95
+    pairs = match(_in_view(labels[1], frame), _in_view(alone, frame))
+    assert len(_in_view(alone, frame)) == 1 and len(pairs) == 1 and pairs[0][2] > 0.95
+    assert len(alone) == len(labels[1])  # and the LiDAR's vehicles outside the camera's view
     assert (tmp_path / "out" / "labels" / "kitti_object" / "calib" / "000001.txt").is_file()
     written = read_kitti_object_labels(tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000001.txt",
                                        frame.calib)
     truck = next(r for r in frame.gt if r.cls == "Truck")
-    bottom = [r.box.center[2] - 0.5 * r.box.size[2] for r in (written[0], truck)]
-    shared = image_box_intersection(written[0].bbox_2d, truck.bbox_2d)
-    assert len(written) == 1 and abs(bottom[0] - bottom[1]) < 0.4, (bottom, written[0].box)
-    assert shared / (image_box_area(written[0].bbox_2d) + image_box_area(truck.bbox_2d) - shared) > 0.8
+    [seen] = _in_view(written, frame)
+    bottom = [r.box.center[2] - 0.5 * r.box.size[2] for r in (seen, truck)]
+    shared = image_box_intersection(seen.bbox_2d, truck.bbox_2d)
+    assert abs(bottom[0] - bottom[1]) < 0.4, (bottom, seen.box)
+    assert shared / (image_box_area(seen.bbox_2d) + image_box_area(truck.bbox_2d) - shared) > 0.8
 
 
 def test_prelabel_goes_on_past_a_wrong_calibration_and_a_missing_last_image(tmp_path, domain_id, yolox):
@@ -270,6 +274,7 @@ def test_prelabel_goes_on_past_a_wrong_calibration_and_a_missing_last_image(tmp_
     import shutil
 
     from conftest import MODELS, shared_path
+    from latte_ros.datasets.kitti import KittiObject
 
     root = tmp_path / "kitti"
     shutil.copytree(shared_path("kitti_object", "training"), root / "training")
@@ -281,7 +286,15 @@ def test_prelabel_goes_on_past_a_wrong_calibration_and_a_missing_last_image(tmp_
     assert result.code == UNREADABLE_EXIT and result.frames_done == 2, log.getvalue()
     store = LabelStore(tmp_path / "out")
     assert sorted(store.done) == [0, 2] and "000001.txt" in store.unreadable[1] and "P2" in store.unreadable[1]
-    assert [r.cls for r in store.by_frame()[0]] == ["Pedestrian"]
+    assert [r.cls for r in _in_view(store.by_frame()[0], KittiObject(root)[0])] == ["Pedestrian"]
+
+
+def _in_view(records: list, frame) -> list:
+    """The boxes whose centre the frame's camera sees (the rest: the LiDAR's own proposals)."""
+    from latte_ros.fusion import project
+
+    height, width = frame.image.shape[:2]
+    return [r for r in records if project(np.array([r.box.center]), frame.calib, width, height).visible[0]]
 
 
 def test_pipeline_goes_on_through_empty_and_nan_clouds():

@@ -14,15 +14,18 @@ publishes the image patch on ``/latte/click/crop`` (the paper's visual confirmat
 
 The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-major) or the
 latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the player sends the
-dataset's). Parameters: ``model_path`` (empty: fusion is off, proposals stay empty),
+dataset's). Parameters: ``model_path`` (empty: fusion is off, and the proposals are the
+LiDAR's own vehicles, ``lidar_proposals``),
 ``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, ``model_ahead``
 (run the model on each image as it comes, on a thread of its own, where every image has its
 cloud, as the player's have: offline, the model then works while earlier clouds are fused), and
 ``rectify_images`` (the image topic is a driver's raw, distorted one: remap each image to the
-camera info's P first; the player's images are rectified already), the ``FusionConfig`` fields
-and ``sight.*`` (``SightConfig``: where the LiDAR is in the cloud's frame, for box completion).
-A missing camera, stamps too far apart, or a model that cannot be used: a log line, and the
-node keeps going (a frame without fusion still gets its, empty, proposals).
+camera info's P first; the player's images are rectified already), the ``FusionConfig`` fields,
+``sight.*`` (``SightConfig``: where the LiDAR is in the cloud's frame, for box completion) and
+``lidar.*`` (``LidarProposalConfig``: vehicles the LiDAR alone proposes where the camera does
+not look, ``lidar.where``). A missing camera, stamps too far apart, or a model that cannot be
+used: a log line, and the node keeps going (a frame without fusion still gets the LiDAR's
+proposals, over the whole scan).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.calibration import Calibration
-from latte_ros.fusion import FusionConfig, crop_for_box, label_points, overlay, project, proposals
+from latte_ros.fusion import FusionConfig, crop_for_box, frame_proposals, label_points, overlay, project
 from latte_ros.ground import HEIGHT_FIELD, ground_under
 from latte_ros.msgs_util.convert import cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
@@ -49,6 +52,7 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_b
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
+from latte_ros.lidar_proposals import LidarProposalConfig
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
 from latte_ros.segmentation import ModelError, open_model
@@ -67,7 +71,8 @@ class ImageFusionNode(Node):
         self.resend_grace_s = declare("resend_grace_s", 1.0).value
         self.config = declare_config(self, FusionConfig)  # min_component_share, max_size_ratio, ...
         self.config = replace(self.config, oneclick=replace(self.config.oneclick,
-                                                            sight=declare_config(self, SightConfig, "sight")))
+                                                            sight=declare_config(self, SightConfig, "sight")),
+                              lidar=declare_config(self, LidarProposalConfig, "lidar"))
         self.model = None
         if model_path:
             try:
@@ -78,7 +83,8 @@ class ImageFusionNode(Node):
             except (ModelError, OSError, ValueError) as error:
                 self.get_logger().error(f"fusion is off: {error}")
         else:
-            self.get_logger().info("fusion is off: no model_path configured (proposals stay empty)")
+            self.get_logger().info(f"fusion is off: no model_path configured (proposals: the LiDAR's vehicles, "
+                                   f"lidar.where={self.config.lidar.where})")
         self.camera = CameraInput(self, np.asarray(extrinsic, float).reshape(4, 4) if len(extrinsic) == 16 else None,
                                   declare("rectify_images", False).value)
         # stamp -> (frame id, RGB, the model's labels of it, being made). With ``model_ahead``
@@ -150,10 +156,10 @@ class ImageFusionNode(Node):
     def _ready(self, stamp: int) -> bool:
         """Whether a cloud of ``stamp`` has what its fusion takes: its image, and its ground
         where a node publishes ground clouds."""
-        if self.model is None:
+        if self.model is None and self.config.lidar.where == "off":
             return True
         has_ground = stamp in self.grounds or not self.count_publishers(TOPICS["ground"])
-        return has_ground and self._image_for(stamp) is not None
+        return has_ground and (self.model is None or self._image_for(stamp) is not None)
 
     def _fuse_ready(self) -> None:
         for stamp in [s for s in self.pending if self._ready(s)]:
@@ -214,18 +220,20 @@ class ImageFusionNode(Node):
         remember(self.clouds, stamp, (msg.header.frame_id, xyz), self.history)
         image = self._image_for(stamp)
         calib = self._calibration(image[1] if image else None, stamp)
+        heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
+        under = ground_under(xyz, heights) if heights is not None else None
         if self.model is None or image is None or calib is None:
             if self.model is not None:
                 why = "no image of that stamp" if image is None else "no camera info or extrinsic yet"
                 self.get_logger().warn(f"no fusion for cloud {stamp}: {why}")
-            self._publish(msg, points, None, [])
+            # the LiDAR's own vehicle proposals, everywhere: no image model looked at any of it
+            self._publish(msg, points, None, frame_proposals(xyz, None, None, self.config, stamp, under,
+                                                             self.grounds.get(stamp)))
             return
         rgb = image[1]
         projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
         point_labels = label_points(xyz, image[2].result() if image[2] else self.model(rgb), projection, self.config)
-        heights = points[HEIGHT_FIELD] if HEIGHT_FIELD in (points.dtype.names or ()) else None
-        under = ground_under(xyz, heights) if heights is not None else None
-        boxes = proposals(xyz, point_labels, None, stamp, self.config, under, self.grounds.get(stamp))
+        boxes = frame_proposals(xyz, point_labels, projection.visible, self.config, stamp, under, self.grounds.get(stamp))
         self._publish(msg, points, point_labels, boxes)
         self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
 

@@ -1,0 +1,112 @@
+"""Vehicle proposals from the LiDAR alone, where no image model looks.
+
+A front camera sees a quarter of a spinning LiDAR's scan: on the synthetic street 61 % of
+the objects with 10 or more points lie outside its view, and a bag without a camera (or a
+run without a model) has no proposals at all. There every car would be drawn by hand.
+
+Without an image there is no class evidence, so only what the points alone tell apart is
+proposed: a vehicle, as a cluster standing on the ground (its lowest points near it: tree
+crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fence is lower,
+a building higher), and showing at least a car's length and width across its points (a
+pole, a trunk or a person shows less; a wall more). A person-sized cluster is not proposed:
+poles, trunks and bins look the same to a LiDAR. Measured on the real kitti_raw drive, in the
+camera's view, against YOLOX's fusion proposals: 17 of 18 such clusters were vehicles the
+image model found too.
+
+Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
+ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from latte_ros.boxfit import fit_box
+from latte_ros.cluster import euclidean_clusters
+from latte_ros.geometry import bev_iou
+from latte_ros.labels import LabelRecord
+from latte_ros.occlusion import ScanView
+from latte_ros.oneclick import OneClickConfig, footprint
+from latte_ros.poles import without_poles
+
+WHERE = ("outside_view", "everywhere", "off")
+PROPOSED_CLASSES = ("Car", "Van")
+
+
+@dataclass(frozen=True)
+class LidarProposalConfig:
+    # outside_view: where the camera does not see (everywhere in a frame without a model or
+    # image); everywhere: in its view too, beside the image model's; off
+    where: str = "outside_view"
+    cluster_eps_m: float = 0.6
+    min_points: int = 15
+    max_range_m: float = 50.0       # BEV from the LiDAR; farther clusters show too little
+    max_bottom_m: float = 0.6       # above the ground: where the cluster's lowest points lie
+    min_top_m: float = 1.2          # above the ground: where its highest point lies
+    max_top_m: float = 2.3
+    min_length_m: float = 2.5       # its points' extent along and across its fitted heading
+    max_length_m: float = 6.5
+    min_width_m: float = 1.0
+    max_width_m: float = 2.6
+    max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
+    score: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.where not in WHERE:
+            raise ValueError(f"lidar proposals where={self.where!r}: one of {', '.join(WHERE)}")
+
+
+def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | None, view: ScanView,
+                    config: LidarProposalConfig = LidarProposalConfig(),
+                    oneclick: OneClickConfig = OneClickConfig(), seen: np.ndarray | None = None,
+                    stamp_ns: int = 0, first_id: int = 0) -> list[LabelRecord]:
+    """Vehicle boxes of the non-ground cloud ``points_xyz`` (its frame), numbered from
+    ``first_id``. ``ground_under_points``: the ground below each point (``ground.ground_under``;
+    None: nothing is proposed, as nothing tells what stands on the ground); ``view``: the
+    scan's lines of sight; ``seen``: which points the camera sees, where an image model
+    labelled them (None: it labelled none, so every cluster may be proposed)."""
+    if config.where == "off" or ground_under_points is None or len(points_xyz) == 0:
+        return []
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    offset = points[:, :2] - np.asarray(view.sensor_xy)
+    near = np.flatnonzero(np.all(np.isfinite(points), axis=1) & (np.hypot(offset[:, 0], offset[:, 1]) <= config.max_range_m))
+    heights = points[:, 2] - np.asarray(ground_under_points, dtype=float)[:, 2]
+    out: list[LabelRecord] = []
+    for cluster in euclidean_clusters(points[near], eps_m=config.cluster_eps_m, min_points=config.min_points):
+        members = near[cluster]
+        if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
+            continue  # the image model's to name
+        box, cls, visible_lw = _vehicle(points[members], heights[members], ground_under_points[members], view,
+                                        config, oneclick)
+        if box is None:
+            continue
+        out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=config.score,
+                               source="proposal", stamp_ns=stamp_ns,
+                               extra={"num_points": int(len(members)), "visible_lw": visible_lw, "lidar_only": True}))
+    return out
+
+
+def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
+             config: LidarProposalConfig, oneclick: OneClickConfig):
+    """(box, class, visible length and width) of a cluster that looks like a vehicle, else
+    (None, "", [])."""
+    if np.percentile(heights_m, 2) > config.max_bottom_m or not config.min_top_m <= heights_m.max() <= config.max_top_m:
+        return None, "", []
+    body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
+    body = body[without_poles(body)]  # a post the car stands by
+    seen_box, _ = fit_box(body, ground_z, replace(oneclick.boxfit, complete_extent=False), cls="Car")
+    length, width = seen_box.size[:2]
+    if not (config.min_length_m <= length <= config.max_length_m and config.min_width_m <= width <= config.max_width_m):
+        return None, "", []
+    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
+    if cls not in PROPOSED_CLASSES:
+        return None, "", []
+    return box, cls, [round(float(length), 3), round(float(width), 3)]
+
+
+def beside(image_boxes: list[LabelRecord], lidar_boxes: list[LabelRecord], iou: float) -> list[LabelRecord]:
+    """The image model's proposals, then the LiDAR's that overlap none of them by more than
+    ``iou`` (BEV): where both box one object, the image's class evidence decides."""
+    return image_boxes + [b for b in lidar_boxes if all(bev_iou(b.box, a.box) <= iou for a in image_boxes)]

@@ -1,0 +1,128 @@
+"""Vehicles the LiDAR alone proposes where no image model looks: on synthetic streets with
+known answers (outside the camera's view), on a hand-made scene of the clutter that looks
+nothing like a vehicle, and on the real kitti_raw drive against YOLOX's fusion proposals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from latte_ros.datasets.kitti import KittiRaw
+from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.fusion import FusionConfig, frame_proposals, label_points, project
+from latte_ros.geometry import bev_iou
+from latte_ros.ground import ground_under, segment_ground
+from latte_ros.lidar_proposals import LidarProposalConfig, lidar_proposals
+from latte_ros.msgs_util.pointcloud2 import xyz_array
+from latte_ros.occlusion import ScanView
+from latte_ros.oneclick import prepare
+from latte_ros.segmentation import open_model
+
+VEHICLES = ("Car", "Van", "Truck")
+
+
+def _prepared(points_xyz: np.ndarray):
+    """(non-ground points, the ground under each, the scan's lines of sight), as image_fusion has them."""
+    prepared = prepare(points_xyz)
+    nonground = prepared.nonground_xyz
+    under = ground_under(nonground, prepared.ground.height_above_ground(nonground))
+    return nonground, under, ScanView(nonground, ground_xyz=prepared.ground_xyz)
+
+
+def _seen(frame, nonground: np.ndarray) -> np.ndarray:
+    height, width = frame.image.shape[:2]
+    return project(nonground, frame.calib, width, height).visible
+
+
+@pytest.mark.parametrize("seed", [7, 13])
+def test_vehicles_outside_the_cameras_view_are_proposed_and_clutter_mostly_is_not(seed):
+    dataset = Synthetic(SyntheticConfig(frames=21, seed=seed))
+    true = false = beside_the_camera = 0
+    for k in (0, 10, 20):
+        frame = dataset[k]
+        nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+        seen = _seen(frame, nonground)
+        for record in lidar_proposals(nonground, under, view, seen=seen):
+            assert record.cls in ("Car", "Van") and record.extra["lidar_only"] and record.source == "proposal"
+            beside_the_camera += seen[record.box.contains(nonground)].mean() > 0.5
+            best = max((bev_iou(record.box, g.box) for g in frame.gt if g.cls in VEHICLES), default=0.0)
+            true += best >= 0.5
+            false += best < 0.1
+    assert beside_the_camera == 0  # what the camera sees is the image model's
+    assert true >= 8 and false <= 0.2 * true, (true, false)  # measured 11 and 0 (seed 7), 12 and 0 (seed 13)
+
+
+def _box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> np.ndarray:
+    """Points on the two faces and the top of an upright box that face a sensor at the origin."""
+    (cx, cy), (length, width, height) = centre_xy, size_lwh
+    near_x, near_y = cx - np.sign(cx) * length / 2, cy - np.sign(cy) * width / 2
+    xs, ys, zs = (np.arange(-s / 2, s / 2 + 1e-9, step_m) for s in (length, width, height))
+    face_x = np.array([(near_x, cy + y, bottom_z + height / 2 + z) for y in ys for z in zs])
+    face_y = np.array([(cx + x, near_y, bottom_z + height / 2 + z) for x in xs for z in zs])
+    top = np.array([(cx + x, cy + y, bottom_z + height) for x in xs for y in ys])
+    return np.vstack([face_x, face_y, top])
+
+
+def test_a_car_is_proposed_and_a_wall_a_pole_a_hedge_a_person_and_a_tree_crown_are_not():
+    gx, gy = np.meshgrid(np.arange(-30, 30, 0.25), np.arange(-30, 30, 0.25))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
+    car = _box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7)
+    clutter = [_box_surface((-15.0, 8.0), (12.0, 0.3, 3.5), -1.7),   # a wall
+               _box_surface((8.0, -6.0), (0.2, 0.2, 4.5), -1.7),     # a pole
+               _box_surface((-8.0, -9.0), (4.0, 1.0, 0.9), -1.7),    # a hedge
+               _box_surface((5.0, 10.0), (0.5, 0.4, 1.75), -1.7),    # a person
+               _box_surface((-12.0, -3.0), (3.0, 2.0, 1.8), 0.5)]    # a tree crown, 2.2 m up
+    points = np.vstack([ground, car, *clutter])
+    result = segment_ground(points)
+    nonground = points[~result.ground]
+    under = ground_under(nonground, result.heights_m[~result.ground])
+    proposed = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+    assert [r.cls for r in proposed] == ["Car"]
+    assert np.hypot(proposed[0].box.center[0] - 12.0, proposed[0].box.center[1] - 4.0) < 0.3
+    assert proposed[0].box.size[:2] == pytest.approx((4.2, 1.8), abs=0.3)
+    assert lidar_proposals(nonground, under, ScanView(nonground), LidarProposalConfig(where="off")) == []
+    assert lidar_proposals(nonground, None, ScanView(nonground)) == []  # no ground: nothing stands on it
+    assert lidar_proposals(np.zeros((0, 3)), np.zeros((0, 3)), ScanView(np.zeros((0, 3)))) == []
+    with pytest.raises(ValueError, match="one of outside_view"):
+        LidarProposalConfig(where="nowhere")
+
+
+def test_beside_an_image_models_proposals_the_lidars_take_only_what_the_camera_does_not_see():
+    frame = Synthetic(SyntheticConfig(frames=1, seed=7))[0]
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    seen = _seen(frame, nonground)
+    height, width = frame.image.shape[:2]
+    labels = label_points(nonground, open_model("synthetic")(frame.image), project(nonground, frame.calib, width, height))
+    boxes = frame_proposals(nonground, labels, seen, ground_under_points=under, ground_xyz=view.ground_xyz)
+    image_boxes = [r for r in boxes if not r.extra.get("lidar_only")]
+    lidar_boxes = [r for r in boxes if r.extra.get("lidar_only")]
+    assert image_boxes and lidar_boxes
+    assert all(seen[r.box.contains(nonground)].mean() <= 0.5 for r in lidar_boxes)
+    assert len({r.track_id for r in boxes}) == len(boxes)  # one marker id each
+    everywhere = FusionConfig(lidar=LidarProposalConfig(where="everywhere"))
+    both = frame_proposals(nonground, labels, seen, everywhere, ground_under_points=under, ground_xyz=view.ground_xyz)
+    assert all(bev_iou(a.box, b.box) <= everywhere.proposal_overlap_iou for a in both if a.extra.get("lidar_only")
+               for b in both if not b.extra.get("lidar_only"))
+    # no model looked at the frame: the LiDAR's proposals cover all of it
+    alone = frame_proposals(nonground, None, None, ground_under_points=under, ground_xyz=view.ground_xyz)
+    assert len(alone) > len(lidar_boxes) and all(r.extra["lidar_only"] for r in alone)
+
+
+def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_finds(yolox):
+    """In the camera's view, against YOLOX's fusion proposals: measured 17 of 18 boxes on
+    the same vehicles (the 18th: the car 26 m ahead, boxed apart from YOLOX's by 0.21 IoU)."""
+    agree = total = 0
+    everywhere = LidarProposalConfig(where="everywhere")
+    for frame in list(KittiRaw(shared_path("kitti_raw_2011_09_26")))[::2]:
+        nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+        seen = _seen(frame, nonground)
+        height, width = frame.image.shape[:2]
+        labels = label_points(nonground, yolox(frame.image), project(nonground, frame.calib, width, height))
+        image_boxes = frame_proposals(nonground, labels, seen, FusionConfig(lidar=LidarProposalConfig(where="off")),
+                                      ground_under_points=under, ground_xyz=view.ground_xyz)
+        for record in lidar_proposals(nonground, under, view, everywhere):
+            if seen[record.box.contains(nonground)].mean() > 0.5:
+                total += 1
+                agree += max((bev_iou(record.box, b.box) for b in image_boxes), default=0.0) > 0.3
+    assert total >= 12 and agree >= 0.85 * total, (agree, total)
