@@ -41,6 +41,7 @@ class LidarProposalConfig:
     # image); everywhere: in its view too, beside the image model's; off
     where: str = "outside_view"
     cluster_eps_m: float = 0.6
+    cluster_voxel_m: float = 0.15   # the whole scan is clustered over one point per voxel
     min_points: int = 15
     max_range_m: float = 50.0       # BEV from the LiDAR; farther clusters show too little
     max_bottom_m: float = 0.6       # above the ground: where the cluster's lowest points lie
@@ -74,7 +75,8 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
     near = np.flatnonzero(np.all(np.isfinite(points), axis=1) & (np.hypot(offset[:, 0], offset[:, 1]) <= config.max_range_m))
     heights = points[:, 2] - np.asarray(ground_under_points, dtype=float)[:, 2]
     out: list[LabelRecord] = []
-    for cluster in euclidean_clusters(points[near], eps_m=config.cluster_eps_m, min_points=config.min_points):
+    for cluster in euclidean_clusters(points[near], eps_m=config.cluster_eps_m, min_points=config.min_points,
+                                      voxel_m=config.cluster_voxel_m):
         members = near[cluster]
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
@@ -93,6 +95,10 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     """(box, class, visible length and width) of a cluster that looks like a vehicle, else
     (None, "", [])."""
     if np.percentile(heights_m, 2) > config.max_bottom_m or not config.min_top_m <= heights_m.max() <= config.max_top_m:
+        return None, "", []
+    # no heading makes a footprint longer than its axis-aligned extent's diagonal: most
+    # clusters (poles, people, bins) are told from a vehicle before any fit
+    if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) < config.min_length_m:
         return None, "", []
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
