@@ -28,15 +28,17 @@ RAW = SHARED / "data" / "kitti_raw_2011_09_26"
 YOLOX = SHARED / "models" / "yolox_nano" / "yolox_nano.onnx"
 
 
-def graph_rate(model: str, bare_kib: int) -> None:
+def graph_rate(model: str, bare_kib: int, lidar: str = "outside_view") -> float:
+    """The graph's steady-state frames/s (``lidar``: image_fusion's ``lidar.where``)."""
     with tempfile.TemporaryDirectory() as out, NodeMemory() as memory:
         log = io.StringIO()
-        result = run_prelabel(str(RAW), Path(out) / "run", model=model, stream=log)
+        result = run_prelabel(str(RAW), Path(out) / "run", model=model, stream=log,
+                              extra={"image_fusion": {"lidar.where": lidar}})
         progress = log.getvalue().split("\r")[-1].strip()
-        label = Path(model).name if model else "no model"
+        label = (Path(model).name if model else "no model") + ("" if lidar == "outside_view" else f", lidar {lidar}")
+        rate = progress.split('frames  ')[1].split('ETA')[0].strip() if 'frames/s' in progress else '?'
         print(f"graph, {label:<16} {result.frames_done} frames in {result.seconds:5.1f} s incl. start-up; "
-              f"steady state: {progress.split('frames  ')[1].split('ETA')[0].strip() if 'frames/s' in progress else '?'}"
-              f" (code {result.code})")
+              f"steady state: {rate} (code {result.code}); {result.summary.get('boxes', 0)} boxes")
         refine = next((line for line in log.getvalue().splitlines() if "track consensus and backfill" in line), "")
         print(f"graph, {label:<16} then {refine.removeprefix('prelabel: ')}")
     cells = "  ".join(f"{name} {kib / 1024:5.0f} MiB ({kib / bare_kib:.1f}x)"
@@ -47,6 +49,7 @@ def graph_rate(model: str, bare_kib: int) -> None:
                     for name, seconds in sorted(memory.cpu_s.items()))
     print(f"graph, {label:<16} CPU per frame per node (start-up included, {sum(memory.cpu_s.values()):.1f} s "
           f"in all): {cpu}")
+    return float(rate.split()[0]) if rate != "?" else float("nan")
 
 
 def per_node(model) -> None:
@@ -75,8 +78,11 @@ def main() -> None:
     graph_rate("", bare_kib)
     per_node(None)
     if YOLOX.is_file():
-        graph_rate(str(YOLOX), bare_kib)
+        with_lidar = graph_rate(str(YOLOX), bare_kib)
         per_node(open_model(str(YOLOX), threads=1))
+        without = graph_rate(str(YOLOX), bare_kib, lidar="off")
+        print(f"graph, {YOLOX.name}: the LiDAR's own proposals (lidar.where outside_view) cost "
+              f"{without:.2f} -> {with_lidar:.2f} frames/s ({with_lidar / without:.2f}x)")
     else:
         print(f"{YOLOX} not found: the model rows are skipped")
 

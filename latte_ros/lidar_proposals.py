@@ -25,7 +25,7 @@ import numpy as np
 
 from latte_ros.boxfit import fit_box
 from latte_ros.cluster import euclidean_clusters
-from latte_ros.geometry import bev_iou
+from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
@@ -80,10 +80,10 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
         members = near[cluster]
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
-        box, cls, visible_lw = _vehicle(points[members], heights[members], ground_under_points[members], view,
-                                        config, oneclick)
-        if box is None:
+        vehicle = _vehicle(points[members], heights[members], ground_under_points[members], view, config, oneclick)
+        if vehicle is None:
             continue
+        box, cls, visible_lw = vehicle
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=config.score,
                                source="proposal", stamp_ns=stamp_ns,
                                extra={"num_points": int(len(members)), "visible_lw": visible_lw, "lidar_only": True}))
@@ -91,24 +91,23 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
 
 
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
-             config: LidarProposalConfig, oneclick: OneClickConfig):
-    """(box, class, visible length and width) of a cluster that looks like a vehicle, else
-    (None, "", [])."""
+             config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
+    """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
     if np.percentile(heights_m, 2) > config.max_bottom_m or not config.min_top_m <= heights_m.max() <= config.max_top_m:
-        return None, "", []
+        return None
     # no heading makes a footprint longer than its axis-aligned extent's diagonal: most
     # clusters (poles, people, bins) are told from a vehicle before any fit
     if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) < config.min_length_m:
-        return None, "", []
+        return None
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
     seen_box, _ = fit_box(body, ground_z, replace(oneclick.boxfit, complete_extent=False), cls="Car")
     length, width = seen_box.size[:2]
     if not (config.min_length_m <= length <= config.max_length_m and config.min_width_m <= width <= config.max_width_m):
-        return None, "", []
+        return None
     box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
     if cls not in PROPOSED_CLASSES:
-        return None, "", []
+        return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]
 
 
