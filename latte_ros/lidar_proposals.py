@@ -10,8 +10,8 @@ crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fenc
 a building higher), and showing at least a car's length and width across its points (a
 pole, a trunk or a person shows less; a wall more). A person-sized cluster is not proposed:
 poles, trunks and bins look the same to a LiDAR. Measured on the real kitti_raw drive, in the
-camera's view, against YOLOX's fusion proposals: 17 of 18 such clusters were vehicles the
-image model found too.
+camera's view, against YOLOX's fusion proposals: 24 of 27 such clusters were vehicles the
+image model found too (``benchmarks/bench_lidar_proposals.py``).
 
 Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
 ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
