@@ -7,11 +7,14 @@ run without a model) has no proposals at all. There every car would be drawn by 
 Without an image there is no class evidence, so only what the points alone tell apart is
 proposed: a vehicle, as a cluster standing on the ground (its lowest points near it: tree
 crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fence is lower,
-a building higher), and showing at least a car's length and width across its points (a
-pole, a trunk or a person shows less; a wall more). A person-sized cluster is not proposed:
-poles, trunks and bins look the same to a LiDAR. Measured on the real kitti_raw drive, in the
-camera's view, against YOLOX's fusion proposals: 24 of 27 such clusters were vehicles the
-image model found too (``benchmarks/bench_lidar_proposals.py``).
+a building higher), and showing at least a car's width along its longer side and a metre
+across (a car seen end-on shows its width; a pole, a trunk or a person shows less, a wall
+more). A person-sized cluster is not proposed: poles, trunks and bins look the same to a
+LiDAR. Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
+proposals: 60 of 80 such clusters were vehicles the image model found too; 2.5 m instead of
+1.5 m along the longer side: 24 of 27, but on the 9 synthetic scenes the whole scan's
+operations per object went 22.90 -> 15.78 instead of -> 14.13
+(``benchmarks/bench_lidar_proposals.py``).
 
 Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
 ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
@@ -47,7 +50,7 @@ class LidarProposalConfig:
     max_bottom_m: float = 0.6       # above the ground: where the cluster's lowest points lie
     min_top_m: float = 1.2          # above the ground: where its highest point lies
     max_top_m: float = 2.3
-    min_length_m: float = 2.5       # its points' extent along and across its fitted heading
+    min_length_m: float = 1.5       # its points' extent along and across its fitted heading
     max_length_m: float = 6.5
     min_width_m: float = 1.0
     max_width_m: float = 2.6
