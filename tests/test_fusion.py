@@ -664,6 +664,22 @@ def test_proposals_in_kittis_dontcare_regions_are_not_false():
     assert tally.false == {"Pedestrian": 2}
 
 
+def test_a_box_outside_the_cameras_view_counts_only_over_the_whole_scan():
+    """In the camera's view GT counts there alone, so a box behind the camera is neither right
+    nor false; over the whole scan (a team labelling all around) the same box on nothing is a
+    false one, and the objects there count."""
+    from latte_ros.evaluation_fusion import evaluate_boxes
+    from latte_ros.labels import LabelRecord
+
+    dataset = Synthetic(SyntheticConfig(frames=1, seed=7))
+    behind = LabelRecord(0, "Car", Box3D((-6.0, -30.0, -1.0), (3.9, 1.6, 1.5), 0.0), track_id=1)
+    assert max(bev_iou(behind.box, g.box) for g in dataset[0].gt) == 0.0
+    in_view = evaluate_boxes(dataset, {0: [behind]}, "prelabel")["overall"]
+    whole = evaluate_boxes(dataset, {0: [behind]}, "prelabel", full_scan=True)["overall"]
+    assert in_view["false_proposals"] == 0 and whole["false_proposals"] == 1
+    assert whole["instances"] > 2 * in_view["instances"]  # most objects lie outside a front camera's view
+
+
 def test_crop_of_a_box():
     frame = KittiObject(shared_path("kitti_object"))[0]
     pedestrian = next(r for r in frame.gt if r.cls == "Pedestrian")

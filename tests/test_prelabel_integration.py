@@ -203,9 +203,14 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
     assert all("T_world_from_lidar" in f.extra for f in frames)
     graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
              for k in range(drive.frames)]  # the tracker's per-frame boxes, before the consensus and backfill
+    kept = {r.track_id for records in graph for r in records}  # the consensus drops one-frame tracks
+
+    def tracked(records) -> list:
+        return [r for r in records if r.track_id in kept]
+
     with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
-    assert all(same(with_poses.run_frame(f), theirs) for f, theirs in zip(frames, graph)), log.getvalue()
-    assert not all(same(without.run_frame(replace_frame(f, extra={})), theirs) for f, theirs in zip(frames, graph))
+    assert all(same(tracked(with_poses.run_frame(f)), theirs) for f, theirs in zip(frames, graph)), log.getvalue()
+    assert not all(same(tracked(without.run_frame(replace_frame(f, extra={}))), theirs) for f, theirs in zip(frames, graph))
 
 
 def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):

@@ -45,6 +45,7 @@ from visualization_msgs.msg import MarkerArray
 from latte_ros.calibration import Calibration
 from latte_ros.fusion import FusionConfig, crop_for_box, frame_proposals, label_points, overlay, project
 from latte_ros.ground import HEIGHT_FIELD, ground_under
+from latte_ros.lidar_proposals import LidarProposalConfig
 from latte_ros.msgs_util.convert import cloud_msg, image_msg
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import rgb_from_msg
@@ -52,7 +53,6 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_b
 from latte_ros.msgs_util.pointcloud2 import MalformedMessageError, with_fields
 from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
-from latte_ros.lidar_proposals import LidarProposalConfig
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
 from latte_ros.segmentation import ModelError, open_model
@@ -154,8 +154,9 @@ class ImageFusionNode(Node):
                 self._fuse(self.pending.popitem(last=False)[1])  # they never came: fused without them
 
     def _ready(self, stamp: int) -> bool:
-        """Whether a cloud of ``stamp`` has what its fusion takes: its image, and its ground
-        where a node publishes ground clouds."""
+        """Whether a cloud of ``stamp`` has what its fusion takes: its image (with a model),
+        and its ground where a node publishes ground clouds (with a model or the LiDAR's own
+        proposals, whose lines of sight take in the ground's returns)."""
         if self.model is None and self.config.lidar.where == "off":
             return True
         has_ground = stamp in self.grounds or not self.count_publishers(TOPICS["ground"])
