@@ -136,6 +136,15 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
         spinner.close()
 
 
+def test_image_fusion_with_a_parameter_out_of_its_choices_says_which_and_exits(tmp_path, domain_id):
+    log = tmp_path / "bad_parameter.log"
+    process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", "lidar.where:=nowhere"], domain_id, log)
+    assert process.wait(timeout=30) == 2
+    text = log.read_text()
+    assert "cannot start" in text and "where='nowhere': one of outside_view, everywhere, off" in text
+    assert "Traceback" not in text
+
+
 def test_image_fusion_takes_fusion_config_parameters(ros_context):
     """Every FusionConfig field is a node parameter of the same name."""
     from rclpy.parameter import Parameter

@@ -118,7 +118,11 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     node = None
     executor = None
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except ValueError as error:  # a parameter out of its range or choices: say which, no traceback
+            print(f"{getattr(make_node, '__name__', 'node')}: cannot start: {error}", file=sys.stderr, flush=True)
+            return 2
         # a node whose callback groups may run side by side says how many threads it wants
         threads = int(getattr(node, "executor_threads", 1))
         executor = MultiThreadedExecutor(threads) if threads > 1 else SingleThreadedExecutor()
