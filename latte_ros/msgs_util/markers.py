@@ -58,7 +58,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
         text=f"score={record.score:.6g};source={record.source};frame={record.frame}"
              + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else "")
              + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else "")
-             + (f";measured_by={record.extra['measured_by']}" if "measured_by" in record.extra else ""))
+             + (f";measured_by={record.extra['measured_by']}" if "measured_by" in record.extra else "")
+             + (";lidar_only=1" if record.extra.get("lidar_only") else ""))
 
 
 def text_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
@@ -101,6 +102,8 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
         extra["visible_lw"] = [float(v) for v in meta["visible"].split(",")[:2]]
     if "measured_by" in meta:
         extra["measured_by"] = meta["measured_by"]
+    if meta.get("lidar_only") == "1":  # proposed by the LiDAR alone, no image looked (lidar_proposals)
+        extra["lidar_only"] = True
     return LabelRecord(frame=int(meta.get("frame", frame)), cls=str(marker.ns), box=box, track_id=int(marker.id),
                        score=float(meta.get("score", 1.0)), source=meta.get("source", "manual"),
                        stamp_ns=stamp_to_ns(marker.header.stamp), extra=extra)
