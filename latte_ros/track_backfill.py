@@ -105,5 +105,7 @@ def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, 
         return None
     box = fitted[0].box
     extra = {"num_points": int(fitted[0].extra.get("num_points", 0))}
+    if anchor.extra.get("lidar_only"):
+        extra["lidar_only"] = True  # carried back from a track no camera has seen
     return LabelRecord(frame, anchor.cls, Box3D(box.center, box.size, box.yaw, anchor.box.frame_id),
                        anchor.track_id, anchor.score, BACKFILL_SOURCE, stamp_ns=stamp_ns, extra=extra)

@@ -168,6 +168,8 @@ class Track:
     path: list[tuple[int, float, float]] = field(default_factory=list)  # (stamp ns, x, y) measured lately
     # per dimension, whether a measurement's points showed it (not completed to the class's size)
     size_seen: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    # no image model or person has measured it, only the LiDAR's own proposals (and re-fits)
+    lidar_only: bool = False
 
     @property
     def cls(self) -> str:
@@ -313,7 +315,8 @@ class BoxTracker:
                       # a re-fit of a lost track is no fresh sighting: it waits for min_hits
                       first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
                       measured_points=int(record.extra.get("num_points", 0)), measured_score=float(record.score),
-                      path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record))
+                      path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record),
+                      lidar_only=bool(record.extra.get("lidar_only")))
         self.next_id += 1
         return track
 
@@ -365,6 +368,7 @@ class BoxTracker:
         if record.source != "refit":
             track.confirmations += 1
             track.last_confirmed_ns = stamp_ns
+            track.lidar_only = track.lidar_only and bool(record.extra.get("lidar_only"))
 
     def _placed(self, track: Track, record: LabelRecord, completed_lwh: np.ndarray) -> Box3D:
         """A rigid measurement's box with the track's length or width where it only guessed
@@ -510,6 +514,8 @@ class BoxTracker:
         extra = {"predicted": predicted, "hits": track.hits, "speed_mps": round(speed, 3), "measured_by": track.source}
         if not predicted and track.measured_points:
             extra["num_points"] = track.measured_points  # what the box was measured from, for consensus
+        if track.lidar_only:
+            extra["lidar_only"] = True  # for a reviewer: no camera has seen this object
         return LabelRecord(frame=-1, cls=track.cls, box=box, track_id=track.track_id,
                            # a snapshot's box has its one measurement behind it, a track its hits
                            score=track.measured_score if self.config.independent_frames else min(1.0, track.hits / 3.0),

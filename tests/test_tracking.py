@@ -89,6 +89,19 @@ def test_association_gates_births_coasting_and_deletion():
     assert first_ids[0] in {b.track_id for b in step.boxes}
 
 
+def test_a_track_only_the_lidar_proposed_says_so_until_an_image_model_measures_it():
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    lidar = replace(car(10, 0), extra={"num_points": 200, "lidar_only": True})
+    step = tracker.step(0, [lidar, car(10, 8)])
+    alone, seen = step.assigned
+    flags = {b.track_id: b.extra.get("lidar_only", False) for b in step.boxes}
+    assert flags == {alone: True, seen: False}
+    step = tracker.step(NS // 10, [replace(lidar, box=car(10.3, 0).box)])
+    assert next(b for b in step.boxes if b.track_id == alone).extra["lidar_only"]
+    step = tracker.step(2 * NS // 10, [car(10.6, 0)])  # the image model's proposal of it
+    assert "lidar_only" not in next(b for b in step.boxes if b.track_id == alone).extra
+
+
 def test_a_person_correction_overrides_and_names_its_track():
     tracker = BoxTracker()
     ids = tracker.step(0, [car(10, 0), car(10, 5)]).assigned
