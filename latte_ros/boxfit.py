@@ -10,7 +10,7 @@ away from the sensor to the class's typical size (the hidden side is never seen)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -444,6 +444,13 @@ def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0, 
     if height > 1.95 or top_cut and height >= TOP_CUT_NOT_CAR_M:
         return "Van"
     return "Car"
+
+
+def visible_box(points_xyz: np.ndarray, ground_z: float | None, config: BoxFitConfig = BoxFitConfig()) -> Box3D:
+    """The box the points alone show, fitted as a vehicle's and not completed to any class's
+    size: its length and width are what the LiDAR saw of the object (a proposal's
+    ``visible_lw``, the extent its class and plausibility are judged by)."""
+    return fit_box(points_xyz, ground_z, replace(config, complete_extent=False), cls="Car")[0]
 
 
 def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFitConfig = BoxFitConfig(),

@@ -11,13 +11,13 @@ points become a proposal box through the one-click box fit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from latte_ros.calibration import Calibration
-from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection, sight_axes
 from latte_ros.labels import LabelRecord
@@ -505,7 +505,7 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             body, ground_z = footprint(cluster, local_ground, config.oneclick)
             if KIND.get(max(instance.votes, key=instance.votes.get)) == "vehicle":
                 body = body[without_poles(body)]  # a post the car passes, painted with it
-            seen, _ = fit_box(body, ground_z, replace(config.oneclick.boxfit, complete_extent=False), cls="Car")
+            seen = visible_box(body, ground_z, config.oneclick.boxfit)
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
             box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view,
                              across_view_m=instance.across_view_m)

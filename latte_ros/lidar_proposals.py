@@ -22,11 +22,11 @@ ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from latte_ros.boxfit import fit_box
+from latte_ros.boxfit import fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters
 from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.labels import LabelRecord
@@ -104,8 +104,7 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
-    seen_box, _ = fit_box(body, ground_z, replace(oneclick.boxfit, complete_extent=False), cls="Car")
-    length, width = seen_box.size[:2]
+    length, width = visible_box(body, ground_z, oneclick.boxfit).size[:2]
     if not (config.min_length_m <= length <= config.max_length_m and config.min_width_m <= width <= config.max_width_m):
         return None
     box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
