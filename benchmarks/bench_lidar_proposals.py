@@ -5,7 +5,8 @@
    the whole scan (as a team labelling all around the LiDAR counts: 61 % of the objects with
    10 or more points lie outside a front camera's view).
 2. The real kitti_raw drive, in the camera's view: how many of the LiDAR's vehicle proposals
-   box a vehicle YOLOX's fusion proposals box too (needs ../shared).
+   box a vehicle YOLOX's fusion proposals box too, and how many the default proposes there,
+   on objects YOLOX did not detect (needs ../shared).
 
 Run: .venv/bin/python benchmarks/bench_lidar_proposals.py [--scenes s7 s13] [--frames 30]
 """
@@ -53,6 +54,8 @@ def final_labels(dataset, where: str) -> tuple[dict, float]:
 
 
 def synthetic_scenes(names: list[str], frames: int) -> None:
+    if not names:
+        return
     sums = np.zeros((2, 2))
     for name in names:
         dataset = Synthetic(SyntheticConfig(frames=frames, **SCENES[name]))
@@ -77,7 +80,7 @@ def kitti_raw_agreement() -> None:
         print(f"kitti_raw: skipped ({yolox} or {raw} absent)")
         return
     model = open_model(str(yolox))
-    agree = total = outside = 0
+    agree = total = outside = undetected = 0
     for frame in KittiRaw(raw):
         prepared = prepare(xyz_array(frame.points, np.float64))
         nonground = prepared.nonground_xyz
@@ -85,9 +88,13 @@ def kitti_raw_agreement() -> None:
         height, width = frame.image.shape[:2]
         projection = project(nonground, frame.calib, width, height)
         labels = label_points(nonground, model(frame.image), projection)
-        image_boxes = frame_proposals(nonground, labels, projection.visible, FusionConfig(lidar=LidarProposalConfig(where="off")),
+        image_boxes = frame_proposals(nonground, labels, FusionConfig(lidar=LidarProposalConfig(where="off")),
                                       ground_under_points=under, ground_xyz=prepared.ground_xyz)
         view = ScanView(nonground, ground_xyz=prepared.ground_xyz)
+        # the default: in the camera's view, where YOLOX detected nothing
+        undetected += sum(r.extra.get("lidar_only", False) and projection.visible[r.box.contains(nonground)].mean() > 0.5
+                          for r in frame_proposals(nonground, labels, ground_under_points=under,
+                                                   ground_xyz=prepared.ground_xyz))
         for record in lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere")):
             if projection.visible[record.box.contains(nonground)].mean() <= 0.5:
                 outside += 1
@@ -96,7 +103,8 @@ def kitti_raw_agreement() -> None:
             agree += max((bev_iou(record.box, b.box) for b in image_boxes), default=0.0) > 0.3
     print(f"kitti_raw ({len(KittiRaw(raw))} frames): of the LiDAR's {total} vehicle proposals in the camera's view "
           f"{agree} box a vehicle YOLOX's fusion boxes too ({agree / max(total, 1):.2f}); {outside} more outside its view "
-          f"({outside / len(KittiRaw(raw)):.1f} a frame)")
+          f"({outside / len(KittiRaw(raw)):.1f} a frame); by default {undetected} in its view where YOLOX detected "
+          f"nothing")
 
 
 def main() -> None:

@@ -82,12 +82,14 @@ class FusionConfig:
 @dataclass
 class PointLabels:
     """Per point: ``label`` (0 background, else LABEL_CLASSES index + 1), ``instance`` (-1
-    none) and ``score``; ``instances`` holds each instance's point indices, class and score."""
+    none) and ``score``; ``instances`` holds each instance's point indices, class and score;
+    ``judged``: the points the image model passed a verdict on (None: all of them)."""
 
     label: np.ndarray
     instance: np.ndarray
     score: np.ndarray
     instances: list["Instance"]
+    judged: np.ndarray | None = None
 
 
 @dataclass
@@ -137,7 +139,19 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
         if len(members) >= config.min_instance_points:
             _claim(labels, members, detection.cls, detection.score)
             labels.instances[-1].across_view_m = _across_view(detection.box_xyxy, members, projection)
+    labels.judged = judged_points(image_labels, projection, labels)
     return labels
+
+
+def judged_points(image_labels: ImageLabels, projection: Projection, labels: PointLabels) -> np.ndarray:
+    """The points an image model passed a verdict on. A per-pixel model judges every point in
+    the camera's view: what it calls background (a hedge, a wall) is not an object. A
+    detector's silence is no verdict: it misses objects (YOLOX-nano, on the real kitti_raw
+    drive, missed 10 of the vehicles the LiDAR alone proposed in the camera's view, every one a
+    car by eye), so it judged only the points of the objects it detected."""
+    if image_labels.class_map is not None:
+        return projection.visible.copy()
+    return labels.instance >= 0
 
 
 def _across_view(box_xyxy: np.ndarray, members: np.ndarray, projection: Projection,
@@ -465,18 +479,19 @@ def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tupl
     return component_of, np.bincount(component_of[among])
 
 
-def frame_proposals(points_xyz: np.ndarray, point_labels: PointLabels | None, seen: np.ndarray | None,
+def frame_proposals(points_xyz: np.ndarray, point_labels: PointLabels | None,
                     config: FusionConfig = FusionConfig(), stamp_ns: int = 0,
                     ground_under_points: np.ndarray | None = None,
                     ground_xyz: np.ndarray | None = None) -> list[LabelRecord]:
     """A frame's proposals: the image model's (``point_labels``: its labels of the points;
     None: no model or no image), and the LiDAR's vehicles beside them (``config.lidar``)
-    where it looks at nothing (``seen``: the points in the camera's view; None: none)."""
+    where the model passed no verdict (``PointLabels.judged``)."""
     view = ScanView(points_xyz, config.oneclick.sight, ground_xyz)
-    image = proposals(points_xyz, point_labels, None, stamp_ns, config, ground_under_points, ground_xyz,
-                      view) if point_labels is not None else []
-    lidar = lidar_proposals(points_xyz, ground_under_points, view, config.lidar, config.oneclick,
-                            seen if point_labels is not None else None, stamp_ns,
+    image, judged = [], None
+    if point_labels is not None:
+        image = proposals(points_xyz, point_labels, None, stamp_ns, config, ground_under_points, ground_xyz, view)
+        judged = point_labels.judged if point_labels.judged is not None else np.ones(len(points_xyz), bool)
+    lidar = lidar_proposals(points_xyz, ground_under_points, view, config.lidar, config.oneclick, judged, stamp_ns,
                             first_id=len(point_labels.instances) if point_labels is not None else 0)
     return beside(image, lidar, config.proposal_overlap_iou)
 

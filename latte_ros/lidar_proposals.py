@@ -16,6 +16,11 @@ proposals: 60 of 80 such clusters were vehicles the image model found too; 2.5 m
 operations per object went 22.90 -> 15.78 instead of -> 14.13
 (``benchmarks/bench_lidar_proposals.py``).
 
+Where an image model looks, it has the say where it judged (``fusion.judged_points``): a
+per-pixel model judges every point in view, a detector only the objects it detected. A
+detector misses objects: on kitti_raw, YOLOX-nano left 10 vehicles in view undetected that
+the LiDAR proposes (each one a car, by eye).
+
 Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
 ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
 """
@@ -40,8 +45,10 @@ PROPOSED_CLASSES = ("Car", "Van")
 
 @dataclass(frozen=True)
 class LidarProposalConfig:
-    # outside_view: where the camera does not see (everywhere in a frame without a model or
-    # image); everywhere: in its view too, beside the image model's; off
+    # outside_view: where the image model passed no verdict (``fusion.judged_points``): outside
+    # the camera's view, and in it, an object a detector did not detect (a per-pixel model
+    # judges all it sees); everywhere in a frame without a model or image. everywhere: where
+    # the model judged too, beside its proposals. off
     where: str = "outside_view"
     cluster_eps_m: float = 0.6
     cluster_voxel_m: float = 0.15   # the whole scan is clustered over one point per voxel

@@ -52,13 +52,12 @@ class PrelabelPipeline:
         # as the graph passes it on: the non-ground cloud's float32 height_above_ground field
         under = ground_under(nonground, result.heights_m[~result.ground].astype(np.float32))
         t1 = time.perf_counter()
-        point_labels, seen = None, None
+        point_labels = None
         if self.model is not None and frame.image is not None and frame.calib is not None:
             height, width = frame.image.shape[:2]
             projection = project(nonground, frame.calib, width, height, self.config.fusion.min_depth_m)
             point_labels = label_points(nonground, self.model(frame.image), projection, self.config.fusion)
-            seen = projection.visible
-        boxes = frame_proposals(nonground, point_labels, seen, self.config.fusion, frame.stamp_ns, under,
+        boxes = frame_proposals(nonground, point_labels, self.config.fusion, frame.stamp_ns, under,
                                 xyz[result.ground])
         t2 = time.perf_counter()
         # as the player publishes it on /latte/odom: with the sensor's pose, tracks live in the world

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import shared_path
 from latte_ros.datasets.kitti import KittiRaw
-from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.fusion import FusionConfig, frame_proposals, label_points, project
 from latte_ros.geometry import bev_iou
 from latte_ros.ground import ground_under, segment_ground
@@ -17,7 +17,7 @@ from latte_ros.lidar_proposals import LidarProposalConfig, lidar_proposals
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import prepare
-from latte_ros.segmentation import open_model
+from latte_ros.segmentation import Detection, ImageLabels, open_model
 
 VEHICLES = ("Car", "Van", "Truck")
 
@@ -96,19 +96,55 @@ def test_beside_an_image_models_proposals_the_lidars_take_only_what_the_camera_d
     seen = _seen(frame, nonground)
     height, width = frame.image.shape[:2]
     labels = label_points(nonground, open_model("synthetic")(frame.image), project(nonground, frame.calib, width, height))
-    boxes = frame_proposals(nonground, labels, seen, ground_under_points=under, ground_xyz=view.ground_xyz)
+    boxes = frame_proposals(nonground, labels, ground_under_points=under, ground_xyz=view.ground_xyz)
     image_boxes = [r for r in boxes if not r.extra.get("lidar_only")]
     lidar_boxes = [r for r in boxes if r.extra.get("lidar_only")]
     assert image_boxes and lidar_boxes
     assert all(seen[r.box.contains(nonground)].mean() <= 0.5 for r in lidar_boxes)
     assert len({r.track_id for r in boxes}) == len(boxes)  # one marker id each
     everywhere = FusionConfig(lidar=LidarProposalConfig(where="everywhere"))
-    both = frame_proposals(nonground, labels, seen, everywhere, ground_under_points=under, ground_xyz=view.ground_xyz)
+    both = frame_proposals(nonground, labels, everywhere, ground_under_points=under, ground_xyz=view.ground_xyz)
     assert all(bev_iou(a.box, b.box) <= everywhere.proposal_overlap_iou for a in both if a.extra.get("lidar_only")
                for b in both if not b.extra.get("lidar_only"))
     # no model looked at the frame: the LiDAR's proposals cover all of it
-    alone = frame_proposals(nonground, None, None, ground_under_points=under, ground_xyz=view.ground_xyz)
+    alone = frame_proposals(nonground, None, ground_under_points=under, ground_xyz=view.ground_xyz)
     assert len(alone) > len(lidar_boxes) and all(r.extra["lidar_only"] for r in alone)
+
+
+def _detector_missing(frame, missed: set[int]) -> ImageLabels:
+    """A detector's output for a synthetic frame: a box round each actor's pixels (ids below
+    1000 are the actors, as in the ground truth), but none for the ``missed`` ones."""
+    names = {index: name for name, index in CLASS_IDS.items()}
+    instance, pixel_class = frame.extra["image_instance"], frame.extra["image_class"]
+    detections = []
+    for actor in np.unique(instance[(instance > 0) & (instance < 1000)]):
+        rows, cols = np.nonzero(instance == actor)
+        if actor in missed or len(rows) < 50:
+            continue
+        detections.append(Detection(np.array([cols.min(), rows.min(), cols.max(), rows.max()], np.float32),
+                                    names[int(pixel_class[rows[0], cols[0]])], 0.9))
+    return ImageLabels(detections=detections)
+
+
+def test_a_car_a_detector_missed_in_the_cameras_view_is_the_lidars_to_propose():
+    frame = Synthetic(SyntheticConfig(frames=1, seed=7))[0]
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    height, width = frame.image.shape[:2]
+    projection = project(nonground, frame.calib, width, height)
+    in_view = [g for g in frame.gt if g.cls == "Car" and projection.visible[g.box.contains(nonground)].sum() >= 100]
+    missed = {in_view[0].track_id, in_view[2].track_id}
+    labels = label_points(nonground, _detector_missing(frame, missed), projection)
+    assert not labels.judged[~projection.visible].any()  # a detector judges only what it detected
+    assert labels.judged.sum() == (labels.instance >= 0).sum() < projection.visible.sum()
+    boxes = frame_proposals(nonground, labels, ground_under_points=under, ground_xyz=view.ground_xyz)
+
+    def lidar_box_on(gt) -> bool:
+        return any(r.extra.get("lidar_only") and bev_iou(r.box, gt.box) >= 0.5 for r in boxes)
+    assert all(lidar_box_on(g) for g in in_view if g.track_id in missed)
+    assert not any(lidar_box_on(g) for g in in_view if g.track_id not in missed)  # the detector's
+    # a per-pixel model judged every point it saw: what it did not name is no vehicle
+    semantic = label_points(nonground, open_model("synthetic")(frame.image), projection)
+    assert np.array_equal(semantic.judged, projection.visible)
 
 
 def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_finds(yolox):
@@ -122,7 +158,7 @@ def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_fi
         seen = _seen(frame, nonground)
         height, width = frame.image.shape[:2]
         labels = label_points(nonground, yolox(frame.image), project(nonground, frame.calib, width, height))
-        image_boxes = frame_proposals(nonground, labels, seen, FusionConfig(lidar=LidarProposalConfig(where="off")),
+        image_boxes = frame_proposals(nonground, labels, FusionConfig(lidar=LidarProposalConfig(where="off")),
                                       ground_under_points=under, ground_xyz=view.ground_xyz)
         for record in lidar_proposals(nonground, under, view, everywhere):
             if seen[record.box.contains(nonground)].mean() > 0.5:

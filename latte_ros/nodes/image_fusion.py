@@ -228,13 +228,13 @@ class ImageFusionNode(Node):
                 why = "no image of that stamp" if image is None else "no camera info or extrinsic yet"
                 self.get_logger().warn(f"no fusion for cloud {stamp}: {why}")
             # the LiDAR's own vehicle proposals, everywhere: no image model looked at any of it
-            self._publish(msg, points, None, frame_proposals(xyz, None, None, self.config, stamp, under,
+            self._publish(msg, points, None, frame_proposals(xyz, None, self.config, stamp, under,
                                                              self.grounds.get(stamp)))
             return
         rgb = image[1]
         projection = project(xyz, calib, rgb.shape[1], rgb.shape[0], self.config.min_depth_m)
         point_labels = label_points(xyz, image[2].result() if image[2] else self.model(rgb), projection, self.config)
-        boxes = frame_proposals(xyz, point_labels, projection.visible, self.config, stamp, under, self.grounds.get(stamp))
+        boxes = frame_proposals(xyz, point_labels, self.config, stamp, under, self.grounds.get(stamp))
         self._publish(msg, points, point_labels, boxes)
         self.pub_overlay.publish(image_msg(overlay(rgb, projection, point_labels), "rgb8", stamp, image[0]))
 
