@@ -1,4 +1,5 @@
-"""What the LiDAR's own vehicle proposals are worth, with them off and on in the same run.
+"""What the LiDAR's own proposals are worth: off, vehicles only, and vehicles and the moving
+people (``LidarProposalConfig.people``), in the same run.
 
 1. The 9 synthetic scenes pre-labelled in process (the graph's stages, then the track
    consensus and backfill), scored two ways: in the camera's view (as KITTI counts) and over
@@ -41,10 +42,13 @@ from latte_ros.track_consensus import apply_consensus  # noqa: E402
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
-def final_labels(dataset, where: str) -> tuple[dict, float]:
+SETTINGS = {"off": LidarProposalConfig(where="off"), "vehicles": LidarProposalConfig(people=False),
+            "vehicles+people": LidarProposalConfig()}
+
+
+def final_labels(dataset, lidar: LidarProposalConfig) -> tuple[dict, float]:
     """(frame -> the labels prelabel writes, seconds in the pipeline per frame)."""
-    config = PipelineConfig(fusion=FusionConfig(lidar=LidarProposalConfig(where=where)))
-    pipeline = PrelabelPipeline(open_model("synthetic"), config)
+    pipeline = PrelabelPipeline(open_model("synthetic"), PipelineConfig(fusion=FusionConfig(lidar=lidar)))
     frames = list(dataset)
     start = time.perf_counter()
     per_frame = {frame.index: pipeline.run_frame(frame) for frame in frames}
@@ -56,22 +60,24 @@ def final_labels(dataset, where: str) -> tuple[dict, float]:
 def synthetic_scenes(names: list[str], frames: int) -> None:
     if not names:
         return
-    sums = np.zeros((2, 2))
+    sums = np.zeros((len(SETTINGS), 2))
     for name in names:
         dataset = Synthetic(SyntheticConfig(frames=frames, **SCENES[name]))
         cells = []
-        for k, where in enumerate(("off", "outside_view")):
-            labels, seconds = final_labels(dataset, where)
+        for k, (setting, lidar) in enumerate(SETTINGS.items()):
+            labels, seconds = final_labels(dataset, lidar)
+            scores = []
             for j, full_scan in enumerate((False, True)):
                 overall = evaluate_boxes(dataset, labels, "prelabel", full_scan=full_scan)["overall"]
                 sums[k, j] += overall["ops_per_instance"]
-                cells.append(f"{overall['ops_per_instance']:.3f} (P {overall['precision']:.3f} R {overall['recall']:.3f})")
-            cells[-1] += f" {seconds * 1e3:.0f} ms/frame"
-        print(f"{name:6s} off: in view {cells[0]}, whole scan {cells[1]} | on: in view {cells[2]}, "
-              f"whole scan {cells[3]}", flush=True)
-    print(f"sum over {len(names)} scenes, ops per object: in view {sums[0, 0]:.3f} -> {sums[1, 0]:.3f} "
-          f"({sums[1, 0] / sums[0, 0]:.2f}x), whole scan {sums[0, 1]:.3f} -> {sums[1, 1]:.3f} "
-          f"({sums[1, 1] / sums[0, 1]:.2f}x)")
+                scores.append(f"{overall['ops_per_instance']:.3f} (P {overall['precision']:.3f} "
+                              f"R {overall['recall']:.3f})")
+            cells.append(f"{setting}: in view {scores[0]}, whole scan {scores[1]} {seconds * 1e3:.0f} ms/frame")
+        print(f"{name:6s} " + " | ".join(cells), flush=True)
+    for j, where in enumerate(("in view", "whole scan")):
+        figures = ", ".join(f"{setting} {sums[k, j]:.3f} ({sums[k, j] / sums[0, j]:.2f}x)"
+                            for k, setting in enumerate(SETTINGS))
+        print(f"sum over {len(names)} scenes, ops per object {where}: {figures}")
 
 
 def kitti_raw_agreement() -> None:
@@ -92,10 +98,10 @@ def kitti_raw_agreement() -> None:
                                       ground_under_points=under, ground_xyz=prepared.ground_xyz)
         view = ScanView(nonground, ground_xyz=prepared.ground_xyz)
         # the default: in the camera's view, where YOLOX detected nothing
-        undetected += sum(r.extra.get("lidar_only", False) and projection.visible[r.box.contains(nonground)].mean() > 0.5
-                          for r in frame_proposals(nonground, labels, ground_under_points=under,
-                                                   ground_xyz=prepared.ground_xyz))
-        for record in lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere")):
+        defaults = frame_proposals(nonground, labels, ground_under_points=under, ground_xyz=prepared.ground_xyz)
+        undetected += sum(r.extra.get("lidar_only", False) and not r.extra.get("moving_only")
+                          and projection.visible[r.box.contains(nonground)].mean() > 0.5 for r in defaults)
+        for record in lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere", people=False)):
             if projection.visible[record.box.contains(nonground)].mean() <= 0.5:
                 outside += 1
                 continue

@@ -61,7 +61,8 @@ def run_demo(frames: int = 30, seed: int = 7, out: str | Path = "latte_demo") ->
     whole = evaluate_boxes(dataset, boxes_by_frame, "prelabel", full_scan=True)["overall"]
     print(f"demo: over the whole scan, outside the camera's view too: {whole['ops_per_instance']:.3f} operations "
           f"per object for {whole['instances']} objects (precision {whole['precision']:.3f}, recall "
-          f"{whole['recall']:.3f}; the LiDAR's own proposals box the vehicles there)")
+          f"{whole['recall']:.3f}; the LiDAR's own proposals box the vehicles there, and the people once "
+          f"they move)")
     tracker_boxes = {k: [online(r) for r in v] for k, v in without_backfill(boxes_by_frame).items()}
     per_frame = evaluate_boxes(dataset, tracker_boxes, "prelabel")
     print(f"demo: the tracker's per-frame boxes of the tracks kept, before the track consensus and backfill: "

@@ -28,6 +28,7 @@ from latte_ros.poles import without_poles
 from latte_ros.segmentation import Detection, ImageLabels
 
 LABEL_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist", "Tram")  # point label = index + 1
+VEHICLE_CLASSES = ("Car", "Van", "Truck", "Tram")
 # Any view of a vehicle shows at least about its width: a longest visible side below this is
 # unlikely for the class (m).
 MIN_VISIBLE_M = {"Car": 1.2, "Van": 1.4, "Truck": 1.8}
@@ -146,12 +147,22 @@ def label_points(points_xyz: np.ndarray, image_labels: ImageLabels, projection: 
 def judged_points(image_labels: ImageLabels, projection: Projection, labels: PointLabels) -> np.ndarray:
     """The points an image model passed a verdict on. A per-pixel model judges every point in
     the camera's view: what it calls background (a hedge, a wall) is not an object. A
-    detector's silence is no verdict: it misses objects (YOLOX-nano, on the real kitti_raw
-    drive, missed 10 of the vehicles the LiDAR alone proposed in the camera's view, every one a
-    car by eye), so it judged only the points of the objects it detected."""
+    detector judges the points of the objects it detected, and those in view where it saw no
+    vehicle at all, not even below its score threshold (``ImageLabels.weak_detections``).
+    What is left are the points under a vehicle's box that no detection claimed: a car it
+    scored too low, or one hidden behind the truck whose box it is. On the real KITTI frames:
+    of the LiDAR's vehicles in view that YOLOX-nano did not detect, the 10 on kitti_raw (each
+    a car, by eye) lie under such boxes (scored 0.14 to 0.86), the 2 on kitti_object (a
+    glass facade, a hedge) under none scored 0.1 or more."""
     if image_labels.class_map is not None:
         return projection.visible.copy()
-    return labels.instance >= 0
+    under_vehicle = np.zeros(len(projection.visible), dtype=bool)
+    u, v = projection.uv[:, 0], projection.uv[:, 1]
+    for detection in (*image_labels.detections, *image_labels.weak_detections):
+        if detection.cls in VEHICLE_CLASSES:
+            x0, y0, x1, y1 = detection.box_xyxy
+            under_vehicle |= (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1)
+    return (labels.instance >= 0) | (projection.visible & ~under_vehicle)
 
 
 def _across_view(box_xyxy: np.ndarray, members: np.ndarray, projection: Projection,

@@ -17,12 +17,19 @@ operations per object went 22.90 -> 15.78 instead of -> 14.13
 (``benchmarks/bench_lidar_proposals.py``).
 
 Where an image model looks, it has the say where it judged (``fusion.judged_points``): a
-per-pixel model judges every point in view, a detector only the objects it detected. A
-detector misses objects: on kitti_raw, YOLOX-nano left 10 vehicles in view undetected that
-the LiDAR proposes (each one a car, by eye).
+per-pixel model judges every point in view; a detector all but the points under a vehicle's
+box (one it scored too low, or another's) that no detection claimed. On kitti_raw, YOLOX-nano
+left 10 such vehicles in view that the LiDAR proposes (each one a car, by eye).
 
 Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
 ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
+
+A person-sized cluster (``people``: standing on the ground, its top 1.0-2.2 m above it, at
+most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
+``extra.moving_only``: what tells a person from a pole, a trunk or a bin to a LiDAR is that
+a person moves. The tracker reports such a track only once its path, in a world frame, shows
+it moving (``TrackerConfig.moving_only_min_speed_mps``); without the sensor's poses it never
+does. A person standing still is left to the image model or a click.
 """
 
 from __future__ import annotations
@@ -41,14 +48,15 @@ from latte_ros.poles import without_poles
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
+PERSON_CLASSES = ("Pedestrian", "Cyclist")
 
 
 @dataclass(frozen=True)
 class LidarProposalConfig:
     # outside_view: where the image model passed no verdict (``fusion.judged_points``): outside
-    # the camera's view, and in it, an object a detector did not detect (a per-pixel model
-    # judges all it sees); everywhere in a frame without a model or image. everywhere: where
-    # the model judged too, beside its proposals. off
+    # the camera's view, and in it, a vehicle a detector saw but did not detect (a per-pixel
+    # model judges all it sees); everywhere in a frame without a model or image. everywhere:
+    # where the model judged too, beside its proposals. off
     where: str = "outside_view"
     cluster_eps_m: float = 0.6
     cluster_voxel_m: float = 0.15   # the whole scan is clustered over one point per voxel
@@ -63,6 +71,15 @@ class LidarProposalConfig:
     max_width_m: float = 2.6
     max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
     score: float = 0.5
+    # person-sized clusters, for the tracker to report once they move (see the module's text)
+    people: bool = True
+    person_max_range_m: float = 40.0
+    person_max_bottom_m: float = 0.4
+    person_min_top_m: float = 1.0
+    person_max_top_m: float = 2.2
+    person_max_length_m: float = 2.3  # its points' extent (a bicycle's length)
+    person_max_width_m: float = 1.3
+    person_score: float = 0.3
 
     def __post_init__(self) -> None:
         if self.where not in WHERE:
@@ -90,14 +107,43 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
         members = near[cluster]
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
-        vehicle = _vehicle(points[members], heights[members], ground_under_points[members], view, config, oneclick)
-        if vehicle is None:
+        cluster, cluster_heights, under = points[members], heights[members], ground_under_points[members]
+        extra = {"num_points": int(len(members)), "lidar_only": True}
+        found = _vehicle(cluster, cluster_heights, under, view, config, oneclick)
+        score = config.score
+        if found is None and config.people and _within(cluster, view, config.person_max_range_m):
+            found, score = _person(cluster, cluster_heights, under, view, config, oneclick), config.person_score
+            extra["moving_only"] = True
+        if found is None:
             continue
-        box, cls, visible_lw = vehicle
-        out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=config.score,
-                               source="proposal", stamp_ns=stamp_ns,
-                               extra={"num_points": int(len(members)), "visible_lw": visible_lw, "lidar_only": True}))
+        box, cls, visible_lw = found
+        out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=score,
+                               source="proposal", stamp_ns=stamp_ns, extra={**extra, "visible_lw": visible_lw}))
     return out
+
+
+def _within(cluster_xyz: np.ndarray, view: ScanView, range_m: float) -> bool:
+    return float(np.hypot(*(cluster_xyz[:, :2].mean(axis=0) - np.asarray(view.sensor_xy)))) <= range_m
+
+
+def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
+            config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
+    """(box, class, visible length and width) of a cluster shaped like a pedestrian or a
+    cyclist, else None: whether it is one, only its motion tells (``extra.moving_only``)."""
+    if np.percentile(heights_m, 2) > config.person_max_bottom_m \
+            or not config.person_min_top_m <= heights_m.max() <= config.person_max_top_m:
+        return None
+    if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) > np.hypot(config.person_max_length_m, config.person_max_width_m):
+        return None
+    body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
+    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
+    if cls not in PERSON_CLASSES:
+        return None
+    c, s = np.cos(box.yaw), np.sin(box.yaw)
+    length, width = np.ptp(body[:, :2] @ np.array([[c, -s], [s, c]]), axis=0)  # along and across its heading
+    if length > config.person_max_length_m or width > config.person_max_width_m:
+        return None
+    return box, cls, [round(float(length), 3), round(float(width), 3)]
 
 
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,

@@ -59,6 +59,9 @@ class ImageLabels:
     is still sure it sees a vehicle)."""
 
     detections: list[Detection] = field(default_factory=list)
+    # a detector's boxes scored below its threshold, down to ``weak_score_threshold``: no
+    # proposal comes of them, but they tell where it saw something (``fusion.judged_points``)
+    weak_detections: list[Detection] = field(default_factory=list)
     class_map: np.ndarray | None = None
     score_map: np.ndarray | None = None
     classes: tuple[str, ...] = ()
@@ -72,6 +75,7 @@ class SegmentationConfig:
     labels_path: str = ""             # model class names, one per line (default: COCO's 80)
     class_map_path: str = ""          # YAML model class -> annotation class (default: COCO's)
     score_threshold: float = 0.3
+    weak_score_threshold: float = 0.1  # ByteTrack's low threshold: weak detections, evidence only
     nms_iou: float = 0.5
     cross_class_iou: float = 0.7      # one object named twice (truck and train): keep the surer
     tiles: int = 0                    # 0: whole image; n: n overlapping square tiles across
@@ -80,12 +84,14 @@ class SegmentationConfig:
 
 
 def open_model(path: str, model_format: str = "auto", tiles: int = -1, labels_path: str = "",
-               threads: int = 1) -> "ImageModel":
+               threads: int = 1, score_threshold: float = SegmentationConfig.score_threshold,
+               weak_score_threshold: float = SegmentationConfig.weak_score_threshold) -> "ImageModel":
     """An ImageModel from a path ('synthetic': the shipped synthetic-scene segmenter). Tiles
     default to 4 for detectors (wide images) and none for semantic models."""
     model_path = str(SYNTHETIC_MODEL) if path == "synthetic" else path
     config = SegmentationConfig(model_path=model_path, model_format=model_format, labels_path=labels_path,
-                                tiles=max(tiles, 0), threads=threads)
+                                tiles=max(tiles, 0), threads=threads, score_threshold=score_threshold,
+                                weak_score_threshold=weak_score_threshold)
     model = ImageModel(config)
     if tiles < 0 and model.format != "semantic":
         model.config = replace(config, tiles=4)
@@ -171,6 +177,12 @@ class RawDetections:
     masks: list[np.ndarray] | None = None  # per box, boolean (crop h, crop w)
     mask_coefficients: np.ndarray | None = None  # YOLOv8-seg: (N, 32) weights of the prototypes
 
+    def subset(self, keep: np.ndarray) -> "RawDetections":
+        index = np.flatnonzero(keep)
+        return RawDetections(self.boxes[index], self.scores[index], self.class_ids[index],
+                             [self.masks[i] for i in index] if self.masks is not None else None,
+                             self.mask_coefficients[index] if self.mask_coefficients is not None else None)
+
 
 TWO_WHEELER = "@two_wheeler"  # class-map target: a bicycle or motorbike, a Cyclist with a rider
 
@@ -219,10 +231,12 @@ class ImageModel:
             if raw.masks is not None:
                 raw.masks = [_paste(m, (x0, y0), (height, width)) for m in raw.masks]
             parts.append(raw)
+        weak = self._weak([p.subset(p.scores < self.config.score_threshold) for p in parts])
+        parts = [p.subset(p.scores >= self.config.score_threshold) for p in parts]
         if len(windows) > 1:
             # each tile's own duplicates go first, or the joins would chain through them
             parts = [stitch_tiles([_class_nms(p, self.config.nms_iou) for p in parts], windows, width)]
-        return ImageLabels(detections=self._merge(parts))
+        return ImageLabels(detections=self._merge(parts), weak_detections=weak)
 
     # ----------------------------------------------------------------- detectors
     def _detect(self, crop_rgb: np.ndarray) -> RawDetections:
@@ -289,7 +303,7 @@ class ImageModel:
         tensor = np.zeros((3, ph, pw), dtype=np.float32)
         tensor[:, :height, :width] = (crop_rgb[..., ::-1].astype(np.float32) - CAFFE_MEANS_BGR).transpose(2, 0, 1)
         boxes, labels, scores, masks = self._run(tensor)[:4]
-        keep = scores >= self.config.score_threshold
+        keep = scores >= self._lowest_score
         boxes, labels, scores, masks = boxes[keep], labels[keep].astype(int) - 1, scores[keep], masks[keep]
         pasted = []
         for box, small in zip(boxes, masks):
@@ -304,12 +318,25 @@ class ImageModel:
                 coefficients: np.ndarray | None = None) -> RawDetections:
         class_ids = np.argmax(class_scores, axis=1)
         scores = class_scores[np.arange(len(class_scores)), class_ids]
-        keep = scores >= self.config.score_threshold
+        keep = scores >= self._lowest_score
         return RawDetections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), class_ids[keep],
                              mask_coefficients=coefficients[keep] if coefficients is not None else None)
 
+    @property
+    def _lowest_score(self) -> float:
+        return min(self.config.score_threshold, self.config.weak_score_threshold)
+
     # ----------------------------------------------------------------- merging
+    def _weak(self, parts: list[RawDetections]) -> list[Detection]:
+        """The weak detections of all tiles as annotation classes, one box per object and
+        class (a box a tile cut is evidence enough), without masks."""
+        return [replace(d, mask=None) for d in self._named(parts)]
+
     def _merge(self, parts: list[RawDetections]) -> list[Detection]:
+        return riders_to_cyclists(_suppress_across_classes(self._named(parts), self.config.cross_class_iou))
+
+    def _named(self, parts: list[RawDetections]) -> list[Detection]:
+        """The parts' boxes after class-aware NMS, as the annotation classes they map to."""
         boxes = np.vstack([p.boxes for p in parts]) if parts else np.zeros((0, 4))
         scores = np.concatenate([p.scores for p in parts]) if parts else np.zeros(0)
         class_ids = np.concatenate([p.class_ids for p in parts]) if parts else np.zeros(0, dtype=int)
@@ -320,7 +347,7 @@ class ImageModel:
             target = self.class_map.get(name)
             if target is not None:
                 detections.append(Detection(boxes[k].copy(), target, float(scores[k]), masks[k], name))
-        return riders_to_cyclists(_suppress_across_classes(detections, self.config.cross_class_iou))
+        return detections
 
     # ----------------------------------------------------------------- semantic
     def _semantic(self, image_rgb: np.ndarray) -> ImageLabels:

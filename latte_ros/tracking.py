@@ -128,6 +128,12 @@ class TrackerConfig:
     # summed 5.512 -> 5.344 (a 1 s window 5.359, 2.5 s 5.341; a 0.4 s span 5.349).
     motion_heading_window_s: float = 1.5
     motion_heading_min_span_s: float = 0.5
+    # A track begun by a measurement that only motion can confirm (``extra.moving_only``: a
+    # person-sized cluster the LiDAR alone proposed, which may as well be a pole) is reported
+    # once the Theil-Sen speed of its path, over at least moving_only_min_span_s, reaches this
+    # (m/s, in a world frame: without one it never is), or once anything else measures it.
+    moving_only_min_speed_mps: float = 0.5
+    moving_only_min_span_s: float = 0.8
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # Each stamp is a scene of its own (a KITTI object split: snapshots of unrelated drives):
     # nothing is carried from one frame to the next, and every measurement is reported, since
@@ -170,6 +176,8 @@ class Track:
     size_seen: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
     # no image model or person has measured it, only the LiDAR's own proposals (and re-fits)
     lidar_only: bool = False
+    # begun by a measurement only motion confirms, and not seen moving yet: not reported
+    awaiting_motion: bool = False
 
     @property
     def cls(self) -> str:
@@ -316,7 +324,8 @@ class BoxTracker:
                       first_points=0 if record.source == "refit" else int(record.extra.get("num_points", 0)),
                       measured_points=int(record.extra.get("num_points", 0)), measured_score=float(record.score),
                       path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record),
-                      lidar_only=bool(record.extra.get("lidar_only")))
+                      lidar_only=bool(record.extra.get("lidar_only")),
+                      awaiting_motion=bool(record.extra.get("moving_only")))
         self.next_id += 1
         return track
 
@@ -360,6 +369,8 @@ class BoxTracker:
             self._extend_path(track, stamp_ns)
             if not moving_frame and record.source != "correction":
                 self._take_motion_heading(track)
+            if track.awaiting_motion and not moving_frame:
+                track.awaiting_motion = not self._seen_moving(track)
         track.last_measured_ns = stamp_ns
         track.measured_points = int(record.extra.get("num_points", 0))
         track.measured_score = float(record.score)
@@ -369,6 +380,7 @@ class BoxTracker:
             track.confirmations += 1
             track.last_confirmed_ns = stamp_ns
             track.lidar_only = track.lidar_only and bool(record.extra.get("lidar_only"))
+            track.awaiting_motion = track.awaiting_motion and bool(record.extra.get("moving_only"))
 
     def _placed(self, track: Track, record: LabelRecord, completed_lwh: np.ndarray) -> Box3D:
         """A rigid measurement's box with the track's length or width where it only guessed
@@ -408,6 +420,10 @@ class BoxTracker:
         track.path = [p for p in track.path if stamp_ns - p[0] <= window_ns]
         track.path.append((stamp_ns, *track.measured_xy))
 
+    def _seen_moving(self, track: Track) -> bool:
+        velocity = path_velocity(track.path, self.config.moving_only_min_span_s)
+        return velocity is not None and float(np.hypot(*velocity)) >= self.config.moving_only_min_speed_mps
+
     def _take_motion_heading(self, track: Track) -> None:
         """A walking person's heading is their velocity's (``motion_heading_min_speed_mps``)."""
         velocity = path_velocity(track.path, self.config.motion_heading_min_span_s)
@@ -445,7 +461,8 @@ class BoxTracker:
         if candidates and free:
             cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
             gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
-                               if self._same_kind(t, r) else -1.0 for _, r in free] for t in candidates])
+                               if self._same_kind(t, r) and self._may_measure(t, r, moving_frame) else -1.0
+                               for _, r in free] for t in candidates])
             for col, (_, record) in enumerate(free):
                 host = self._host(record)
                 if host is not None:  # a part of that vehicle: no track farther than it takes the box
@@ -492,6 +509,16 @@ class BoxTracker:
         person's own correction may say otherwise."""
         return record.source not in MACHINE_SOURCES or (track.cls in RIGID_CLASSES) == (record.cls in RIGID_CLASSES)
 
+    def _may_measure(self, track: Track, record: LabelRecord, moving_frame: bool) -> bool:
+        """A person-sized cluster only motion confirms (``extra.moving_only``) measures a track
+        begun by one, or a person seen moving in a world frame: a pole the image model once
+        took for a pedestrian is not kept alive by its own points. A track awaiting its motion
+        takes nothing else: the pole's one false detection stays a track of one frame."""
+        if record.extra.get("moving_only"):
+            return track.awaiting_motion or (not moving_frame and track.cls not in RIGID_CLASSES
+                                             and self._seen_moving(track))
+        return not track.awaiting_motion
+
     def _uncertainty_gate(self, track: Track, record: LabelRecord) -> float:
         """``gate_sigma`` standard deviations of the predicted position minus the measurement."""
         variance = 0.5 * float(np.trace(track.kf.P[:2, :2])) + self._measurement_std(record.source) ** 2
@@ -503,8 +530,9 @@ class BoxTracker:
 
     # ------------------------------------------------------------------ output
     def _reported(self) -> list[Track]:
-        return [t for t in self.tracks if self.config.independent_frames or t.confirmations >= self.config.min_hits
-                or t.first_points >= self.config.instant_min_points]
+        return [t for t in self.tracks if not t.awaiting_motion and (
+            self.config.independent_frames or t.confirmations >= self.config.min_hits
+            or t.first_points >= self.config.instant_min_points)]
 
     def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,
                 predicted: bool) -> LabelRecord:

@@ -707,6 +707,14 @@ def test_yolox_nano_on_real_kitti_with_tiles():
     car = next(r for r in dataset[1].gt if r.cls == "Car")
     assert not [d for d in whole(dataset[1].image).detections if _iou_2d(d.box_xyxy, car.bbox_2d) > 0.5]
     assert [d for d in tiled(dataset[1].image).detections if d.cls == "Car" and _iou_2d(d.box_xyxy, car.bbox_2d) > 0.5]
+    # below the score threshold, down to the weak one: evidence of where it saw something
+    labels = tiled(dataset[1].image)
+    assert labels.detections and all(d.score >= tiled.config.score_threshold for d in labels.detections)
+    assert labels.weak_detections and all(tiled.config.weak_score_threshold <= d.score < tiled.config.score_threshold
+                                          and d.mask is None for d in labels.weak_detections)
+    strict = open_model(str(model_path), weak_score_threshold=tiled.config.score_threshold)(dataset[1].image)
+    assert strict.weak_detections == [] and [(d.cls, d.score) for d in strict.detections] == \
+        [(d.cls, d.score) for d in labels.detections]  # the weak ones change nothing of the others
     report = evaluate_fusion(dataset, tiled)
     cars = report["classes"]["Car"]
     assert cars["recall"] >= 0.5 and cars["precision"] >= 0.5        # measured 1.0 / 1.0 over 2 cars

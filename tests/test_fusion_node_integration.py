@@ -125,11 +125,15 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
         nonground = with_fields(points[~result.ground], **{HEIGHT_FIELD: result.heights_m[~result.ground].astype(np.float32)})
         probe.cloud.publish(cloud_msg(nonground, frame.stamp_ns + 100_000_000, "velodyne"))
         assert wait_until(lambda: len(probe.proposals) >= 2, 20), log.read_text()
-        boxes = marker_array_to_boxes(probe.proposals[-1])
+        proposed = marker_array_to_boxes(probe.proposals[-1])
+        boxes = [b for b in proposed if not b.extra.get("moving_only")]
         vehicles = [g for g in frame.gt if g.cls in ("Car", "Van") and g.extra["num_points"] >= 100]
         found = [g for g in vehicles if any(bev_iou(b.box, g.box) >= 0.5 for b in boxes)]
         assert boxes and {b.cls for b in boxes} <= {"Car", "Van"} and len(found) >= 0.5 * len(vehicles), \
             ([b.box for b in boxes], [g.box for g in vehicles])
+        # and the person-sized clusters, for box_tracker to report once they move
+        candidates = [b for b in proposed if b.extra.get("moving_only")]
+        assert candidates and {b.cls for b in candidates} <= {"Pedestrian", "Cyclist"}
     finally:
         process.terminate()
         process.wait(timeout=20)

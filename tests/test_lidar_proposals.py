@@ -43,7 +43,7 @@ def test_vehicles_outside_the_cameras_view_are_proposed_and_clutter_mostly_is_no
         frame = dataset[k]
         nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
         seen = _seen(frame, nonground)
-        for record in lidar_proposals(nonground, under, view, seen=seen):
+        for record in lidar_proposals(nonground, under, view, LidarProposalConfig(people=False), seen=seen):
             assert record.cls in ("Car", "Van") and record.extra["lidar_only"] and record.source == "proposal"
             beside_the_camera += seen[record.box.contains(nonground)].mean() > 0.5
             best = max((bev_iou(record.box, g.box) for g in frame.gt if g.cls in VEHICLES), default=0.0)
@@ -66,7 +66,7 @@ def _box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> 
     return np.vstack([face_x, face_y, top])
 
 
-def test_a_car_is_proposed_and_a_wall_a_pole_a_hedge_a_person_and_a_tree_crown_are_not():
+def test_a_car_and_a_person_are_proposed_and_a_wall_a_pole_a_hedge_and_a_tree_crown_are_not():
     gx, gy = np.meshgrid(np.arange(-30, 30, 0.25), np.arange(-30, 30, 0.25))
     ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
     car = _box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7)
@@ -79,8 +79,14 @@ def test_a_car_is_proposed_and_a_wall_a_pole_a_hedge_a_person_and_a_tree_crown_a
     result = segment_ground(points)
     nonground = points[~result.ground]
     under = ground_under(nonground, result.heights_m[~result.ground])
-    proposed = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+    everything = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+    proposed = [r for r in everything if not r.extra.get("moving_only")]
     assert [r.cls for r in proposed] == ["Car"]
+    # the person is proposed for the tracker to confirm once it moves; the wall, the pole (4.5 m
+    # tall), the hedge and the tree crown are not
+    candidates = [r for r in everything if r.extra.get("moving_only")]
+    assert [r.cls for r in candidates] == ["Pedestrian"]
+    assert np.hypot(candidates[0].box.center[0] - 5.0, candidates[0].box.center[1] - 10.0) < 0.3
     assert np.hypot(proposed[0].box.center[0] - 12.0, proposed[0].box.center[1] - 4.0) < 0.3
     assert proposed[0].box.size[:2] == pytest.approx((4.2, 1.8), abs=0.3)
     assert lidar_proposals(nonground, under, ScanView(nonground), LidarProposalConfig(where="off")) == []
@@ -111,37 +117,42 @@ def test_beside_an_image_models_proposals_the_lidars_take_only_what_the_camera_d
     assert len(alone) > len(lidar_boxes) and all(r.extra["lidar_only"] for r in alone)
 
 
-def _detector_missing(frame, missed: set[int]) -> ImageLabels:
+def _detector(frame, weak: set[int], unseen: set[int]) -> ImageLabels:
     """A detector's output for a synthetic frame: a box round each actor's pixels (ids below
-    1000 are the actors, as in the ground truth), but none for the ``missed`` ones."""
+    1000 are the actors, as in the ground truth), scored below the threshold for the ``weak``
+    ones, and none at all for the ``unseen`` ones."""
     names = {index: name for name, index in CLASS_IDS.items()}
     instance, pixel_class = frame.extra["image_instance"], frame.extra["image_class"]
-    detections = []
+    labels = ImageLabels()
     for actor in np.unique(instance[(instance > 0) & (instance < 1000)]):
         rows, cols = np.nonzero(instance == actor)
-        if actor in missed or len(rows) < 50:
+        if actor in unseen or len(rows) < 50:
             continue
-        detections.append(Detection(np.array([cols.min(), rows.min(), cols.max(), rows.max()], np.float32),
-                                    names[int(pixel_class[rows[0], cols[0]])], 0.9))
-    return ImageLabels(detections=detections)
+        detection = Detection(np.array([cols.min(), rows.min(), cols.max(), rows.max()], np.float32),
+                              names[int(pixel_class[rows[0], cols[0]])], 0.2 if actor in weak else 0.9)
+        (labels.weak_detections if actor in weak else labels.detections).append(detection)
+    return labels
 
 
-def test_a_car_a_detector_missed_in_the_cameras_view_is_the_lidars_to_propose():
+def test_in_the_cameras_view_the_lidar_boxes_a_car_a_detector_scored_too_low_and_nothing_it_did_not_see():
     frame = Synthetic(SyntheticConfig(frames=1, seed=7))[0]
     nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
     height, width = frame.image.shape[:2]
     projection = project(nonground, frame.calib, width, height)
     in_view = [g for g in frame.gt if g.cls == "Car" and projection.visible[g.box.contains(nonground)].sum() >= 100]
-    missed = {in_view[0].track_id, in_view[2].track_id}
-    labels = label_points(nonground, _detector_missing(frame, missed), projection)
-    assert not labels.judged[~projection.visible].any()  # a detector judges only what it detected
-    assert labels.judged.sum() == (labels.instance >= 0).sum() < projection.visible.sum()
+    weak, unseen = {in_view[0].track_id}, {in_view[2].track_id}
+    labels = label_points(nonground, _detector(frame, weak, unseen), projection)
+    assert not labels.judged[~projection.visible].any()  # outside the view the detector judged nothing
+    assert (labels.instance >= 0).sum() < labels.judged.sum() < projection.visible.sum()
     boxes = frame_proposals(nonground, labels, ground_under_points=under, ground_xyz=view.ground_xyz)
 
     def lidar_box_on(gt) -> bool:
         return any(r.extra.get("lidar_only") and bev_iou(r.box, gt.box) >= 0.5 for r in boxes)
-    assert all(lidar_box_on(g) for g in in_view if g.track_id in missed)
-    assert not any(lidar_box_on(g) for g in in_view if g.track_id not in missed)  # the detector's
+    assert all(lidar_box_on(g) == (g.track_id in weak) for g in in_view)
+    # with no weak box over it either, the missed car counts as judged: a hedge or a facade
+    # the detector saw no vehicle in is no LiDAR vehicle (the 2 on kitti_object)
+    assert not any(r.extra.get("lidar_only") and bev_iou(r.box, g.box) > 0 for r in boxes for g in in_view
+                   if g.track_id in unseen)
     # a per-pixel model judged every point it saw: what it did not name is no vehicle
     semantic = label_points(nonground, open_model("synthetic")(frame.image), projection)
     assert np.array_equal(semantic.judged, projection.visible)
@@ -152,7 +163,7 @@ def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_fi
     vehicles YOLOX boxes too (every second frame; the others are vehicles YOLOX missed, or
     not vehicles: there is no ground truth here to tell)."""
     agree = total = 0
-    everywhere = LidarProposalConfig(where="everywhere")
+    everywhere = LidarProposalConfig(where="everywhere", people=False)
     for frame in list(KittiRaw(shared_path("kitti_raw_2011_09_26")))[::2]:
         nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
         seen = _seen(frame, nonground)
@@ -165,3 +176,38 @@ def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_fi
                 total += 1
                 agree += max((bev_iou(record.box, b.box) for b in image_boxes), default=0.0) > 0.3
     assert total >= 30 and agree >= 0.75 * total, (agree, total)
+
+
+def _people_boxed(people: bool) -> tuple[int, int, int]:
+    """(pedestrians and cyclists with 10 or more points, how many of them the pre-labelling
+    pipeline boxed without an image model, its person boxes on no person), over 20 frames."""
+    from dataclasses import replace
+
+    from latte_ros.pipeline import PipelineConfig, PrelabelPipeline
+
+    config = PipelineConfig()
+    config = replace(config, fusion=replace(config.fusion, lidar=LidarProposalConfig(people=people)))
+    pipeline = PrelabelPipeline(None, config)
+    total = boxed = false = 0
+    for frame in Synthetic(SyntheticConfig(frames=20, seed=7)):
+        boxes = [r for r in pipeline.run_frame(frame) if r.cls in ("Pedestrian", "Cyclist")]
+        points = xyz_array(frame.points, np.float64)
+        people_gt = [g for g in frame.gt if g.cls in ("Pedestrian", "Cyclist")]
+        for g in people_gt:
+            if g.box.contains(points).sum() >= 10:
+                total += 1
+                boxed += any(bev_iou(r.box, g.box) >= 0.3 for r in boxes)
+        false += sum(all(bev_iou(r.box, g.box) < 0.1 for g in people_gt) for r in boxes)
+    return total, boxed, false
+
+
+def test_people_are_boxed_once_they_move_and_poles_are_not():
+    """The synthetic street's people all walk or ride (its poles and bushes stand), seen with
+    the sensor's poses and no image model: measured 0 of 126 boxed without the LiDAR's person
+    candidates, 57 with them (from the 9th frame on: their path must span 0.8 s), no false
+    person box either way."""
+    total, without, false_without = _people_boxed(people=False)
+    total_again, with_people, false_with = _people_boxed(people=True)
+    assert total == total_again and total >= 100
+    assert without == 0 and false_without == 0  # nothing else proposes a person without an image
+    assert with_people >= 0.4 * total and false_with <= 0.05 * with_people, (with_people, false_with, total)

@@ -62,6 +62,9 @@ def _records():
                         extra={"num_points": 412, "visible_lw": [3.2, 1.55], "measured_by": "refit"}),
             LabelRecord(frame=3, cls="Pedestrian", box=Box3D((5.0, 3.0, -0.9), (0.8, 0.6, 1.8), -2.5),
                         track_id=4, score=0.5, source="click"),
+            LabelRecord(frame=3, cls="Cyclist", box=Box3D((-6.0, -5.0, -0.9), (1.8, 0.7, 1.7), 0.1), track_id=9,
+                        score=0.3, source="proposal",
+                        extra={"num_points": 60, "visible_lw": [1.6, 0.5], "lidar_only": True, "moving_only": True}),
             LabelRecord(frame=3, cls="Van", box=Box3D((-14.0, 6.0, -0.7), (5.0, 1.9, 2.1), 1.2), track_id=7,
                         score=0.5, source="proposal", extra={"num_points": 96, "visible_lw": [2.1, 1.4], "lidar_only": True})]
 
@@ -74,7 +77,7 @@ def test_marker_array_round_trip(factory):
                "rosbags_ros1": RosbagsFactory(get_typestore(Stores.ROS1_NOETIC))}[factory]
     msg = boxes_to_marker_array(_records(), 3 * 10 ** 8, "velodyne", factory)
     types = [m.type for m in msg.markers]
-    assert types.count(CUBE) == 3 and types.count(TEXT_VIEW_FACING) == 3 and msg.markers[0].action == 3
+    assert types.count(CUBE) == 4 and types.count(TEXT_VIEW_FACING) == 4 and msg.markers[0].action == 3
     back = marker_array_to_boxes(msg)
     for original, decoded in zip(_records(), back):
         assert decoded.cls == original.cls and decoded.track_id == original.track_id
@@ -82,5 +85,5 @@ def test_marker_array_round_trip(factory):
         assert np.allclose(decoded.box.as_array(), original.box.as_array())
         assert decoded.box.frame_id == "velodyne" and decoded.stamp_ns == 3 * 10 ** 8 and decoded.frame == 3
         # the points a box was fitted to, their extent, what last measured its track, when known,
-        # and whether the LiDAR alone proposed it
+        # whether the LiDAR alone proposed it, and whether only motion confirms it
         assert decoded.extra == original.extra

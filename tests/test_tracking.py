@@ -102,6 +102,61 @@ def test_a_track_only_the_lidar_proposed_says_so_until_an_image_model_measures_i
     assert "lidar_only" not in next(b for b in step.boxes if b.track_id == alone).extra
 
 
+def _person_candidate(x, y):
+    """A person-sized cluster the LiDAR alone proposed: only its motion tells it from a pole."""
+    return replace(car(x, y, cls="Pedestrian", source="proposal", size=(0.6, 0.6, 1.7)),
+                   extra={"num_points": 150, "lidar_only": True, "moving_only": True})
+
+
+@pytest.mark.parametrize("poses", [True, False])
+def test_a_person_sized_cluster_is_reported_once_it_moves_in_a_world_frame(poses):
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    world = np.eye(4) if poses else None
+    reported = {}
+    for k in range(15):  # 1.4 s: a walker at 1.2 m/s beside a pole
+        step = tracker.step(k * NS // 10, [_person_candidate(5.0 + 0.12 * k, 3.0), _person_candidate(8.0, -3.0)],
+                            world)
+        walker, pole = step.assigned
+        reported[k] = {b.track_id for b in step.boxes}
+        assert pole not in reported[k]
+    if not poses:  # in the moving sensor frame a pole moves as the ego does: nothing is reported
+        assert all(not ids for ids in reported.values())
+        return
+    first = min(k for k, ids in reported.items() if walker in ids)
+    assert 8 <= first <= 10  # its path spans moving_only_min_span_s (0.8 s) at frame 8
+    assert all(walker in reported[k] for k in range(first, 15))
+    box = next(b for b in step.boxes if b.track_id == walker)
+    assert box.extra["lidar_only"] and box.cls == "Pedestrian"
+    # standing still again (at a crossing), it stays reported
+    for k in range(15, 25):
+        step = tracker.step(k * NS // 10, [_person_candidate(6.8, 3.0)], world)
+        assert walker in {b.track_id for b in step.boxes}
+
+
+def _pedestrian(x, y):
+    return car(x, y, cls="Pedestrian", source="proposal", size=(0.6, 0.6, 1.7))
+
+
+def test_a_person_sized_cluster_measures_only_its_own_track_or_a_person_seen_moving():
+    world = np.eye(4)
+    # a pole the image model once took for a pedestrian: its points do not keep that track
+    # alive, and the pole's own track, awaiting motion, does not take the detection either
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    pole, detection = tracker.step(0, [_person_candidate(8.0, -3.0), _pedestrian(8.0, -3.0)], world).assigned
+    assert pole != detection
+    step = tracker.step(NS // 10, [_person_candidate(8.0, -3.0)], world)
+    assert step.assigned == [pole] and detection not in {b.track_id for b in step.boxes if not b.extra["predicted"]}
+    assert BoxTracker(TrackerConfig(independent_frames=True)).step(0, [_person_candidate(5, 3)]).boxes == []
+    # a pedestrian the image model saw walk leaves its view: the LiDAR's candidates carry it on
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    walker = tracker.step(0, [_pedestrian(5.0, 3.0)], world).assigned[0]
+    for k in range(1, 10):
+        tracker.step(k * NS // 10, [_pedestrian(5.0 + 0.12 * k, 3.0)], world)
+    for k in range(10, 14):
+        step = tracker.step(k * NS // 10, [_person_candidate(5.0 + 0.12 * k, 3.0)], world)
+        assert step.assigned == [walker] and walker in {b.track_id for b in step.boxes}
+
+
 def test_a_person_correction_overrides_and_names_its_track():
     tracker = BoxTracker()
     ids = tracker.step(0, [car(10, 0), car(10, 5)]).assigned

@@ -59,7 +59,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
              + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else "")
              + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else "")
              + (f";measured_by={record.extra['measured_by']}" if "measured_by" in record.extra else "")
-             + (";lidar_only=1" if record.extra.get("lidar_only") else ""))
+             + (";lidar_only=1" if record.extra.get("lidar_only") else "")
+             + (";moving_only=1" if record.extra.get("moving_only") else ""))
 
 
 def text_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: MessageFactory = RCLPY) -> Any:
@@ -104,6 +105,8 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
         extra["measured_by"] = meta["measured_by"]
     if meta.get("lidar_only") == "1":  # proposed by the LiDAR alone, no image looked (lidar_proposals)
         extra["lidar_only"] = True
+    if meta.get("moving_only") == "1":  # a person-sized cluster: a track of it is reported once it moves
+        extra["moving_only"] = True
     return LabelRecord(frame=int(meta.get("frame", frame)), cls=str(marker.ns), box=box, track_id=int(marker.id),
                        score=float(meta.get("score", 1.0)), source=meta.get("source", "manual"),
                        stamp_ns=stamp_to_ns(marker.header.stamp), extra=extra)

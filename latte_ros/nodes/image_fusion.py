@@ -16,14 +16,17 @@ The LiDAR-to-camera extrinsic comes from ``T_cam_from_lidar`` (16 numbers, row-m
 latched geometry_msgs/TransformStamped on ``/latte/camera/extrinsic`` (the player sends the
 dataset's). Parameters: ``model_path`` (empty: fusion is off, and the proposals are the
 LiDAR's own vehicles, ``lidar_proposals``),
-``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``, ``model_ahead``
+``model_format``, ``labels_path``, ``tiles``, ``threads``, ``score_threshold``,
+``weak_score_threshold`` (a detector's boxes scored between the two are evidence only: where
+the LiDAR may propose a vehicle it did not detect), ``model_ahead``
 (run the model on each image as it comes, on a thread of its own, where every image has its
 cloud, as the player's have: offline, the model then works while earlier clouds are fused), and
 ``rectify_images`` (the image topic is a driver's raw, distorted one: remap each image to the
 camera info's P first; the player's images are rectified already), the ``FusionConfig`` fields,
 ``sight.*`` (``SightConfig``: where the LiDAR is in the cloud's frame, for box completion) and
-``lidar.*`` (``LidarProposalConfig``: vehicles the LiDAR alone proposes where the camera does
-not look, ``lidar.where``). A missing camera, stamps too far apart, or a model that cannot be
+``lidar.*`` (``LidarProposalConfig``: vehicles the LiDAR alone proposes where the image model
+passed no verdict, ``lidar.where``, and person-sized clusters, ``lidar.people``, which
+box_tracker reports once they move). A missing camera, stamps too far apart, or a model that cannot be
 used: a log line, and the node keeps going (a frame without fusion still gets the LiDAR's
 proposals, over the whole scan).
 """
@@ -55,7 +58,7 @@ from latte_ros.nodes.camera_input import CameraInput
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
-from latte_ros.segmentation import ModelError, open_model
+from latte_ros.segmentation import ModelError, SegmentationConfig, open_model
 
 
 class ImageFusionNode(Node):
@@ -77,7 +80,9 @@ class ImageFusionNode(Node):
         if model_path:
             try:
                 self.model = open_model(model_path, declare("model_format", "auto").value, declare("tiles", -1).value,
-                                        declare("labels_path", "").value, declare("threads", 1).value)
+                                        declare("labels_path", "").value, declare("threads", 1).value,
+                                        declare("score_threshold", SegmentationConfig.score_threshold).value,
+                                        declare("weak_score_threshold", SegmentationConfig.weak_score_threshold).value)
                 self.get_logger().info(f"fusion on: {self.model.name} ({self.model.format}, tiles "
                                        f"{self.model.config.tiles})")
             except (ModelError, OSError, ValueError) as error:
