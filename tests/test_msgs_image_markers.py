@@ -78,6 +78,8 @@ def test_marker_array_round_trip(factory):
     msg = boxes_to_marker_array(_records(), 3 * 10 ** 8, "velodyne", factory)
     types = [m.type for m in msg.markers]
     assert types.count(CUBE) == 4 and types.count(TEXT_VIEW_FACING) == 4 and msg.markers[0].action == 3
+    cubes = [m for m in msg.markers if m.type == CUBE]
+    assert cubes[2].color.a == pytest.approx(0.4 * cubes[0].color.a)  # only motion will confirm it: faint
     back = marker_array_to_boxes(msg)
     for original, decoded in zip(_records(), back):
         assert decoded.cls == original.cls and decoded.track_id == original.track_id

@@ -4,7 +4,8 @@ A box is a CUBE marker (ns = class, id = track or instance id, pose = centre and
 scale = l/w/h, colour by class, stamp = its frame). A TEXT_VIEW_FACING marker in namespace
 ``<class>/text`` beside it shows class, id and score. The CUBE's own ``text`` field (ignored
 by viewers) carries ``score=..;source=..;frame=..`` (and ``points=..`` when the box was fitted
-to that many points) so decoding never depends on the text marker.
+to that many points, ``lidar_only=1`` and ``moving_only=1`` for the LiDAR's own proposals) so
+decoding never depends on the text marker.
 A DELETEALL marker leads each array so viewers drop the previous frame's boxes.
 """
 
@@ -20,6 +21,8 @@ from latte_ros.msgs_util.factory import RCLPY, MessageFactory, header, stamp_to_
 CUBE, TEXT_VIEW_FACING = 1, 9
 ADD, DELETEALL = 0, 3
 TEXT_SUFFIX = "/text"
+# a proposal only its motion will confirm (a person-sized cluster: or a pole) is this much as opaque
+TENTATIVE_ALPHA_SHARE = 0.4
 
 CLASS_COLOURS: dict[str, tuple[float, float, float]] = {
     "Car": (0.1, 0.6, 1.0), "Van": (0.2, 0.9, 0.9), "Truck": (0.6, 0.3, 1.0),
@@ -50,6 +53,8 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
                alpha: float = 0.5) -> Any:
     box = record.box
     r, g, b = class_colour(record.cls)
+    if record.extra.get("moving_only"):
+        alpha *= TENTATIVE_ALPHA_SHARE  # only its motion will tell it from a pole: drawn faint
     return factory.new(
         "visualization_msgs/msg/Marker", header=header(factory, stamp_ns, frame_id), ns=record.cls,
         id=int(record.track_id), type=CUBE, action=ADD, pose=_pose(factory, box.center, box.yaw),
