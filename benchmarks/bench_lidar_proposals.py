@@ -97,7 +97,7 @@ def kitti_raw_agreement() -> None:
         image_boxes = frame_proposals(nonground, labels, FusionConfig(lidar=LidarProposalConfig(where="off")),
                                       ground_under_points=under, ground_xyz=prepared.ground_xyz)
         view = ScanView(nonground, ground_xyz=prepared.ground_xyz)
-        # the default: in the camera's view, where YOLOX detected nothing
+        # the default: in the camera's view, vehicles YOLOX saw but did not detect
         defaults = frame_proposals(nonground, labels, ground_under_points=under, ground_xyz=prepared.ground_xyz)
         undetected += sum(r.extra.get("lidar_only", False) and not r.extra.get("moving_only")
                           and projection.visible[r.box.contains(nonground)].mean() > 0.5 for r in defaults)
@@ -109,8 +109,8 @@ def kitti_raw_agreement() -> None:
             agree += max((bev_iou(record.box, b.box) for b in image_boxes), default=0.0) > 0.3
     print(f"kitti_raw ({len(KittiRaw(raw))} frames): of the LiDAR's {total} vehicle proposals in the camera's view "
           f"{agree} box a vehicle YOLOX's fusion boxes too ({agree / max(total, 1):.2f}); {outside} more outside its view "
-          f"({outside / len(KittiRaw(raw)):.1f} a frame); by default {undetected} in its view where YOLOX detected "
-          f"nothing")
+          f"({outside / len(KittiRaw(raw)):.1f} a frame); by default {undetected} in its view under a box YOLOX "
+          f"scored too low or another vehicle's")
 
 
 def main() -> None:

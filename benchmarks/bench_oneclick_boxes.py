@@ -2,9 +2,10 @@
 
 The paper's fit (LATTE, after Zhang et al. 2017) is the L-shape search and the four edges
 from the points' extremes, the bottom on the local ground and the top at the highest point:
-``BoxFitConfig(complete_extent=False, face_on_symmetry=False)``. latte_ros completes partial
-views to the class's size where the scan could not see, turns face-on vehicles until their
-outline is symmetric, and lays a cyclist along its bicycle. Per class: mean BEV IoU and the
+``BoxFitConfig(complete_extent=False, face_on_symmetry=False, outline_heading_classes=())``.
+latte_ros completes partial views to the class's size where the scan could not see, turns
+face-on vehicles until their outline is symmetric, searches a truck's heading on its outline,
+and lays a cyclist along its bicycle. Per class: mean BEV IoU and the
 operations a person still needs, on the real KITTI object frames and on the synthetic street
 as a 64-, 32- and 16-beam LiDAR sees it; then the IoU ratio of latte_ros to the paper's fit.
 Run: .venv/bin/python benchmarks/bench_oneclick_boxes.py
@@ -22,7 +23,8 @@ from latte_ros.oneclick import OneClickConfig
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 FITS = {"latte_ros": OneClickConfig(),
-        "paper": OneClickConfig(boxfit=BoxFitConfig(complete_extent=False, face_on_symmetry=False))}
+        "paper": OneClickConfig(boxfit=BoxFitConfig(complete_extent=False, face_on_symmetry=False,
+                                                   outline_heading_classes=()))}
 
 
 def compare(name: str, dataset_of) -> None:

@@ -34,6 +34,7 @@ SEEN_END_MAX_STD = 2.0
 # front of the continuation farther on (a pole 2 m along) does not make it go on
 END_PROBE_M = 1.0
 RIGID_CLASSES = ("Car", "Van", "Truck")
+MIN_OUTLINE_POINTS = 5  # fewer facing points do not shape an L
 PERSON_CLASSES = ("Pedestrian", "Cyclist")
 # a re-fitted pedestrian's points lie within this of their middle (m): half a stride and an
 # arm (9 synthetic scenes: 0.45 m 3.317 ops/object, 0.6 m 3.347)
@@ -71,6 +72,9 @@ class BoxFitConfig:
     outline_bin_m: float = 0.1
     face_on_depth_m: float = 0.3      # outline points deeper behind the face's middle are its sides
     face_on_residual_m: float = 0.05  # points farther off the face's parabola are a side's past a corner
+    # classes whose L-shape search runs on their outline (the points facing the sensor, one per
+    # ``outline_bin_m``): see ``class_heading``
+    outline_heading_classes: tuple[str, ...] = ("Truck",)
 
 
 def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
@@ -127,7 +131,7 @@ def vehicle_heading(points_xy: np.ndarray, width_m: float, sensor_xy=(0.0, 0.0),
     if not config.face_on_symmetry:
         return closest
     facing = outline(points_xy, sensor_xy, config.outline_bin_m)
-    if len(facing) < 5:
+    if len(facing) < MIN_OUTLINE_POINTS:
         return closest
     ray, _ = sight_axes(facing.mean(axis=0) - np.asarray(sensor_xy, dtype=float))
     theta: float | None = closest
@@ -191,9 +195,17 @@ def class_heading(points_xy: np.ndarray, cls: str, sensor_xy=(0.0, 0.0), config:
     is its heading, where the L-shape search lays an edge along the rider's shoulders
     (synthetic one-click cyclists 0.844/0.722 -> 0.865/0.825 mean BEV IoU, seeds 7/13). A
     pedestrian's points are widest across the shoulders, not along the stride, and the
-    L-shape search fits them better (0.662 -> 0.557 on their principal axis)."""
+    L-shape search fits them better (0.662 -> 0.557 on their principal axis). A truck's points
+    fill its footprint (a tanker's belly, pipes and frame, a load, a trailer's underside seen
+    from beside it), where the L-shape criteria look for a contour: on its outline the search
+    finds a tanker's heading beside the sensor on kitti_raw (41 degrees off on all its points).
+    A car's roof and hood show the search its faces better than the outline does (9 synthetic
+    scenes: 3.243 -> 3.359 operations per object in view with every vehicle's on the outline)."""
     if cls in RIGID_CLASSES:
         width = TYPICAL_SIZE[cls][1] if width_m is None else width_m
+        if cls in config.outline_heading_classes:
+            facing = outline(points_xy, sensor_xy, config.outline_bin_m)
+            closest = lshape_heading(facing, config) if len(facing) >= MIN_OUTLINE_POINTS else closest
         return vehicle_heading(points_xy, width + FACE_WIDTH_MARGIN_M, sensor_xy, config, closest)
     if cls == "Cyclist":
         return pca_heading(points_xy)

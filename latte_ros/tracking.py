@@ -460,8 +460,9 @@ class BoxTracker:
         matched: set[int] = set()
         if candidates and free:
             cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
+            walking = self._walking(candidates, free, moving_frame)
             gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
-                               if self._same_kind(t, r) and self._may_measure(t, r, moving_frame) else -1.0
+                               if self._same_kind(t, r) and self._may_measure(t, r, walking) else -1.0
                                for _, r in free] for t in candidates])
             for col, (_, record) in enumerate(free):
                 host = self._host(record)
@@ -509,14 +510,21 @@ class BoxTracker:
         person's own correction may say otherwise."""
         return record.source not in MACHINE_SOURCES or (track.cls in RIGID_CLASSES) == (record.cls in RIGID_CLASSES)
 
-    def _may_measure(self, track: Track, record: LabelRecord, moving_frame: bool) -> bool:
+    def _walking(self, tracks: list[Track], records: list[tuple[int, LabelRecord]], moving_frame: bool) -> set[int]:
+        """Ids of the person tracks seen moving in a world frame, where a measurement needs it."""
+        if moving_frame or not any(r.extra.get("moving_only") for _, r in records):
+            return set()
+        return {t.track_id for t in tracks
+                if t.cls not in RIGID_CLASSES and not t.awaiting_motion and self._seen_moving(t)}
+
+    @staticmethod
+    def _may_measure(track: Track, record: LabelRecord, walking: set[int]) -> bool:
         """A person-sized cluster only motion confirms (``extra.moving_only``) measures a track
-        begun by one, or a person seen moving in a world frame: a pole the image model once
-        took for a pedestrian is not kept alive by its own points. A track awaiting its motion
-        takes nothing else: the pole's one false detection stays a track of one frame."""
+        begun by one, or a person seen moving in a world frame (``walking``): a pole the image
+        model once took for a pedestrian is not kept alive by its own points. A track awaiting
+        its motion takes nothing else: the pole's one false detection stays a track of one frame."""
         if record.extra.get("moving_only"):
-            return track.awaiting_motion or (not moving_frame and track.cls not in RIGID_CLASSES
-                                             and self._seen_moving(track))
+            return track.awaiting_motion or track.track_id in walking
         return not track.awaiting_motion
 
     def _uncertainty_gate(self, track: Track, record: LabelRecord) -> float:

@@ -117,3 +117,25 @@ def test_the_car_ahead_on_real_kitti_raw_is_boxed_along_the_lane():
         assert result.cls == "Car" and result.box.size[1] == pytest.approx(1.75, abs=0.12)
         errors.append(_axis_error_deg(result.box.yaw, 0.0))
     assert np.mean(errors) < 3.0 and max(errors) < 4.0, errors
+
+
+def test_a_tanker_beside_the_sensor_on_real_kitti_raw_is_boxed_along_its_side(yolox):
+    """Its belly, pipes and frame fill the footprint with points, where the L-shape search on
+    all of them looked for a contour and turned the box 41 degrees; on the outline, it lies
+    along the tanker's side (it drives beside the ego, parallel to it)."""
+    from latte_ros.fusion import FusionConfig, label_points, project, proposals
+
+    frame = KittiRaw(shared_path("kitti_raw_2011_09_26"))[0]
+    prepared = prepare(xyz_array(frame.points, np.float64))
+    nonground = prepared.nonground_xyz
+    height, width = frame.image.shape[:2]
+    labels = label_points(nonground, yolox(frame.image), project(nonground, frame.calib, width, height))
+
+    def tanker_yaw_error_deg(boxfit: BoxFitConfig) -> float:
+        config = FusionConfig(oneclick=replace(OneClickConfig(), boxfit=boxfit))
+        [tanker] = [r for r in proposals(nonground, labels, prepared.ground, config=config,
+                                         ground_xyz=prepared.ground_xyz)
+                    if r.cls == "Truck" and 2 < r.box.center[0] < 14 and -7 < r.box.center[1] < -2]
+        return _axis_error_deg(tanker.box.yaw, 0.0)
+    assert tanker_yaw_error_deg(BoxFitConfig()) < 5.0
+    assert tanker_yaw_error_deg(replace(BoxFitConfig(), outline_heading_classes=())) > 20.0  # on all its points
