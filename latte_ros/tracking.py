@@ -14,7 +14,9 @@ Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distanc
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
 position where that is wider (a new track does not know its velocity). A person's
 correction is a high-certainty measurement and may name its track. Tracks coast through
-missed frames for ``max_coast_s`` and are then dropped.
+missed frames for ``max_coast_s`` and are then dropped. A track begun by a person-sized
+cluster the LiDAR alone proposed (``extra.moving_only``: it may as well be a pole) is not
+reported until its path moves in a world frame (``moving_only_min_speed_mps``).
 
 Output boxes have source "tracker" when measured at their stamp and "predicted" when the
 track coasts (or for the next frame).
@@ -36,7 +38,6 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
-from scipy.stats import theilslopes
 
 from latte_ros.boxfit import RIGID_CLASSES
 from latte_ros.geometry import (Box3D, bev_intersection_area, resized_about_near_corner, wrap_angle,
@@ -589,7 +590,12 @@ def path_velocity(path: list[tuple[int, float, float]], min_span_s: float) -> np
     seconds = (stamps_ns - stamps_ns[0]) / 1e9
     if seconds[-1] - seconds[0] < min_span_s:
         return None
-    return np.array([theilslopes(xs, seconds).slope, theilslopes(ys, seconds).slope])
+    # Theil-Sen: the median of the slopes between every two points, as scipy's theilslopes
+    # gives it, without the confidence interval it also computes (1.3 ms a call, 34 ms a
+    # frame on the synthetic street with the LiDAR's person candidates)
+    later = seconds[None, :] - seconds[:, None] > 0
+    dt = (seconds[None, :] - seconds[:, None])[later]
+    return np.array([np.median((v[None, :] - v[:, None])[later] / dt) for v in (xs, ys)])
 
 
 def _yaw_near(yaw: float, reference: float) -> float:

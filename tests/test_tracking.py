@@ -517,6 +517,14 @@ def test_path_velocity_is_the_robust_slope_of_the_path():
     assert path_velocity(path, 0.4) == pytest.approx([2.0, -5.0])
     assert path_velocity(path[:2], 0.0) is None  # two points: no robust slope
     assert path_velocity(path[:4], 0.4) is None  # 0.3 s is too short to tell
+    from scipy.stats import theilslopes  # the estimator's reference, on uneven stamps and noise
+
+    rng = np.random.default_rng(3)
+    stamps = np.sort(rng.choice(3 * NS, 16, replace=False))
+    xs, ys = rng.normal(0, 1, 16), 1.5 * stamps / NS + rng.normal(0, 0.2, 16)
+    seconds = (stamps - stamps[0]) / NS
+    assert path_velocity(list(zip(stamps, xs, ys)), 0.0) == pytest.approx(
+        [theilslopes(xs, seconds).slope, theilslopes(ys, seconds).slope], abs=1e-12)
 
 
 def test_a_vehicle_proposal_never_takes_a_person_track_and_a_part_of_a_vehicle_is_no_new_one():
