@@ -32,7 +32,13 @@ BACKFILL_SOURCE = "backfill"
 
 @dataclass(frozen=True)
 class BackfillConfig:
-    max_frames: int = 5          # at most this many frames before a track's first box
+    # at most this many frames before a track's first box. The re-fit stops by itself where
+    # the object's points end or another box stands; the cap bounds the drift of a false
+    # track. 9 synthetic scenes, ops per object in view and over the whole scan: 5 frames
+    # 3.209 and 8.799, 10: 3.154 and 7.899, 15: 3.124 and 7.737, 30: 3.124 and 7.689 (a
+    # person the LiDAR proposes is reported only 0.8 s after it starts to move). Without the
+    # LiDAR's person candidates, 5 -> 15: 3.243 -> 3.273 and 14.133 -> 13.854.
+    max_frames: int = 15
     min_track_frames: int = 5    # tracks with fewer boxes are not carried back
     max_overlap_iou: float = 0.1  # a re-fit overlapping another box (BEV) is that object's
     near_m: float = 2.0          # a re-fit within this of another box of the frame is not made

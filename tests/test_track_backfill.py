@@ -53,8 +53,10 @@ def test_moving_objects_are_carried_back_onto_their_true_boxes(scene):
     ids = _moving_objects(frames, points)
     assert ids, "the scene should have moving objects"
     labels = _tracker_labels(frames, ids)
-    assert needed_frames(labels) == set(range(FIRST - 5, FIRST))
-    filled = backfill(labels, points.get)
+    capped = BackfillConfig(max_frames=5)
+    assert needed_frames(labels, capped) == set(range(FIRST - 5, FIRST))
+    assert needed_frames(labels) == set(range(0, FIRST))  # the default reaches the first frame
+    filled = backfill(labels, points.get, capped)
     for f in frames[FIRST - 5:FIRST]:
         added = [r for r in filled[f.index] if r.source == BACKFILL_SOURCE]
         # at constant velocity from the first two boxes: an object that speeds up or turns is
