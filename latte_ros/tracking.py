@@ -135,6 +135,10 @@ class TrackerConfig:
     # (m/s, in a world frame: without one it never is), or once anything else measures it.
     moving_only_min_speed_mps: float = 0.5
     moving_only_min_span_s: float = 0.8
+    # ...and no faster than its class goes (a jogger's pace; a fast urban cyclist's): a
+    # person-sized fragment of a passing car is no pedestrian
+    moving_only_max_speed_mps: dict[str, float] = field(
+        default_factory=lambda: {"Pedestrian": 3.5, "Cyclist": 12.0})
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # Each stamp is a scene of its own (a KITTI object split: snapshots of unrelated drives):
     # nothing is carried from one frame to the next, and every measurement is reported, since
@@ -422,8 +426,13 @@ class BoxTracker:
         track.path.append((stamp_ns, *track.measured_xy))
 
     def _seen_moving(self, track: Track) -> bool:
+        """Whether a person track's path moves as one of its class does."""
         velocity = path_velocity(track.path, self.config.moving_only_min_span_s)
-        return velocity is not None and float(np.hypot(*velocity)) >= self.config.moving_only_min_speed_mps
+        if velocity is None:
+            return False
+        speed = float(np.hypot(*velocity))
+        return self.config.moving_only_min_speed_mps <= speed <= self.config.moving_only_max_speed_mps.get(
+            track.cls, np.inf)
 
     def _take_motion_heading(self, track: Track) -> None:
         """A walking person's heading is their velocity's (``motion_heading_min_speed_mps``)."""

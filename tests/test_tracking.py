@@ -133,6 +133,18 @@ def test_a_person_sized_cluster_is_reported_once_it_moves_in_a_world_frame(poses
         assert walker in {b.track_id for b in step.boxes}
 
 
+def test_a_person_sized_cluster_faster_than_its_class_is_not_reported():
+    """A person-sized fragment of a passing car moves at the car's speed: no pedestrian."""
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    cyclist = replace(_person_candidate(0.0, -6.0), cls="Cyclist", box=Box3D((0.0, -6.0, -0.9), (1.8, 0.6, 1.7), 0.0))
+    for k in range(15):
+        step = tracker.step(k * NS // 10, [_person_candidate(5.0 + 0.8 * k, 3.0),  # 8 m/s
+                                           replace(cyclist, box=replace(cyclist.box, center=(0.6 * k, -6.0, -0.9)))],
+                            np.eye(4))
+    fragment, rider = step.assigned
+    assert {b.track_id for b in step.boxes} == {rider}  # a cyclist at 6 m/s is one
+
+
 def _pedestrian(x, y):
     return car(x, y, cls="Pedestrian", source="proposal", size=(0.6, 0.6, 1.7))
 
