@@ -132,7 +132,8 @@ class TrackerConfig:
     # A track begun by a measurement that only motion can confirm (``extra.moving_only``: a
     # person-sized cluster the LiDAR alone proposed, which may as well be a pole) is reported
     # once the Theil-Sen speed of its path, over at least moving_only_min_span_s, reaches this
-    # (m/s, in a world frame: without one it never is), or once anything else measures it.
+    # (m/s, in a world frame: without one it never is); no other proposal measures it
+    # (``_may_measure``), a person's correction naming it does.
     moving_only_min_speed_mps: float = 0.5
     moving_only_min_span_s: float = 0.8
     # ...and no faster than its class goes (a jogger's pace; a fast urban cyclist's): a
