@@ -157,11 +157,9 @@ def judged_points(image_labels: ImageLabels, projection: Projection, labels: Poi
     if image_labels.class_map is not None:
         return projection.visible.copy()
     under_vehicle = np.zeros(len(projection.visible), dtype=bool)
-    u, v = projection.uv[:, 0], projection.uv[:, 1]
     for detection in (*image_labels.detections, *image_labels.weak_detections):
         if detection.cls in VEHICLE_CLASSES:
-            x0, y0, x1, y1 = detection.box_xyxy
-            under_vehicle |= (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1)
+            under_vehicle |= _in_image_box(projection.uv, detection.box_xyxy)
     return (labels.instance >= 0) | (projection.visible & ~under_vehicle)
 
 
@@ -205,7 +203,7 @@ def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: 
         return members[projection.depth[members] <= median + config.mask_depth_gap_m]
     x0, y0, x1, y1 = detection.box_xyxy
     dx, dy = config.box_shrink * (x1 - x0), config.box_shrink * (y1 - y0)
-    frustum = np.flatnonzero(free & (u >= x0 + dx) & (u <= x1 - dx) & (v >= y0 + dy) & (v <= y1 - dy))
+    frustum = np.flatnonzero(free & _in_image_box(projection.uv, (x0 + dx, y0 + dy, x1 - dx, y1 - dy)))
     if len(frustum) < config.min_instance_points:
         return np.zeros(0, dtype=np.int64)
     clusters = euclidean_clusters(points_xyz[frustum], eps_m=config.cluster_eps_m,
@@ -218,7 +216,7 @@ def _detection_points(points_xyz: np.ndarray, detection: Detection, projection: 
     chosen = frustum[clusters[contenders[np.argmin(depth[contenders])]]]
     # the shrunk box keeps background out but cuts a person's arms and feet: the object is
     # the chosen points' connected component among the free points of the whole box
-    in_box = free & (u >= x0) & (u <= x1) & (v >= y0) & (v <= y1)
+    in_box = free & _in_image_box(projection.uv, detection.box_xyxy)
     beyond = _beyond_edges(detection.box_xyxy, projection) & unclaimed
     whole = np.flatnonzero(in_box | beyond)
     component = euclidean_labels(points_xyz[whole], eps_m=config.cluster_eps_m)
@@ -241,6 +239,12 @@ def _beyond_edges(box_xyxy: np.ndarray, projection: Projection, edge_px: float =
         if touches:
             beyond |= past
     return beyond & (projection.depth > projection.min_depth_m) & ~projection.visible
+
+
+def _in_image_box(uv: np.ndarray, box_xyxy) -> np.ndarray:
+    """Which pixels ``uv`` (N, 2) lie in the box (x0, y0, x1, y1), edges included."""
+    x0, y0, x1, y1 = box_xyxy
+    return (uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1)
 
 
 def _box_cover(uv: np.ndarray, box: np.ndarray) -> float:

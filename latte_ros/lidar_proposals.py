@@ -1,4 +1,4 @@
-"""Vehicle proposals from the LiDAR alone, where no image model looks.
+"""Vehicle and moving-person proposals from the LiDAR alone, where no image model looks.
 
 A front camera sees a quarter of a spinning LiDAR's scan: on the synthetic street 61 % of
 the objects with 10 or more points lie outside its view, and a bag without a camera (or a
@@ -9,8 +9,7 @@ proposed: a vehicle, as a cluster standing on the ground (its lowest points near
 crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fence is lower,
 a building higher), and showing at least a car's width along its longer side and a metre
 across (a car seen end-on shows its width; a pole, a trunk or a person shows less, a wall
-more). A person-sized cluster is not proposed: poles, trunks and bins look the same to a
-LiDAR. Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
+more). Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
 proposals: 60 of 80 such clusters were vehicles the image model found too; 2.5 m instead of
 1.5 m along the longer side: 24 of 27, but on the 9 synthetic scenes the whole scan's
 operations per object went 22.90 -> 15.78 instead of -> 14.13
@@ -90,11 +89,11 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
                     config: LidarProposalConfig = LidarProposalConfig(),
                     oneclick: OneClickConfig = OneClickConfig(), seen: np.ndarray | None = None,
                     stamp_ns: int = 0, first_id: int = 0) -> list[LabelRecord]:
-    """Vehicle boxes of the non-ground cloud ``points_xyz`` (its frame), numbered from
-    ``first_id``. ``ground_under_points``: the ground below each point (``ground.ground_under``;
-    None: nothing is proposed, as nothing tells what stands on the ground); ``view``: the
-    scan's lines of sight; ``seen``: which points the camera sees, where an image model
-    labelled them (None: it labelled none, so every cluster may be proposed)."""
+    """Vehicle and person boxes of the non-ground cloud ``points_xyz`` (its frame), numbered
+    from ``first_id``. ``ground_under_points``: the ground below each point
+    (``ground.ground_under``; None: nothing is proposed, as nothing tells what stands on the
+    ground); ``view``: the scan's lines of sight; ``seen``: which points an image model passed
+    a verdict on (``PointLabels.judged``; None: it judged none, so every cluster may be proposed)."""
     if config.where == "off" or ground_under_points is None or len(points_xyz) == 0:
         return []
     points = np.asarray(points_xyz, dtype=float)[:, :3]
@@ -122,6 +121,13 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
     return out
 
 
+def _stands(heights_m: np.ndarray, max_bottom_m: float, min_top_m: float, max_top_m: float) -> bool:
+    """Whether a cluster (its points' heights above the ground) stands on the ground, its
+    lowest 2 % within ``max_bottom_m`` of it (tree crowns and awnings float), its top between
+    ``min_top_m`` and ``max_top_m``."""
+    return bool(np.percentile(heights_m, 2) <= max_bottom_m and min_top_m <= heights_m.max() <= max_top_m)
+
+
 def _within(cluster_xyz: np.ndarray, view: ScanView, range_m: float) -> bool:
     return float(np.hypot(*(cluster_xyz[:, :2].mean(axis=0) - np.asarray(view.sensor_xy)))) <= range_m
 
@@ -130,8 +136,7 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
             config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster shaped like a pedestrian or a
     cyclist, else None: whether it is one, only its motion tells (``extra.moving_only``)."""
-    if np.percentile(heights_m, 2) > config.person_max_bottom_m \
-            or not config.person_min_top_m <= heights_m.max() <= config.person_max_top_m:
+    if not _stands(heights_m, config.person_max_bottom_m, config.person_min_top_m, config.person_max_top_m):
         return None
     if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) > np.hypot(config.person_max_length_m, config.person_max_width_m):
         return None
@@ -139,8 +144,7 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
     box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
     if cls not in PERSON_CLASSES:
         return None
-    c, s = np.cos(box.yaw), np.sin(box.yaw)
-    length, width = np.ptp(body[:, :2] @ np.array([[c, -s], [s, c]]), axis=0)  # along and across its heading
+    length, width = np.ptp(box.to_local(body)[:, :2], axis=0)  # along and across its heading
     if length > config.person_max_length_m or width > config.person_max_width_m:
         return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]
@@ -149,7 +153,7 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
              config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
-    if np.percentile(heights_m, 2) > config.max_bottom_m or not config.min_top_m <= heights_m.max() <= config.max_top_m:
+    if not _stands(heights_m, config.max_bottom_m, config.min_top_m, config.max_top_m):
         return None
     # no heading makes a footprint longer than its axis-aligned extent's diagonal: most
     # clusters (poles, people, bins) are told from a vehicle before any fit

@@ -174,7 +174,7 @@ class RawDetections:
     boxes: np.ndarray                     # (N, 4) x0 y0 x1 y1
     scores: np.ndarray                    # (N,)
     class_ids: np.ndarray                 # (N,) into the label list
-    masks: list[np.ndarray] | None = None  # per box, boolean (crop h, crop w)
+    masks: list[np.ndarray | None] | None = None  # per box, boolean (crop h, crop w); a weak one's None
     mask_coefficients: np.ndarray | None = None  # YOLOv8-seg: (N, 32) weights of the prototypes
 
     def subset(self, keep: np.ndarray) -> "RawDetections":
@@ -229,9 +229,10 @@ class ImageModel:
             raw = self._detect(image_rgb[y0:y0 + h, x0:x0 + w])
             raw.boxes = raw.boxes + np.array([x0, y0, x0, y0], dtype=np.float32)
             if raw.masks is not None:
-                raw.masks = [_paste(m, (x0, y0), (height, width)) for m in raw.masks]
+                raw.masks = [None if m is None else _paste(m, (x0, y0), (height, width)) for m in raw.masks]
             parts.append(raw)
-        weak = self._weak([p.subset(p.scores < self.config.score_threshold) for p in parts])
+        # the weak are evidence only: no masks were made for them, and no stitching is needed
+        weak = self._named([p.subset(p.scores < self.config.score_threshold) for p in parts])
         parts = [p.subset(p.scores >= self.config.score_threshold) for p in parts]
         if len(windows) > 1:
             # each tile's own duplicates go first, or the joins would chain through them
@@ -280,12 +281,15 @@ class ImageModel:
         return raw
 
     def _yolov8_masks(self, raw: RawDetections, protos: np.ndarray, scale: float, pad: tuple[int, int],
-                      crop_hw: tuple[int, int]) -> list[np.ndarray]:
+                      crop_hw: tuple[int, int]) -> list[np.ndarray | None]:
         h, w = self.input_hw
         count, mh, mw = protos.shape
         logits = raw.mask_coefficients @ protos.reshape(count, -1)
         masks = []
-        for box, logit in zip(raw.boxes, logits):
+        for box, logit, score in zip(raw.boxes, logits, raw.scores):
+            if score < self.config.score_threshold:
+                masks.append(None)  # a weak detection: evidence of a box, no mask wanted
+                continue
             full = cv2.resize(expit(logit).reshape(mh, mw).astype(np.float32), (w, h))
             dx, dy = pad
             content = full[dy:dy + int(round(crop_hw[0] * scale)), dx:dx + int(round(crop_hw[1] * scale))]
@@ -306,7 +310,10 @@ class ImageModel:
         keep = scores >= self._lowest_score
         boxes, labels, scores, masks = boxes[keep], labels[keep].astype(int) - 1, scores[keep], masks[keep]
         pasted = []
-        for box, small in zip(boxes, masks):
+        for box, small, score in zip(boxes, masks, scores):
+            if score < self.config.score_threshold:
+                pasted.append(None)  # a weak detection: evidence of a box, no mask wanted
+                continue
             x0, y0, x1, y1 = np.clip(np.round(box), 0, [width, height, width, height]).astype(int)
             full = np.zeros((height, width), dtype=bool)
             if x1 > x0 and y1 > y0:
@@ -327,11 +334,6 @@ class ImageModel:
         return min(self.config.score_threshold, self.config.weak_score_threshold)
 
     # ----------------------------------------------------------------- merging
-    def _weak(self, parts: list[RawDetections]) -> list[Detection]:
-        """The weak detections of all tiles as annotation classes, one box per object and
-        class (a box a tile cut is evidence enough), without masks."""
-        return [replace(d, mask=None) for d in self._named(parts)]
-
     def _merge(self, parts: list[RawDetections]) -> list[Detection]:
         return riders_to_cyclists(_suppress_across_classes(self._named(parts), self.config.cross_class_iou))
 
