@@ -9,7 +9,8 @@ setup(
     package_data={"latte_ros": ["config/*.yaml", "config/*.xml", "config/*.txt", "models/*.onnx"]},
     data_files=[("share/latte_ros", ["package.xml"])],
     python_requires=">=3.11",
-    install_requires=["numpy", "scipy", "rosbags", "filterpy", "onnxruntime", "opencv-python-headless", "PyYAML"],
+    install_requires=["numpy", "scipy", "rosbags", "filterpy", "onnxruntime", "opencv-python-headless", "PyYAML",
+                      "kiss-icp"],
     entry_points={
         "console_scripts": [
             "latte-ros = latte_ros.cli:main",

@@ -169,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     prelabel.add_argument("--sensor-xyz", type=_sensor_xyz, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                           help="where the LiDAR is in the cloud's frame, m (default 0,0,0: a cloud in the LiDAR's "
                                "own frame); 'none' for a cloud merged from several LiDARs")
+    prelabel.add_argument("--scan-odometry", default="auto", choices=("auto", "on", "off"),
+                          help="the LiDAR's poses from its own scans (KISS-ICP), so that tracks live in a world frame "
+                               "(default auto: when the source has no poses, as a bag without odometry in /tf)")
     prelabel.add_argument("--per-frame", action="store_true",
                           help="keep each frame's boxes as the tracker made them (no track consensus of class and size, "
                                "no tracks carried back before their first frame)")

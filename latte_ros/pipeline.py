@@ -18,6 +18,7 @@ from latte_ros.fusion import FusionConfig, frame_proposals, label_points, projec
 from latte_ros.ground import GroundConfig, ground_under, segment_ground
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.pointcloud2 import finite_xyz_mask, xyz_array
+from latte_ros.odometry import ScanOdometry, ScanOdometryConfig
 from latte_ros.tracking import BoxTracker, TrackerConfig
 from latte_ros.tracking_refit import RefitConfig, step_with_refits
 
@@ -30,6 +31,8 @@ class PipelineConfig:
     refit: RefitConfig = field(default_factory=RefitConfig)
     refit_skip_near_m: float = 2.0
     include_predicted: bool = False
+    scan_odometry: bool = False  # the LiDAR's poses from its scans (a source without poses), as box_tracker's
+    odometry: ScanOdometryConfig = field(default_factory=ScanOdometryConfig)
 
 
 class PrelabelPipeline:
@@ -40,6 +43,7 @@ class PrelabelPipeline:
         config = replace(config, refit=replace(config.refit, oneclick=replace(config.refit.oneclick, sight=sight)))
         self.model, self.config = model, config
         self.tracker = BoxTracker(config.tracker, sight.sensor_xyz)
+        self.odometry = ScanOdometry(config.odometry) if config.scan_odometry else None
         self.seconds: dict[str, float] = {"ground_segmentation": 0.0, "image_fusion": 0.0, "box_tracker": 0.0}
 
     def run_frame(self, frame: Frame) -> list[LabelRecord]:
@@ -61,8 +65,11 @@ class PrelabelPipeline:
                                 xyz[result.ground])
         t2 = time.perf_counter()
         # as the player publishes it on /latte/odom: with the sensor's pose, tracks live in the world
+        pose = frame.extra.get("T_world_from_lidar")
+        if self.odometry is not None:
+            pose = self.odometry.register(nonground, frame.stamp_ns)
         step = step_with_refits(self.tracker, frame.stamp_ns, boxes, nonground, self.config.refit_skip_near_m,
-                                self.config.refit, frame.extra.get("T_world_from_lidar"))
+                                self.config.refit, pose)
         t3 = time.perf_counter()
         for key, value in zip(self.seconds, (t1 - start, t2 - t1, t3 - t2)):
             self.seconds[key] += value

@@ -46,13 +46,22 @@ class SourceInfo:
     frames: int
     sequential: bool  # the frames follow each other in time (not a KITTI object split's snapshots)
     frame_names: list[str] | None = None  # the source's own names of its frames, for the label files
+    has_poses: bool = True  # its frames know the LiDAR's pose (OXTS, /tf odometry)
 
 
 def describe_source(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> SourceInfo:
     if source == "synthetic":
         return SourceInfo(synthetic_frames, True)
     dataset = open_dataset(source, **(bag_options or {}))
-    return SourceInfo(len(dataset), is_sequence(dataset), getattr(dataset, "frame_names", None))
+    return SourceInfo(len(dataset), is_sequence(dataset), getattr(dataset, "frame_names", None),
+                      bool(getattr(dataset, "has_poses", False)))
+
+
+def use_scan_odometry(choice: str, info: SourceInfo) -> bool:
+    """``choice`` auto: a sequence whose frames do not know the LiDAR's pose; on; off."""
+    if choice not in ("auto", "on", "off"):
+        raise ValueError(f"scan odometry must be auto, on or off, got {choice!r}")
+    return info.sequential and (choice == "on" or choice == "auto" and not info.has_poses)
 
 
 class Progress:
@@ -100,15 +109,17 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                  max_frames: int = -1, synthetic_frames: int = 30, synthetic_seed: int = 7,
                  extra: dict[str, dict] | None = None, verbose: bool = False, stream=None,
                  env: dict[str, str] | None = None, bag_options: dict[str, str] | None = None,
-                 consensus: bool = True, sensor_xyz: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
-                 ) -> PrelabelResult:
+                 consensus: bool = True, sensor_xyz: tuple[float, float, float] | None = (0.0, 0.0, 0.0),
+                 scan_odometry: str = "auto") -> PrelabelResult:
     """``bag_options``: a bag's ``points_topic``, ``image_topic``, ``camera_info_topic`` (default: its
     largest PointCloud2, its Image and CameraInfo), ``world_frame`` and ``rectify`` (see ``Bag``);
     ``consensus``: once the graph is done, give each track one class and size over the run
     (``track_consensus``; the per-frame originals stay in each box's ``extra.online``) and
     carry it back over the frames before its first box (``track_backfill``);
     ``sensor_xyz``: where the LiDAR is in the cloud's frame (m), for the lines of sight of box
-    completion; None for a cloud merged from several LiDARs (no lines of sight). Last, the
+    completion; None for a cloud merged from several LiDARs (no lines of sight);
+    ``scan_odometry`` (auto, on, off): the tracker's world frame from the scans themselves
+    (``odometry``), by default when the source is a sequence without poses. Last, the
     labels bag (``bags/labels``) is written from the label files, with or without ``consensus``.
     A source of unrelated snapshots (a KITTI object split) is labelled frame by frame: the
     tracker carries nothing from one to the next, and there is no consensus."""
@@ -130,6 +141,10 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
         print(f"prelabel: the frames of {source} are unrelated snapshots: each is labelled alone (no tracking, "
               f"no track consensus or backfill)", file=stream)
         consensus = False
+    odometry = use_scan_odometry(scan_odometry, info)
+    if odometry:
+        print("prelabel: the LiDAR's poses come from its scans (scan odometry, KISS-ICP)"
+              + ("" if info.has_poses else f": {source} has none"), file=stream)
     if max_frames >= 0:
         total = min(total, max_frames)
     start = store.next_frame
@@ -144,7 +159,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
                    **{player_parameter(k): v for k, v in bag_options.items()}},
         "image_fusion": {"model_path": model, "sight.enabled": sensor_xyz is not None, "sight.sensor_xyz": lidar_xyz},
         "box_tracker": {"first_track_id": store.max_track_id + 1, "sight.sensor_xyz": lidar_xyz,
-                        "independent_frames": not sequential},
+                        "independent_frames": not sequential, "scan_odometry": odometry},
         "label_recorder": {"out_dir": str(out), "source": source_key},
     }
     for node, params in (extra or {}).items():
@@ -261,7 +276,8 @@ def main_prelabel(options) -> int:
         result = run_prelabel(options.source, options.out, options.config, options.model or "",
                               options.max_frames, verbose=options.verbose,
                               bag_options={option: getattr(options, option) for option in BAG_OPTIONS},
-                              consensus=not options.per_frame, sensor_xyz=options.sensor_xyz)
+                              consensus=not options.per_frame, sensor_xyz=options.sensor_xyz,
+                              scan_odometry=options.scan_odometry)
     except (DatasetError, GraphError, FileNotFoundError, ValueError) as error:
         print(f"latte-ros prelabel: {error}", file=sys.stderr)
         return 2

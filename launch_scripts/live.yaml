@@ -31,6 +31,7 @@ nodes:
     executable: latte-ros-box-tracker
     parameters:
       odom_topic: /latte/odom      # the player's LiDAR poses; live, your robot's odometry of the LiDAR
+      scan_odometry: false         # true: no odometry to read, the poses come from the scans (KISS-ICP)
   - name: label_recorder
     executable: latte-ros-label-recorder
     parameters:

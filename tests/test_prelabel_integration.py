@@ -182,6 +182,22 @@ def test_prelabel_records_an_unreadable_frame_and_labels_the_rest(tmp_path, synt
     assert again.code == UNREADABLE_EXIT and again.frames_this_run == 0  # nothing redone, still reported
 
 
+def _same_boxes(ours, theirs) -> bool:
+    ours, theirs = sorted(ours, key=lambda r: r.track_id), sorted(theirs, key=lambda r: r.track_id)
+    return [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs] and all(
+        np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(ours, theirs))
+
+
+def _matches_graph(pipeline: PrelabelPipeline, frames, out: Path) -> bool:
+    """Whether ``pipeline`` gives, frame by frame, the boxes the graph's tracker wrote to
+    ``out`` (before the consensus, which drops one-frame tracks, and the backfill)."""
+    graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
+             for k in range(len(frames))]
+    kept = {r.track_id for records in graph for r in records}
+    return all(_same_boxes([r for r in pipeline.run_frame(f) if r.track_id in kept], theirs)
+               for f, theirs in zip(frames, graph))
+
+
 def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, domain_id):
     """A bag whose /tf holds odom -> LiDAR: the player publishes each frame's pose, the
     tracker tracks in odom, and the graph's labels are the in-process pipeline's with those
@@ -193,24 +209,31 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
     out, log = tmp_path / "out", io.StringIO()
     result = run_prelabel(str(bag_path), out, model="synthetic", stream=log, env=_env(domain_id))
     assert result.code == 0, log.getvalue()
-
-    def same(ours, theirs) -> bool:
-        ours, theirs = sorted(ours, key=lambda r: r.track_id), sorted(theirs, key=lambda r: r.track_id)
-        return [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs] and all(
-            np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(ours, theirs))
-
+    assert "scan odometry" not in log.getvalue()
     frames = list(Bag(bag_path))
     assert all("T_world_from_lidar" in f.extra for f in frames)
-    graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
-             for k in range(drive.frames)]  # the tracker's per-frame boxes, before the consensus and backfill
-    kept = {r.track_id for records in graph for r in records}  # the consensus drops one-frame tracks
+    assert _matches_graph(PrelabelPipeline(open_model("synthetic")), frames, out), log.getvalue()
+    assert not _matches_graph(PrelabelPipeline(open_model("synthetic")),
+                              [replace_frame(f, extra={}) for f in frames], out)
 
-    def tracked(records) -> list:
-        return [r for r in records if r.track_id in kept]
 
-    with_poses, without = PrelabelPipeline(open_model("synthetic")), PrelabelPipeline(open_model("synthetic"))
-    assert all(same(tracked(with_poses.run_frame(f)), theirs) for f, theirs in zip(frames, graph)), log.getvalue()
-    assert not all(same(tracked(without.run_frame(replace_frame(f, extra={}))), theirs) for f, theirs in zip(frames, graph))
+def test_prelabel_finds_the_poses_of_a_bag_without_odometry_from_its_scans(tmp_path, domain_id):
+    """The same drive in a bag without /tf odometry: the tracker's world frame comes from the
+    scans (scan odometry, on by default for a source without poses), and the graph's labels
+    are the in-process pipeline's with scan odometry, not those of the sensor frame."""
+    from dataclasses import replace as replace_frame
+
+    drive = SyntheticConfig(frames=8, seed=7, ego_speed_mps=8.0, ego_yaw_rate_dps=10.0)
+    bag_path = write_bag((replace_frame(f, extra={}) for f in Synthetic(drive)), tmp_path / "drive.mcap", "mcap")
+    out, log = tmp_path / "out", io.StringIO()
+    result = run_prelabel(str(bag_path), out, model="synthetic", stream=log, env=_env(domain_id))
+    assert result.code == 0, log.getvalue()
+    assert "scan odometry" in log.getvalue()
+    frames = list(Bag(bag_path))
+    assert not any("T_world_from_lidar" in f.extra for f in frames)
+    scanned = PrelabelPipeline(open_model("synthetic"), PipelineConfig(scan_odometry=True))
+    assert _matches_graph(scanned, frames, out), log.getvalue()
+    assert not _matches_graph(PrelabelPipeline(open_model("synthetic")), frames, out)
 
 
 def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
@@ -221,6 +244,7 @@ def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):
     log = io.StringIO()
     result = run_prelabel(str(raw), tmp_path / "out", max_frames=3, stream=log, env=_env(domain_id))
     assert result.code == 0 and result.frames_done == 3, log.getvalue()
+    assert "poses come from its scans" in log.getvalue()  # the drive has no OXTS here
     assert (tmp_path / "out" / "labels" / "kitti_object" / "label_2" / "000002.txt").is_file()
 
 

@@ -113,3 +113,46 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
         assert node.refit_config.oneclick.cluster.stray_snap_m == 0.0  # the re-fit defaults stand
     finally:
         node.destroy_node()
+
+
+def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ros_context, domain_id):
+    """With ``scan_odometry`` a frame's step waits for its cloud (the pose comes from it),
+    even while the node has not yet seen the cloud's publisher (a graph starting up); a frame
+    whose cloud never comes is stepped after ``pose_wait_s`` with the pose its last motion
+    predicts, and the node says so."""
+    from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
+    from latte_ros.ground import GroundConfig, segment_ground
+    from latte_ros.msgs_util.pointcloud2 import xyz_array
+
+    node = Node("odometry_tester", context=ros_context)
+    boxes_seen: list[MarkerArray] = []
+    proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
+    spinner = Spinner(ros_context, node)
+    log = tmp_path / "tracker.log"
+    process = node_process("latte-ros-box-tracker", [
+        "--ros-args", "-p", f"step_topic:={TOPICS['proposals']}", "-p", "scan_odometry:=true",
+        "-p", "min_hits:=1", "-p", "pose_wait_s:=1.0"], domain_id, log)
+    frame = next(iter(Synthetic(SyntheticConfig(frames=1, seed=7))))
+    xyz = xyz_array(frame.points, np.float64)
+    nonground = xyz[~segment_ground(xyz, GroundConfig()).ground].astype(np.float32)
+    try:
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1, 30), log.read_text()
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 0.5), "stepped without its pose"
+        clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
+        assert wait_until(lambda: clouds.get_subscription_count() >= 1, 30)
+        clouds.publish(cloud_msg(make_xyz_points(nonground), NS, "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
+        assert "not registered" not in log.read_text()
+
+        later = NS + NS // 10  # no cloud for this frame
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, later) is not None, 0.5)
+        assert wait_until(lambda: _latest(boxes_seen, later) is not None, 10), log.read_text()
+        assert wait_until(lambda: "not registered" in log.read_text() and "min_points" in log.read_text(), 5)
+        assert process.poll() is None, "the node died"
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()

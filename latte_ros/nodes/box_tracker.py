@@ -6,7 +6,10 @@ the track they fix by marker id), the non-ground cloud (with ``refit``: each fra
 predictions are re-fitted on it, so tracks move with their points even before anyone
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
 frame, its pose taken as the sensor's, interpolated to each frame's stamp; with ``step_topic``
-a frame waits up to ``pose_wait_s`` for the pose at or after its stamp).
+a frame waits up to ``pose_wait_s`` for the pose at or after its stamp, and for its cloud). With
+``scan_odometry`` (a source without poses) the poses come from the non-ground clouds
+themselves instead (``odometry.ScanOdometry``, parameters ``odometry.*``), and what comes on
+``odom_topic`` is ignored.
 Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
 ``/latte/tracker/predictions`` (the next frame's, stamped with it). With ``step_topic``
 (pre-labelling: the proposals topic) a frame is stepped once, when that topic's message for
@@ -36,6 +39,7 @@ from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_b
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
 from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
+from latte_ros.odometry import ScanOdometry, ScanOdometryConfig
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
 from latte_ros.tracking_refit import RefitConfig, step_with_refits
 
@@ -55,6 +59,11 @@ class BoxTrackerNode(Node):
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
         self.pose_wait_s = self.declare_parameter("pose_wait_s", 2.0).value
         self.pending_since: dict[int, float] = {}
+        self.odometry = None
+        if self.declare_parameter("scan_odometry", False).value:
+            self.odometry = ScanOdometry(declare_config(self, ScanOdometryConfig, "odometry"))
+            self.get_logger().info("scan_odometry: the LiDAR's poses come from its non-ground clouds"
+                                   + (f", not {self.odom_topic}" if self.odom_topic else ""))
         sight = declare_config(self, SightConfig, "sight")  # sight.sensor_xyz: the LiDAR in the cloud's frame
         self.tracker = BoxTracker(declare_config(self, TrackerConfig), sight.sensor_xyz)
         self.tracker.next_id = max(1, self.declare_parameter("first_track_id", 1).value)  # resumed runs go on
@@ -71,6 +80,7 @@ class BoxTrackerNode(Node):
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
         if self.odom_topic:
             self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
+        if self.step_topic or self.odom_topic:
             self.create_timer(0.2, self._step_overdue)
 
     def _measurement_callback(self, topic: str, is_correction: bool):
@@ -112,15 +122,24 @@ class BoxTrackerNode(Node):
                                                                  self.refit_config, self._pose_at(stamp)))
 
     def _awaits_cloud(self, stamp: int) -> bool:
-        """Its non-ground cloud is on the way: re-fit once it is here."""
-        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]))
+        """Its non-ground cloud is on the way (not for longer than pose_wait_s): re-fit once it
+        is here."""
+        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"])
+                    and not self._overdue(stamp))
 
     def _awaits_pose(self, stamp: int) -> bool:
-        """Odometry is published but has not yet reached this stamp (not for longer than pose_wait_s)."""
-        if not self.odom_topic or (self.poses and max(self.poses) >= stamp):
-            return False
-        overdue = time.monotonic() - self.pending_since.get(stamp, time.monotonic()) > self.pose_wait_s
-        return not overdue and self.count_publishers(self.odom_topic) > 0
+        """Its pose is on the way (not for longer than pose_wait_s): odometry is published but
+        has not yet reached this stamp or, with scan odometry, its cloud is not yet here (even
+        before this node has seen that cloud's publisher: a frame is never tracked without it)."""
+        if self.odometry is not None:
+            arriving = stamp not in self.poses
+        else:
+            arriving = bool(self.odom_topic) and not (self.poses and max(self.poses) >= stamp) \
+                and self.count_publishers(self.odom_topic) > 0
+        return arriving and not self._overdue(stamp)
+
+    def _overdue(self, stamp: int) -> bool:
+        return time.monotonic() - self.pending_since.get(stamp, time.monotonic()) > self.pose_wait_s
 
     def _step_overdue(self) -> None:
         """Step the waiting frames that need wait no more, oldest first (the tracker goes forward)."""
@@ -131,23 +150,37 @@ class BoxTrackerNode(Node):
 
     def on_nonground(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
-        if not self.refit_enabled:
+        if not self.refit_enabled and self.odometry is None:
             return
         decoded = decode_points(self, msg, "non-ground cloud")
         if decoded is None:
             return
-        remember(self.clouds, stamp, decoded[1], 10)
+        if self.odometry is not None and stamp not in self.poses:
+            self._register(stamp, decoded[1])
+        if self.refit_enabled:
+            remember(self.clouds, stamp, decoded[1], 10)
         self.frame_id = msg.header.frame_id or self.frame_id
         if stamp in self.pending:
             self._step_frame(stamp, *self.pending.pop(stamp))
-        elif not self.step_topic:  # otherwise the frame is stepped when its step_topic message comes
+        elif not self.step_topic and self.refit_enabled:  # else stepped when its step_topic message comes
             self._step_frame(stamp, [], msg.header.frame_id)
 
+    def _register(self, stamp: int, nonground_xyz: np.ndarray) -> None:
+        failures = self.odometry.failures
+        remember(self.poses, stamp, self.odometry.register(nonground_xyz, stamp), 200)
+        if self.odometry.failures > failures:
+            self.get_logger().warn(f"scan odometry: the cloud at {stamp} is not registered "
+                                   f"({self.odometry.last_failure}); its pose is the last motion's prediction")
+
     def on_odometry(self, msg: Odometry) -> None:
+        if self.odometry is not None:
+            return
         remember(self.poses, stamp_to_ns(msg.header.stamp), pose_matrix(msg.pose.pose), 200)
         self._step_overdue()  # frames that waited for this pose
 
     def _pose_at(self, stamp: int) -> np.ndarray | None:
+        if self.odometry is not None and (not self.poses or stamp > max(self.poses)):  # its cloud never came
+            self._register(stamp, np.zeros((0, 3)))
         if not self.poses:
             return None
         stamps = sorted(self.poses)
