@@ -142,6 +142,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
               f"no track consensus or backfill)", file=stream)
         consensus = False
     odometry = use_scan_odometry(scan_odometry, info)
+    if scan_odometry == "on" and not sequential:
+        print("prelabel: no scan odometry between unrelated snapshots", file=stream)
     if odometry:
         print("prelabel: the LiDAR's poses come from its scans (scan odometry, KISS-ICP)"
               + ("" if info.has_poses else f": {source} has none"), file=stream)

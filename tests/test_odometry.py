@@ -129,3 +129,21 @@ def test_a_driving_ego_without_poses_tracks_as_with_them():
     blind = people_boxed(PipelineConfig(), strip=True)
     assert blind == 0 and exact >= 10
     assert abs(scanned - exact) <= 0.2 * exact, (scanned, exact)
+
+
+def test_prelabel_turns_scan_odometry_on_for_sequences_without_poses():
+    """auto: the real kitti_raw drive (no OXTS here) gets it, the synthetic ego (exact poses)
+    and a KITTI object split (unrelated snapshots) do not; on and off say so."""
+    from conftest import shared_path
+
+    from latte_ros.prelabel import describe_source, use_scan_odometry
+
+    drive = describe_source(str(shared_path("kitti_raw_2011_09_26")), 0)
+    split = describe_source(str(shared_path("kitti_object")), 0)
+    synthetic = describe_source("synthetic", 30)
+    assert (drive.sequential, drive.has_poses, synthetic.has_poses, split.sequential) == (True, False, True, False)
+    assert [use_scan_odometry("auto", info) for info in (drive, synthetic, split)] == [True, False, False]
+    assert [use_scan_odometry("on", info) for info in (drive, synthetic, split)] == [True, True, False]
+    assert not use_scan_odometry("off", drive)
+    with pytest.raises(ValueError, match="auto, on or off"):
+        use_scan_odometry("yes", drive)

@@ -168,9 +168,10 @@ class BoxTrackerNode(Node):
     def _register(self, stamp: int, nonground_xyz: np.ndarray) -> None:
         failures = self.odometry.failures
         remember(self.poses, stamp, self.odometry.register(nonground_xyz, stamp), 200)
-        if self.odometry.failures > failures:
-            self.get_logger().warn(f"scan odometry: the cloud at {stamp} is not registered "
-                                   f"({self.odometry.last_failure}); its pose is the last motion's prediction")
+        if self.odometry.failures > failures:  # (a planar scanner's every cloud: once in 5 s)
+            self.get_logger().warning(f"scan odometry: the cloud at {stamp} is not registered "
+                                      f"({self.odometry.last_failure}); its pose is the last motion's prediction "
+                                      f"({self.odometry.failures} clouds so far)", throttle_duration_sec=5.0)
 
     def on_odometry(self, msg: Odometry) -> None:
         if self.odometry is not None:
