@@ -21,7 +21,8 @@ box (one it scored too low, or another's) that no detection claimed. On kitti_ra
 left 10 such vehicles in view that the LiDAR proposes (each one a car, by eye).
 
 Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR saw past its
-ends) as the class its shape gives (Car or Van), with ``extra.lidar_only`` set.
+ends) as the class its shape gives (Car or Van: one wider than 2.3 m, which the fit's guess
+calls a truck, is a Van within these heights and lengths), with ``extra.lidar_only`` set.
 
 A person-sized cluster (``people``: standing on the ground, its top 1.0-2.2 m above it, at
 most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
@@ -165,6 +166,8 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     if not (config.min_length_m <= length <= config.max_length_m and config.min_width_m <= width <= config.max_width_m):
         return None
     box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
+    if cls == "Truck":  # within a van's height and length, only its width (2.3-2.6 m) says truck
+        box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, cls="Van")
     if cls not in PROPOSED_CLASSES:
         return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]

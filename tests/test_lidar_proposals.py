@@ -211,3 +211,25 @@ def test_people_are_boxed_once_they_move_and_poles_are_not():
     assert total == total_again and total >= 100
     assert without == 0 and false_without == 0  # nothing else proposes a person without an image
     assert with_people >= 0.4 * total and false_with <= 0.05 * with_people, (with_people, false_with, total)
+
+
+def test_a_van_as_wide_as_a_truck_but_no_taller_than_a_van_is_proposed_as_a_van():
+    """2.3-2.6 m wide: the box fit's class guess says Truck by width alone; within a van's
+    height and length the LiDAR proposes it as a Van (on seed 11 a 2.4 m wide van drove
+    behind the sensor unboxed for all 30 frames: whole-scan operations 0.981 -> 0.749)."""
+    gx, gy = np.meshgrid(np.arange(-30, 30, 0.25), np.arange(-30, 30, 0.25))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
+    points = np.vstack([ground, _box_surface((-14.0, -6.0), (5.2, 2.45, 2.1), -1.7)])
+    result = segment_ground(points)
+    nonground = points[~result.ground]
+    under = ground_under(nonground, result.heights_m[~result.ground])
+    proposed = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+    assert [r.cls for r in proposed] == ["Van"]
+    assert proposed[0].box.size[:2] == pytest.approx((5.2, 2.45), abs=0.3)
+
+    frame = Synthetic(SyntheticConfig(frames=30, seed=11))[0]  # (the scene depends on its length)
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    van = next(g for g in frame.gt if g.cls == "Van")
+    assert van.box.size[1] > 2.3 and van.box.center[0] < 0  # behind the sensor, out of the camera's view
+    boxes = lidar_proposals(nonground, under, view, seen=_seen(frame, nonground))
+    assert max(bev_iou(r.box, van.box) for r in boxes if r.cls == "Van") >= 0.5
