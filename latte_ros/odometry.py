@@ -80,11 +80,10 @@ class ScanOdometry:
         if previous is not None and stamp_ns <= previous:
             return self._fail(f"stamp {stamp_ns} is not after the last scan's {previous}")
         self.last_stamp_ns = stamp_ns
-        if len(xyz) < self.config.min_points:
-            return self._fail(f"{len(xyz)} non-ground points, under min_points {self.config.min_points}",
-                              self._icp.last_pose @ self._icp.last_delta)
         icp = self._icp
-        guess = icp.last_pose @ icp.last_delta
+        guess = icp.last_pose @ icp.last_delta  # constant motion
+        if len(xyz) < self.config.min_points:
+            return self._fail(f"{len(xyz)} non-ground points, under min_points {self.config.min_points}", guess)
         source, map_points = icp.voxelize(icp.preprocessor.preprocess(xyz, np.zeros(0), icp.last_delta))
         sigma = icp.adaptive_threshold.get_threshold()
         new_pose = icp.registration.align_points_to_map(points=source, voxel_map=icp.local_map, initial_guess=guess,

@@ -117,9 +117,9 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
 
 def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ros_context, domain_id):
     """With ``scan_odometry`` a frame's step waits for its cloud (the pose comes from it),
-    even while the node has not yet seen the cloud's publisher (a graph starting up); a frame
-    whose cloud never comes is stepped after ``pose_wait_s`` with the pose its last motion
-    predicts, and the node says so."""
+    even while the node has not yet seen the cloud's publisher (a graph starting up); with no
+    publisher of clouds, a frame is stepped after ``pose_wait_s`` with the pose its last
+    motion predicts, and the node says so."""
     from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
     from latte_ros.ground import GroundConfig, segment_ground
     from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -146,7 +146,9 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
         assert "not registered" not in log.read_text()
 
-        later = NS + NS // 10  # no cloud for this frame
+        node.destroy_publisher(clouds)  # and no cloud for the next frame
+        assert wait_until(lambda: node.count_publishers(TOPICS["nonground"]) == 0, 10)
+        later = NS + NS // 10
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, later) is not None, 0.5)
         assert wait_until(lambda: _latest(boxes_seen, later) is not None, 10), log.read_text()

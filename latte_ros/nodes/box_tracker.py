@@ -6,7 +6,7 @@ the track they fix by marker id), the non-ground cloud (with ``refit``: each fra
 predictions are re-fitted on it, so tracks move with their points even before anyone
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
 frame, its pose taken as the sensor's, interpolated to each frame's stamp; with ``step_topic``
-a frame waits up to ``pose_wait_s`` for the pose at or after its stamp, and for its cloud). With
+a frame waits up to ``pose_wait_s`` for the pose at or after its stamp). With
 ``scan_odometry`` (a source without poses) the poses come from the non-ground clouds
 themselves instead (``odometry.ScanOdometry``, parameters ``odometry.*``), and what comes on
 ``odom_topic`` is ignored.
@@ -80,7 +80,7 @@ class BoxTrackerNode(Node):
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
         if self.odom_topic:
             self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
-        if self.step_topic or self.odom_topic:
+        if self.odom_topic or self.odometry is not None:
             self.create_timer(0.2, self._step_overdue)
 
     def _measurement_callback(self, topic: str, is_correction: bool):
@@ -122,24 +122,19 @@ class BoxTrackerNode(Node):
                                                                  self.refit_config, self._pose_at(stamp)))
 
     def _awaits_cloud(self, stamp: int) -> bool:
-        """Its non-ground cloud is on the way (not for longer than pose_wait_s): re-fit once it
-        is here."""
-        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"])
-                    and not self._overdue(stamp))
+        """Its non-ground cloud is on the way: re-fit once it is here."""
+        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]))
 
     def _awaits_pose(self, stamp: int) -> bool:
-        """Its pose is on the way (not for longer than pose_wait_s): odometry is published but
-        has not yet reached this stamp or, with scan odometry, its cloud is not yet here (even
-        before this node has seen that cloud's publisher: a frame is never tracked without it)."""
+        """Its pose is on the way: odometry is published but has not yet reached this stamp
+        (not for longer than pose_wait_s) or, with scan odometry, its cloud is not yet here
+        (while the cloud's publisher is not yet seen, a graph starting up, for pose_wait_s)."""
+        overdue = time.monotonic() - self.pending_since.get(stamp, time.monotonic()) > self.pose_wait_s
         if self.odometry is not None:
-            arriving = stamp not in self.poses
-        else:
-            arriving = bool(self.odom_topic) and not (self.poses and max(self.poses) >= stamp) \
-                and self.count_publishers(self.odom_topic) > 0
-        return arriving and not self._overdue(stamp)
-
-    def _overdue(self, stamp: int) -> bool:
-        return time.monotonic() - self.pending_since.get(stamp, time.monotonic()) > self.pose_wait_s
+            return stamp not in self.poses and (self.count_publishers(TOPICS["nonground"]) > 0 or not overdue)
+        if not self.odom_topic or (self.poses and max(self.poses) >= stamp):
+            return False
+        return not overdue and self.count_publishers(self.odom_topic) > 0
 
     def _step_overdue(self) -> None:
         """Step the waiting frames that need wait no more, oldest first (the tracker goes forward)."""
