@@ -146,7 +146,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
         print("prelabel: no scan odometry between unrelated snapshots", file=stream)
     if odometry:
         print("prelabel: the LiDAR's poses come from its scans (scan odometry, KISS-ICP)"
-              + ("" if info.has_poses else f": {source} has none"), file=stream)
+              + (f": {source}'s own poses are ignored" if info.has_poses else f": {source} has none"), file=stream)
     if max_frames >= 0:
         total = min(total, max_frames)
     start = store.next_frame
