@@ -27,9 +27,9 @@ from scipy.spatial import cKDTree
 from latte_ros.datasets import open_dataset
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_fusion import evaluate_boxes
-from latte_ros.ground import GroundConfig, segment_ground
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.odometry import ScanOdometry
+from latte_ros.oneclick import prepare
 from latte_ros.pipeline import PipelineConfig, PrelabelPipeline
 from latte_ros.segmentation import open_model
 from latte_ros.track_backfill import backfill
@@ -59,10 +59,14 @@ def _scans(dataset) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """(stamp, finite xyz, non-ground mask) per frame."""
     out = []
     for frame in dataset:
-        xyz = xyz_array(frame.points, np.float64)
-        xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
-        out.append((frame.stamp_ns, xyz, ~segment_ground(xyz, GroundConfig()).ground))
+        prepared = prepare(xyz_array(frame.points, np.float64))
+        out.append((frame.stamp_ns, prepared.points_xyz, ~prepared.ground.ground))
     return out
+
+
+def _estimators() -> list[tuple[str, object, bool]]:
+    """(label, a fresh estimator, whether it registers the non-ground points only)."""
+    return [("latte_ros (non-ground)", ScanOdometry(), True), ("KISS-ICP shipped (all)", ShippedKiss(), False)]
 
 
 def _run(estimator, scans, nonground_only: bool) -> tuple[list[np.ndarray], float]:
@@ -84,8 +88,7 @@ def drift(name: str, config: dict) -> None:
     T_first = np.linalg.inv(scene.sampler.ego_poses[0])
     exact = [T_first @ scene.sampler.ego_poses[k] for k in range(len(scans))]
     travel_m = sum(np.linalg.norm(b[:3, 3] - a[:3, 3]) for a, b in zip(exact, exact[1:]))
-    for label, estimator, nonground_only in (("latte_ros (non-ground)", ScanOdometry(), True),
-                                             ("KISS-ICP shipped (all)", ShippedKiss(), False)):
+    for label, estimator, nonground_only in _estimators():
         poses, ms = _run(estimator, scans, nonground_only)
         errors = [np.linalg.inv(e) @ p for e, p in zip(exact, poses)]
         worst_m = max(np.linalg.norm(error[:3, 3]) for error in errors)
@@ -109,8 +112,7 @@ def kitti_raw_gap() -> None:
         return float(np.median(first.query(last @ T[:3, :3].T + T[:3, 3])[0]))
 
     print(f"kitti_raw (20 scans) no pose: median gap last->first scan {gap_m(np.eye(4)):.3f} m")
-    for label, estimator, nonground_only in (("latte_ros (non-ground)", ScanOdometry(), True),
-                                             ("KISS-ICP shipped (all)", ShippedKiss(), False)):
+    for label, estimator, nonground_only in _estimators():
         poses, ms = _run(estimator, scans, nonground_only)
         print(f"kitti_raw (20 scans) {label:<23} travel {np.linalg.norm(poses[-1][:3, 3]):.2f} m  "
               f"median gap {gap_m(poses[-1]):.3f} m  {ms:5.1f} ms/scan", flush=True)

@@ -10,15 +10,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
-from latte_ros.ground import GroundConfig, segment_ground
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.odometry import ScanOdometry, ScanOdometryConfig
+from latte_ros.oneclick import prepare
 
 
 def _nonground(frame) -> np.ndarray:
-    xyz = xyz_array(frame.points, np.float64)
-    xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
-    return xyz[~segment_ground(xyz, GroundConfig()).ground]
+    return prepare(xyz_array(frame.points, np.float64)).nonground_xyz
 
 
 def _yaw_deg(T: np.ndarray) -> float:
