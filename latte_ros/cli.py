@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                              "messages hold the most points)")
     prelabel.add_argument("--image-topic", default="", help="a bag's camera Image topic")
     prelabel.add_argument("--camera-info-topic", default="", help="a bag's CameraInfo topic")
+    prelabel.add_argument("--odom-topic", default="", help="a bag's nav_msgs/Odometry topic to take the LiDAR's poses "
+                                                           "from (default: /tf, else the Odometry topic that connects "
+                                                           "to the cloud's frame)")
     prelabel.add_argument("--world-frame", default="", help="a bag's odometry frame in /tf (default: odom, map or "
                                                             "world, whichever is there)")
     prelabel.add_argument("--rectify", default="", choices=("", "auto", "yes", "no"),

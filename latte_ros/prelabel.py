@@ -47,6 +47,7 @@ class SourceInfo:
     sequential: bool  # the frames follow each other in time (not a KITTI object split's snapshots)
     frame_names: list[str] | None = None  # the source's own names of its frames, for the label files
     has_poses: bool = True  # its frames know the LiDAR's pose (OXTS, /tf odometry)
+    odometry_topic: str = ""  # a bag's nav_msgs/Odometry topic those poses come from (else /tf)
 
 
 def describe_source(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> SourceInfo:
@@ -54,7 +55,7 @@ def describe_source(source: str, synthetic_frames: int, bag_options: dict[str, s
         return SourceInfo(synthetic_frames, True)
     dataset = open_dataset(source, **(bag_options or {}))
     return SourceInfo(len(dataset), is_sequence(dataset), getattr(dataset, "frame_names", None),
-                      bool(getattr(dataset, "has_poses", False)))
+                      bool(getattr(dataset, "has_poses", False)), getattr(dataset, "odometry_topic", ""))
 
 
 def use_scan_odometry(choice: str, info: SourceInfo) -> bool:
@@ -142,6 +143,8 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
               f"no track consensus or backfill)", file=stream)
         consensus = False
     odometry = use_scan_odometry(scan_odometry, info)
+    if info.odometry_topic and not odometry:
+        print(f"prelabel: the LiDAR's poses come from the odometry on {info.odometry_topic}", file=stream)
     if scan_odometry == "on" and not sequential:
         print("prelabel: no scan odometry between unrelated snapshots", file=stream)
     if odometry:

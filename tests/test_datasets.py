@@ -147,6 +147,68 @@ def test_bags_carry_the_lidar_pose_from_tf(tmp_path):
     assert not unknown.has_poses and "T_world_from_lidar" not in next(iter(unknown)).extra
 
 
+def _odometry_bag(path, drive, T_base_from_lidar, extra_topics=(), T_offset=None):
+    """A bag as a robot records it: its mounts on /tf_static, its odometry as nav_msgs/Odometry
+    on /odom (odom -> base_link), no /tf; ``extra_topics``: (topic, frame, child, T) of other
+    Odometry topics, one message a frame. ``T_offset``: /odom is off the truth by it, and /tf
+    holds the true odom -> base_link."""
+    from latte_ros.datasets.bag_writer import BagSink
+    from latte_ros.msgs_util.convert import cloud_msg, odometry_msg, transform_stamped_msg
+
+    tf, odometry = "tf2_msgs/msg/TFMessage", "nav_msgs/msg/Odometry"
+    with BagSink(path, "mcap") as sink:
+        factory = sink.factory
+        mount = transform_stamped_msg(T_base_from_lidar, drive[0].stamp_ns, "base_link", drive[0].lidar_frame, factory)
+        sink.write("/tf_static", tf, factory.new(tf, transforms=[mount]), drive[0].stamp_ns)
+        for frame in drive:
+            stamp = frame.stamp_ns
+            T_world_from_base = frame.extra["T_world_from_lidar"] @ np.linalg.inv(T_base_from_lidar)
+            if T_offset is not None:
+                sink.write("/tf", tf, factory.new(tf, transforms=[transform_stamped_msg(
+                    T_world_from_base, stamp, "odom", "base_link", factory)]), stamp)
+                T_world_from_base = T_offset @ T_world_from_base
+            sink.write("/odom", odometry, odometry_msg(T_world_from_base, stamp, "odom", "base_link", factory), stamp)
+            for topic, parent, child, T in extra_topics:
+                sink.write(topic, odometry, odometry_msg(T, stamp, parent, child, factory), stamp)
+            sink.write("/points", "sensor_msgs/msg/PointCloud2", cloud_msg(frame.points, stamp, frame.lidar_frame,
+                                                                           factory), stamp)
+    return path
+
+
+def test_bags_carry_the_lidar_pose_from_an_odometry_topic(tmp_path):
+    """A robot's bag often holds its odometry as nav_msgs/Odometry and only the mounts in
+    /tf_static: each frame's LiDAR pose is then the odometry's base_link pose through the
+    base_link -> LiDAR mount. An Odometry topic the mounts do not reach (a GNSS antenna's) is
+    passed over by itself, and refused with the reason when asked for."""
+    drive = Synthetic(SyntheticConfig(frames=4, azimuth_steps=900, seed=3, ego_speed_mps=8.0, ego_yaw_rate_dps=10.0))
+    T_base_from_lidar = np.eye(4)
+    T_base_from_lidar[:3, 3] = (1.2, 0.1, 1.7)
+    T_base_from_lidar[:2, :2] = [[np.cos(0.05), -np.sin(0.05)], [np.sin(0.05), np.cos(0.05)]]
+    gnss = ("/gnss/odom", "utm", "gnss_antenna", np.eye(4))
+    bag = open_dataset(_odometry_bag(tmp_path / "robot", drive, T_base_from_lidar, [gnss] * 2))
+    assert bag.has_poses and bag.world_frame == "odom" and bag.odometry_topic == "/odom"
+    for read, written in zip(bag, drive):
+        assert np.allclose(read.extra["T_world_from_lidar"], written.extra["T_world_from_lidar"], atol=1e-6)
+    with pytest.raises(DatasetError, match="/gnss/odom not used: utm -> gnss_antenna, and no mount .* connects "
+                                           "gnss_antenna to the cloud's frame"):
+        open_dataset(tmp_path / "robot", odom_topic="/gnss/odom")
+    with pytest.raises(DatasetError, match="no topic '/nope'"):
+        open_dataset(tmp_path / "robot", odom_topic="/nope")
+    from latte_ros.prelabel import describe_source, use_scan_odometry
+    info = describe_source(str(tmp_path / "robot"), 0)
+    assert info.has_poses and info.odometry_topic == "/odom" and not use_scan_odometry("auto", info)
+    # where /tf has the poses it wins, unless an odometry topic is named: that one then replaces
+    # /tf's edge between the same frames
+    T_offset = np.eye(4)
+    T_offset[0, 3] = 5.0
+    both = _odometry_bag(tmp_path / "both", drive, T_base_from_lidar, T_offset=T_offset)
+    auto, named = Bag(both), Bag(both, odom_topic="/odom")
+    assert auto.odometry_topic == "" and named.odometry_topic == "/odom"
+    truth = drive[2].extra["T_world_from_lidar"]
+    assert np.allclose(list(auto)[2].extra["T_world_from_lidar"], truth, atol=1e-6)
+    assert np.allclose(list(named)[2].extra["T_world_from_lidar"], T_offset @ truth, atol=1e-6)
+
+
 def test_synthetic_scene_is_realistic():
     dataset = Synthetic(SyntheticConfig(frames=10, seed=7))
     frame = dataset[0]

@@ -8,7 +8,7 @@ from latte_ros.datasets.base import DatasetError, Frame, is_sequence  # noqa: F4
 
 # a bag's topic options (``open_dataset(bag, points_topic=...)``); the player's parameters
 # are these names with ``_in``
-BAG_TOPIC_OPTIONS = ("points_topic", "image_topic", "camera_info_topic")
+BAG_TOPIC_OPTIONS = ("points_topic", "image_topic", "camera_info_topic", "odom_topic")
 # every option a bag takes from the player or ``prelabel`` (the others keep their names)
 BAG_OPTIONS = BAG_TOPIC_OPTIONS + ("world_frame", "rectify")
 

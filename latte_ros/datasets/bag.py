@@ -7,7 +7,9 @@ model comes from CameraInfo (raw images of a distorted camera are rectified to i
 that never move (or the ``T_cam_from_lidar`` argument). When ``/tf`` connects a world frame
 (``world_frame``, else the first of ``WORLD_FRAMES`` there) to the cloud's frame, each frame
 carries the LiDAR's pose at its stamp as ``extra["T_world_from_lidar"]`` (the tracker then
-works in that frame). A bag its recorder never closed is read up to its last whole record
+works in that frame). Where ``/tf`` does not, a nav_msgs/Odometry topic whose child frame
+the mounts connect to the cloud's gives those poses (``odom_topic`` names one, and then
+wins over ``/tf``). A bag its recorder never closed is read up to its last whole record
 (see ``bag_salvage``).
 """
 
@@ -24,7 +26,7 @@ import numpy as np
 from latte_ros.calibration import Calibration
 from latte_ros.datasets.bag_salvage import reader_paths, salvage_unclosed
 from latte_ros.datasets.base import POINT_DTYPE, DatasetError, Frame
-from latte_ros.datasets.transforms import TransformHistory, TransformTree
+from latte_ros.datasets.transforms import TransformHistory, TransformTree, pose_matrix
 from latte_ros.msgs_util.convert import decode_camera_info
 from latte_ros.msgs_util.factory import stamp_to_ns
 from latte_ros.msgs_util.image import rgb_from_msg
@@ -36,6 +38,7 @@ CLOUD, INFO = "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/CameraInfo"
 IMAGES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")  # raw first: lossless, no decoding
 LOG = logging.getLogger(__name__)
 MARKERS, TF = "visualization_msgs/msg/MarkerArray", "tf2_msgs/msg/TFMessage"
+ODOMETRY = "nav_msgs/msg/Odometry"
 WORLD_FRAMES = ("odom", "map", "world")  # odometry first: smooth, where a map frame may jump
 PACKET_TYPE_WORDS = ("packet", "scan_msgs", "velodynescan", "udpframe", "custommsg")  # drivers' raw LiDAR data
 
@@ -73,6 +76,31 @@ def _pick(connections: list, topic: str | None, msgtype: str | tuple[str, ...], 
     return candidates[0] if candidates else None
 
 
+def _odometry_poses(reader, connection) -> tuple[tuple[str, str] | None, list[int], list[np.ndarray]]:
+    """((frame, child frame) or None where its messages name several, stamps, T_frame_from_child)."""
+    edges, stamps, poses = set(), [], []
+    for _, _, raw in reader.messages(connections=[connection]):
+        msg = reader.deserialize(raw, connection.msgtype)
+        edges.add((msg.header.frame_id.lstrip("/"), msg.child_frame_id.lstrip("/")))
+        try:
+            poses.append(pose_matrix(msg.pose.pose))
+        except ValueError:  # an invalid quaternion: that message alone is left out
+            continue
+        stamps.append(stamp_to_ns(msg.header.stamp))
+    return (edges.pop() if len(edges) == 1 else None), stamps, poses
+
+
+def _odometry_problem(edge: tuple[str, str] | None, count: int) -> str:
+    if count == 0:
+        return "no message with a valid pose"
+    if edge is None:
+        return "its messages name several frames"
+    parent, child = edge
+    if not parent or not child:
+        return f"frame {parent!r} -> child frame {child!r}: both must be named"
+    return ""
+
+
 def _packets_hint(connections: list) -> str:
     """What to do when a bag holds a LiDAR driver's raw packets instead of its clouds."""
     packets = sorted({f"{c.msgtype} on {c.topic}" for c in connections
@@ -106,9 +134,11 @@ class Bag:
     def __init__(self, path: str | Path, points_topic: str | None = None, image_topic: str | None = None,
                  camera_info_topic: str | None = None, gt_topic: str | None = None, tolerance_s: float = 0.05,
                  T_cam_from_lidar: np.ndarray | None = None, skip_nans: bool = True,
-                 world_frame: str | None = None, rectify: str = "auto") -> None:
+                 world_frame: str | None = None, rectify: str = "auto", odom_topic: str | None = None) -> None:
         """``rectify``: "auto" remaps a distorted camera's images to its P unless the image
-        topic's name says they are rectified already ("rect"); "yes"; "no"."""
+        topic's name says they are rectified already ("rect"); "yes"; "no". ``odom_topic``: a
+        nav_msgs/Odometry topic to take the poses from (default: ``/tf``, else the Odometry
+        topic that connects to the cloud's frame)."""
         self.path = Path(path)
         if rectify not in ("auto", "yes", "no"):
             raise ValueError(f"rectify must be auto, yes or no, got {rectify!r}")
@@ -126,7 +156,7 @@ class Bag:
             gt_default = next((c.topic for c in connections if c.msgtype == MARKERS and "gt" in c.topic), None)
             self.gt_conn = _pick(connections, gt_topic or gt_default, MARKERS, self.path, False) \
                 if (gt_topic or gt_default) else None
-            self._index(reader, connections, T_cam_from_lidar)
+            self._index(reader, connections, T_cam_from_lidar, odom_topic)
         except DatasetError:
             raise
         except Exception as error:
@@ -136,7 +166,8 @@ class Bag:
         self.name = f"bag:{self.path} ({self.cloud_conn.topic})"
         self.has_gt = self.gt_conn is not None
 
-    def _index(self, reader, connections: list, T_cam_from_lidar: np.ndarray | None) -> None:
+    def _index(self, reader, connections: list, T_cam_from_lidar: np.ndarray | None,
+               odom_topic: str | None) -> None:
         wanted = [c for c in (self.cloud_conn, self.image_conn) if c is not None]
         self.cloud_times, self.image_times = [], []
         for connection, timestamp, _ in reader.messages(connections=wanted):
@@ -164,7 +195,11 @@ class Bag:
                 tree.add(parent, child, T_parent_from_child)
         self.world_frame = self.world_frame_param or next(
             (f for f in WORLD_FRAMES if f in self.history.frames), "")
-        self.has_poses = bool(self.world_frame) and self._first_pose(reader) is not None
+        self.odometry_topic = ""
+        first = self._first_cloud_header(reader)
+        if first is not None and (odom_topic or not self._pose_at(first)):
+            self._take_odometry(reader, connections, odom_topic, first)
+        self.has_poses = first is not None and self._pose_at(first)
         self.tree = tree
         self.T_cam_from_lidar_param = T_cam_from_lidar
 
@@ -182,12 +217,47 @@ class Bag:
                  self.image_conn.topic, model.distortion_model)
         return rectifier
 
-    def _first_pose(self, reader) -> np.ndarray | None:
-        """The LiDAR's pose at the first cloud (None: /tf does not connect its frame to the world)."""
+    def _first_cloud_header(self, reader) -> Any | None:
         for connection, _, raw in reader.messages(connections=[self.cloud_conn]):
-            header = reader.deserialize(raw, connection.msgtype).header
-            return self.history.lookup(self.world_frame, header.frame_id, stamp_to_ns(header.stamp))
+            return reader.deserialize(raw, connection.msgtype).header
         return None
+
+    def _pose_at(self, header: Any, world_frame: str | None = None) -> bool:
+        """Whether the world frame is connected to the cloud's frame at the cloud's stamp."""
+        world_frame = world_frame or self.world_frame
+        return bool(world_frame) and self.history.lookup(world_frame, header.frame_id,
+                                                         stamp_to_ns(header.stamp)) is not None
+
+    def _take_odometry(self, reader, connections: list, topic: str | None, first_cloud: Any) -> None:
+        """The LiDAR's poses from a nav_msgs/Odometry topic (``topic``, else the one with the
+        most messages that connects to the cloud's frame): its poses become the moving edge
+        from its frame to its child frame, which the mounts link to the cloud's."""
+        candidates = [_pick(connections, topic, ODOMETRY, self.path, required=True)] if topic else sorted(
+            (c for c in connections if c.msgtype == ODOMETRY), key=lambda c: -c.msgcount)
+        for connection in candidates:
+            edge, stamps, poses = _odometry_poses(reader, connection)
+            problem = _odometry_problem(edge, len(stamps))
+            if not problem:
+                parent, child = edge
+                replaced = self.history.series.get(edge)
+                self.history.set_edge(parent, child, stamps, poses)
+                world_frame = self.world_frame_param or parent
+                if self._pose_at(first_cloud, world_frame):
+                    self.world_frame, self.odometry_topic = world_frame, connection.topic
+                    LOG.info("%s: the LiDAR's poses from %s (%s -> %s, %d messages)", self.path, connection.topic,
+                             parent, child, len(stamps))
+                    return
+                if replaced is None:
+                    self.history.drop_edge(parent, child)
+                else:
+                    self.history.set_edge(parent, child, *replaced)
+                problem = (f"{parent} -> {child}, and no mount in /tf_static or /tf connects {child} to the "
+                           f"cloud's frame {first_cloud.frame_id!r}" if world_frame == parent else
+                           f"{parent} -> {child}, not connected to world frame {world_frame!r}")
+            message = f"{self.path}: odometry on {connection.topic} not used: {problem}"
+            if topic:
+                raise DatasetError(message)
+            LOG.warning("%s", message)
 
     def _calibration(self, lidar_frame: str) -> Calibration | None:
         if self.camera_model is None:

@@ -123,6 +123,16 @@ class TransformHistory:
             poses.append(transform_matrix(stamped.transform))
         self._sorted.clear()
 
+    def set_edge(self, parent: str, child: str, stamps_ns: list[int], T_parent_from_child: list[np.ndarray]) -> None:
+        """A moving edge from elsewhere than ``/tf`` (an odometry topic's poses), in place of
+        whatever ``/tf`` said of it."""
+        self.series[(parent.lstrip("/"), child.lstrip("/"))] = (list(stamps_ns), list(T_parent_from_child))
+        self._sorted.clear()
+
+    def drop_edge(self, parent: str, child: str) -> None:
+        self.series.pop((parent.lstrip("/"), child.lstrip("/")), None)
+        self._sorted.clear()
+
     def fixed_edges(self, tolerance: float = 1e-4) -> dict[tuple[str, str], np.ndarray]:
         """T_parent_from_child of the edges whose every message holds the same transform (to
         ``tolerance`` m, and about as many radians)."""

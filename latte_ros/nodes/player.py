@@ -5,7 +5,8 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 ``lockstep_timeout_s`` (send a frame again when its ack is this late: a stage that matched late lost it),
 ``wait_for_subscribers`` (rate mode: start once someone subscribes to the points),
 ``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
-``image_topic_in``, ``camera_info_topic_in``, a bag's ``world_frame`` (its odometry frame, when
+``image_topic_in``, ``camera_info_topic_in``, ``odom_topic_in`` (a nav_msgs/Odometry topic to
+take the LiDAR's poses from, where the bag's /tf has none), a bag's ``world_frame`` (its odometry frame, when
 not odom, map or world) and ``rectify`` (auto, yes, no), and ``synthetic_frames`` /
 ``synthetic_seed``.
 Lockstep: frame k+1 goes out only after a std_msgs/Header on ``/latte/ack`` carries frame
@@ -55,7 +56,7 @@ class PlayerNode(Node):
             ("source", "synthetic"), ("mode", "rate"), ("rate", 1.0), ("loop", False), ("start", 0),
             ("max_frames", -1), ("lockstep_timeout_s", 5.0), ("wait_timeout_s", 60.0),
             ("lockstep_peers", 1), ("points_topic_in", ""), ("image_topic_in", ""),
-            ("camera_info_topic_in", ""), ("world_frame", ""), ("rectify", ""),
+            ("camera_info_topic_in", ""), ("odom_topic_in", ""), ("world_frame", ""), ("rectify", ""),
             ("wait_for_subscribers", False), ("synthetic_frames", 30),
             ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]), ("lockstep_window", 1),
         ])
