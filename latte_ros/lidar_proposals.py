@@ -8,8 +8,11 @@ Without an image there is no class evidence, so only what the points alone tell 
 proposed: a vehicle, as a cluster standing on the ground (its lowest points near it: tree
 crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fence is lower,
 a building higher), and showing at least a car's width along its longer side and a metre
-across (a car seen end-on shows its width; a pole, a trunk or a person shows less, a wall
-more). Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
+across (a pole, a trunk or a person shows less, a wall more). A vehicle straight ahead or
+behind shows its rear (or front) alone, a car's width (1.2-2.2 m) across the line of sight
+and less than a metre along it (``end_on``): its box is laid along the line of sight. On the
+9 synthetic scenes that took the whole scan's operations per object 7.50 -> 6.77, the
+camera's view unchanged; on kitti_raw it adds 4 boxes in 20 frames, 3 of them the car ahead. Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
 proposals: 60 of 80 such clusters were vehicles the image model found too; 2.5 m instead of
 1.5 m along the longer side: 24 of 27, but on the 9 synthetic scenes the whole scan's
 operations per object went 22.90 -> 15.78 instead of -> 14.13
@@ -38,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from latte_ros.boxfit import fit_box, visible_box
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters
 from latte_ros.geometry import Box3D, bev_iou
 from latte_ros.labels import LabelRecord
@@ -69,6 +72,12 @@ class LidarProposalConfig:
     max_length_m: float = 6.5
     min_width_m: float = 1.0
     max_width_m: float = 2.6
+    # a vehicle seen from straight behind or ahead shows its rear (or front) alone: a car's
+    # width across the line of sight, little depth along it
+    end_on: bool = True
+    end_on_min_face_m: float = 1.2
+    end_on_max_face_m: float = 2.2
+    end_on_min_angle_deg: float = 60.0  # between the face and the line of sight
     max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
     score: float = 0.5
     # person-sized clusters, for the tracker to report once they move (see the module's text)
@@ -162,15 +171,37 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
-    length, width = visible_box(body, ground_z, oneclick.boxfit).size[:2]
-    if not (config.min_length_m <= length <= config.max_length_m and config.min_width_m <= width <= config.max_width_m):
+    visible = visible_box(body, ground_z, oneclick.boxfit)
+    length, width = visible.size[:2]
+    end_on = not (config.min_length_m <= length <= config.max_length_m
+                  and config.min_width_m <= width <= config.max_width_m)
+    if end_on and not _end_on(visible, view, config):
         return None
-    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view)
-    if cls == "Truck":  # within a van's height and length, only its width (2.3-2.6 m) says truck
-        box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, cls="Van")
+    # seen end-on, the face is the vehicle's width across the line of sight: its length lies
+    # along it, however the face compares with the class's width
+    across_view_m = length if end_on else None
+    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, across_view_m=across_view_m)
+    # within a van's height and length only its width (2.3-2.6 m) says truck; end-on, a face
+    # wider than a car's is a van's, however low the points on it reach (its cabin's rear,
+    # set back, may be another cluster)
+    if cls == "Truck" or end_on and cls == "Car" and length > TYPICAL_SIZE["Car"][1] + 2 * SIZE_STD["Car"][1]:
+        box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, cls="Van", across_view_m=across_view_m)
     if cls not in PROPOSED_CLASSES:
         return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]
+
+
+def _end_on(visible: Box3D, view: ScanView, config: LidarProposalConfig) -> bool:
+    """Whether a visible box is a vehicle's rear or front face seen end-on: as long as a car
+    is wide, shallow, and across the line of sight."""
+    length, width = visible.size[:2]
+    if not (config.end_on and config.end_on_min_face_m <= length <= config.end_on_max_face_m
+            and width < config.min_width_m):
+        return False
+    ray = np.asarray(visible.center[:2]) - np.asarray(view.sensor_xy)
+    face = np.array([np.cos(visible.yaw), np.sin(visible.yaw)])
+    cos_angle = abs(float(face @ ray)) / max(float(np.hypot(*ray)), 1e-6)
+    return cos_angle <= np.cos(np.deg2rad(config.end_on_min_angle_deg))
 
 
 def beside(image_boxes: list[LabelRecord], lidar_boxes: list[LabelRecord], iou: float) -> list[LabelRecord]:

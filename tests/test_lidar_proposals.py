@@ -233,3 +233,59 @@ def test_a_van_as_wide_as_a_truck_but_no_taller_than_a_van_is_proposed_as_a_van(
     assert van.box.size[1] > 2.3 and van.box.center[0] < 0  # behind the sensor, out of the camera's view
     boxes = lidar_proposals(nonground, under, view, seen=_seen(frame, nonground))
     assert max(bev_iou(r.box, van.box) for r in boxes if r.cls == "Van") >= 0.5
+
+
+def _face(x_m: float, half_width_m: float, z0_m: float, z1_m: float, yaw: float = 0.0, step_m: float = 0.08):
+    """Points on an upright face at ``x_m`` ahead (turned ``yaw`` about its centre), as a sensor
+    at the origin sees it."""
+    ys, zs = np.meshgrid(np.arange(-half_width_m, half_width_m + 1e-9, step_m), np.arange(z0_m, z1_m + 1e-9, step_m))
+    local = np.column_stack([np.zeros(ys.size), ys.ravel(), zs.ravel()])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return local @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + np.array([x_m, 0.0, 0.0])
+
+
+def test_a_car_seen_end_on_is_proposed_along_the_line_of_sight_and_a_panel_seen_edge_on_is_not():
+    """A car straight ahead or behind shows its rear (or front) alone: a car's width across
+    the line of sight and little depth along it, which the extent gates (1.5 m along, 1 m
+    across) refused. End-on, its box lies along the line of sight, away from the sensor."""
+    gx, gy = np.meshgrid(np.arange(-40, 40, 0.25), np.arange(-10, 10, 0.25))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
+    # its profile, from the sensor: the bumper, the boot lid, the rear window sloping up to the roof
+    profile = [(20.0, -1.4), (20.0, -0.8), (20.5, -0.8), (21.0, -0.25)]
+    stations = np.vstack([np.linspace(p, q, 8, endpoint=False) for p, q in zip(profile[:-1], profile[1:])])
+    across = np.arange(-0.8, 0.8 + 1e-9, 0.08)
+    rear = np.array([(x, y, z) for x, z in stations for y in across])
+    panel = _face(-15.0, 0.8, -1.7, -0.2, yaw=np.pi / 2)   # 1.6 m wide, along the line of sight
+    cabinet = _face(-12.0, 0.45, -1.7, -0.2)[:, [1, 0, 2]] + np.array([0.0, 12.0, 0.0])  # 0.9 m wide, to the left
+    points = np.vstack([ground, rear, panel, cabinet])
+    result = segment_ground(points)
+    nonground = points[~result.ground]
+    under = ground_under(nonground, result.heights_m[~result.ground])
+    view = ScanView(nonground, ground_xyz=points[result.ground])
+    proposed = [r for r in lidar_proposals(nonground, under, view) if not r.extra.get("moving_only")]
+    assert [r.cls for r in proposed] == ["Car"]
+    box = proposed[0].box
+    assert abs(np.sin(box.yaw)) < 0.1  # its length along the line of sight
+    assert box.size[:2] == pytest.approx((3.9, 1.6), abs=0.2)
+    assert box.center[0] - box.size[0] / 2 == pytest.approx(20.0, abs=0.15)  # from the rear face on, away
+    assert abs(box.center[1]) < 0.1
+    assert lidar_proposals(nonground, under, view, LidarProposalConfig(end_on=False, people=False)) == []
+
+
+def test_vehicles_seen_end_on_outside_the_view_are_boxed_on_the_synthetic_street():
+    """Out of the front camera's view: a car 36 m off seen from behind (seed 21 driving and
+    turning, frame 5), and the lower half of a van 30 m off, split from its cabin's rear in
+    the clustering (seed 3, frame 12). The van's box is a van's from its rear face on."""
+    cases = [(dict(seed=21, ego_speed_mps=10.0, ego_yaw_rate_dps=-4.0), 5, "Car"), (dict(seed=3), 12, "Van")]
+    for scene, index, cls in cases:
+        frame = Synthetic(SyntheticConfig(frames=30, **scene))[index]
+        nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+        seen = _seen(frame, nonground)
+        truth = [g for g in frame.gt if g.cls == cls and 25 < np.hypot(*g.box.center[:2]) < 50
+                 and abs(np.sin(g.box.yaw - np.arctan2(g.box.center[1], g.box.center[0]))) < 0.3
+                 and g.box.contains(nonground).sum() >= 10 and not seen[g.box.contains(nonground)].any()]
+        assert truth, (scene, index)
+        for end_on, least in ((False, 0.0), (True, 0.5)):
+            boxes = lidar_proposals(nonground, under, view, LidarProposalConfig(end_on=end_on), seen=seen)
+            best = max((bev_iou(r.box, g.box) for r in boxes for g in truth if r.cls == cls), default=0.0)
+            assert best >= least if end_on else best < 0.1, (scene, end_on, best)
