@@ -64,7 +64,9 @@ class LidarProposalConfig:
     cluster_eps_m: float = 0.6
     cluster_voxel_m: float = 0.15   # the whole scan is clustered over one point per voxel
     min_points: int = 15
-    max_range_m: float = 50.0       # BEV from the LiDAR; farther clusters show too little
+    # BEV from the LiDAR; farther clusters show too little (9 synthetic scenes, whole scan:
+    # 6.77 operations per object at 50 m, 6.20 at 70)
+    max_range_m: float = 70.0
     max_bottom_m: float = 0.6       # above the ground: where the cluster's lowest points lie
     min_top_m: float = 1.2          # above the ground: where its highest point lies
     max_top_m: float = 2.3
