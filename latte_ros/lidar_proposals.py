@@ -86,6 +86,9 @@ class LidarProposalConfig:
     people: bool = True
     person_max_range_m: float = 40.0
     person_max_bottom_m: float = 0.4
+    # or higher, up to person_min_top_m, where something nearer hides what lies below: a
+    # person's torso behind a parked car (vehicles: see ``_stands``)
+    person_hidden_bottom: bool = True
     person_min_top_m: float = 1.0
     person_max_top_m: float = 2.2
     person_max_length_m: float = 2.3  # its points' extent (a bicycle's length)
@@ -133,11 +136,39 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
     return out
 
 
-def _stands(heights_m: np.ndarray, max_bottom_m: float, min_top_m: float, max_top_m: float) -> bool:
-    """Whether a cluster (its points' heights above the ground) stands on the ground, its
-    lowest 2 % within ``max_bottom_m`` of it (tree crowns and awnings float), its top between
-    ``min_top_m`` and ``max_top_m``."""
-    return bool(np.percentile(heights_m, 2) <= max_bottom_m and min_top_m <= heights_m.max() <= max_top_m)
+def _stands(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
+            max_bottom_m: float, min_top_m: float, max_top_m: float, hidden_bottom: bool = False) -> bool:
+    """Whether a cluster (its points' heights above the ground) stands on the ground, its top
+    between ``min_top_m`` and ``max_top_m``: its lowest 2 % within ``max_bottom_m`` of it (tree
+    crowns and awnings float), or (``hidden_bottom``) no higher than ``min_top_m`` where
+    something nearer hides what lies below them (a person's torso behind a parked car).
+
+    On the 9 synthetic scenes the hidden bottoms took the whole scan's operations per object
+    6.198 -> 5.978 for people; for vehicles too, to 6.270: a car's roof over the car in front
+    is boxed from its rear window on, 1.2 m short of its hidden rear (BEV IoU under 0.5: a
+    false box and a miss)."""
+    if not min_top_m <= float(heights_m.max()) <= max_top_m:
+        return False
+    bottom = float(np.percentile(heights_m, 2))
+    if bottom <= max_bottom_m:
+        return True
+    if not hidden_bottom or bottom > min_top_m:
+        return False
+    start, end = _near_face(cluster_xyz, view.sensor_xy)
+    ground_z = float(np.median(under_xyz[:, 2]))
+    return view.hidden_below(start, end, ground_z, ground_z + bottom)
+
+
+def _near_face(cluster_xyz: np.ndarray, sensor_xy) -> tuple[np.ndarray, np.ndarray]:
+    """The ends (BEV) of a cluster's near side: across the line of sight to its middle, at
+    the range of its nearest points."""
+    offset = cluster_xyz[:, :2] - np.asarray(sensor_xy, dtype=float)
+    ray = offset.mean(axis=0) / max(float(np.hypot(*offset.mean(axis=0))), 1e-9)
+    lateral = np.array([-ray[1], ray[0]])
+    near = float(np.percentile(offset @ ray, 5))
+    across = offset @ lateral
+    base = np.asarray(sensor_xy, dtype=float) + near * ray
+    return base + across.min() * lateral, base + across.max() * lateral
 
 
 def _within(cluster_xyz: np.ndarray, view: ScanView, range_m: float) -> bool:
@@ -148,7 +179,8 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
             config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster shaped like a pedestrian or a
     cyclist, else None: whether it is one, only its motion tells (``extra.moving_only``)."""
-    if not _stands(heights_m, config.person_max_bottom_m, config.person_min_top_m, config.person_max_top_m):
+    if not _stands(cluster_xyz, heights_m, under_xyz, view, config.person_max_bottom_m, config.person_min_top_m,
+                   config.person_max_top_m, config.person_hidden_bottom):
         return None
     if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) > np.hypot(config.person_max_length_m, config.person_max_width_m):
         return None
@@ -165,11 +197,12 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
              config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
-    if not _stands(heights_m, config.max_bottom_m, config.min_top_m, config.max_top_m):
+    if not _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m, config.min_top_m, config.max_top_m):
         return None
     # no heading makes a footprint longer than its axis-aligned extent's diagonal: most
     # clusters (poles, people, bins) are told from a vehicle before any fit
-    if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) < config.min_length_m:
+    shortest = min(config.min_length_m, config.end_on_min_face_m) if config.end_on else config.min_length_m
+    if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) < shortest:
         return None
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by

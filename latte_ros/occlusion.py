@@ -30,6 +30,9 @@ import numpy as np
 from latte_ros.geometry import wrap_angle
 
 
+HIDDEN_SHARE = 0.8  # of the rays that tell: what hides the band below an object (``hidden_below``)
+
+
 class Sight(Enum):
     FREE = "free"          # seen through: the object ends before it
     BLOCKED = "blocked"    # something nearer, or on it: it may go on
@@ -125,6 +128,21 @@ class ScanView:
         ranges, seg_range, crossing_z, low, high, _, is_ground = rays
         in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high) & ~is_ground
         return int(in_front.sum()) >= self.config.min_points
+
+    def hidden_below(self, start_xy, end_xy, z_low: float, z_high: float) -> bool:
+        """Whether the band between heights ``z_low`` and ``z_high`` along the segment (an
+        object's near face, across the line of sight) is hidden by something nearer: at least
+        ``min_points`` rays in the band hit something clearly in front of it, and at least
+        ``HIDDEN_SHARE`` of the rays that tell did (under a tree crown or an awning the rays
+        pass and hit what lies beyond)."""
+        rays = self._rays_across(start_xy, end_xy, z_low, z_high)
+        if rays is None:
+            return False
+        ranges, seg_range, crossing_z, low, high, _, is_ground = rays
+        in_band = (crossing_z >= low) & (crossing_z <= high)
+        in_front = int((in_band & (ranges < seg_range - self.config.on_line_m) & ~is_ground).sum())
+        through = int((in_band & (ranges > seg_range + self.config.on_line_m)).sum())
+        return in_front >= self.config.min_points and in_front >= HIDDEN_SHARE * (in_front + through)
 
     def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
         """The scan's points whose rays cross the segment: (their ranges, the segment's range

@@ -289,3 +289,39 @@ def test_vehicles_seen_end_on_outside_the_view_are_boxed_on_the_synthetic_street
             boxes = lidar_proposals(nonground, under, view, LidarProposalConfig(end_on=end_on), seen=seen)
             best = max((bev_iou(r.box, g.box) for r in boxes for g in truth if r.cls == cls), default=0.0)
             assert best >= least if end_on else best < 0.1, (scene, end_on, best)
+
+
+def test_a_person_whose_legs_something_nearer_hides_is_a_candidate_and_a_floating_sign_is_not():
+    """Behind a parked car a pedestrian shows the torso alone: its lowest points lie 0.6 m
+    above the ground, which alone would make it float like a sign or a crown. Where what lies
+    below is hidden by something nearer, it stands; under a sign the rays pass and hit the
+    ground beyond, unless a wall in front hides that too."""
+    frame = Synthetic(SyntheticConfig(frames=30, seed=21))[15]
+    truth = min((g for g in frame.gt if g.cls == "Pedestrian"),
+                key=lambda g: np.hypot(g.box.center[0] + 18.85, g.box.center[1] - 8.62))
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    inside = truth.box.contains(nonground)
+    assert np.percentile(nonground[inside, 2] - under[inside, 2], 2) > 0.6  # its legs unseen
+    for hidden_bottom in (False, True):
+        config = LidarProposalConfig(person_hidden_bottom=hidden_bottom)
+        boxes = lidar_proposals(nonground, under, view, config, seen=_seen(frame, nonground))
+        best = max((bev_iou(r.box, truth.box) for r in boxes if r.cls == "Pedestrian"), default=0.0)
+        assert best >= 0.5 if hidden_bottom else best < 0.1, (hidden_bottom, best)
+        assert all(r.extra["moving_only"] for r in boxes if r.cls == "Pedestrian")
+
+    gx, gy = np.meshgrid(np.arange(-30, 30, 0.2), np.arange(-30, 30, 0.2))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
+    sign = _box_surface((12.0, 4.0), (0.5, 0.4, 1.1), -0.9)  # 0.8-1.9 m above the ground
+    wall = _face(9.0, 1.5, -1.7, -0.6) + np.array([0.0, 3.0, 0.0])  # 1.1 m tall, in front of it
+    behind = ground[:, 0] > 9.0  # what the wall hides: rays crossing x = 9 m below its top
+    at_wall = ground[behind] * (9.0 / ground[behind, :1])
+    seen = np.ones(len(ground), dtype=bool)
+    seen[behind] = ~((at_wall[:, 1] >= 1.5) & (at_wall[:, 1] <= 4.5) & (at_wall[:, 2] <= -0.6))
+    for scene, proposed in ((ground, False), (np.vstack([ground[seen], wall]), True)):
+        points = np.vstack([scene, sign])
+        result = segment_ground(points)
+        nonground = points[~result.ground]
+        under = ground_under(nonground, result.heights_m[~result.ground])
+        people = [r for r in lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+                  if r.cls == "Pedestrian" and np.hypot(r.box.center[0] - 12.0, r.box.center[1] - 4.0) < 0.5]
+        assert len(people) == int(proposed), proposed
