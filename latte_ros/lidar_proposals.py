@@ -8,15 +8,15 @@ Without an image there is no class evidence, so only what the points alone tell 
 proposed: a vehicle, as a cluster standing on the ground (its lowest points near it: tree
 crowns and awnings float), as tall as a car's roof to a van's (a hedge or a fence is lower,
 a building higher), and showing at least a car's width along its longer side and a metre
-across (a pole, a trunk or a person shows less, a wall more). A vehicle straight ahead or
-behind shows its rear (or front) alone, a car's width (1.2-2.2 m) across the line of sight
-and less than a metre along it (``end_on``): its box is laid along the line of sight. On the
-9 synthetic scenes that took the whole scan's operations per object 7.50 -> 6.77, the
-camera's view unchanged; on kitti_raw it adds 4 boxes in 20 frames, 3 of them the car ahead. Measured on the real kitti_raw drive, in the camera's view, against YOLOX's fusion
-proposals: 60 of 80 such clusters were vehicles the image model found too; 2.5 m instead of
-1.5 m along the longer side: 24 of 27, but on the 9 synthetic scenes the whole scan's
-operations per object went 22.90 -> 15.78 instead of -> 14.13
-(``benchmarks/bench_lidar_proposals.py``).
+across (a pole, a trunk or a person shows less, a wall more). Measured on the real kitti_raw
+drive, in the camera's view, against YOLOX's fusion proposals: 60 of 80 such clusters were
+vehicles the image model found too; 2.5 m instead of 1.5 m along the longer side: 24 of 27,
+but on the 9 synthetic scenes the whole scan's operations per object went 22.90 -> 15.78
+instead of -> 14.13 (``benchmarks/bench_lidar_proposals.py``). A vehicle straight ahead or behind shows its rear
+(or front) alone, a car's width (1.2-2.2 m) across the line of sight and less than a metre
+along it (``end_on``): its box is laid along the line of sight. On the 9 synthetic scenes
+that took the whole scan's operations per object 7.50 -> 6.77, the camera's view unchanged;
+on kitti_raw it adds 4 boxes in 20 frames, 3 of them the car ahead in the sensor's lane.
 
 Where an image model looks, it has the say where it judged (``fusion.judged_points``): a
 per-pixel model judges every point in view; a detector all but the points under a vehicle's
@@ -27,8 +27,8 @@ Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR s
 ends) as the class its shape gives (Car or Van: one wider than 2.3 m, which the fit's guess
 calls a truck, is a Van within these heights and lengths), with ``extra.lidar_only`` set.
 
-A person-sized cluster (``people``: standing on the ground, its top 1.0-2.2 m above it, at
-most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
+A person-sized cluster (``people``: standing on the ground, or with its legs hidden behind
+something nearer, its top 1.0-2.2 m above it, at most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
 ``extra.moving_only``: what tells a person from a pole, a trunk or a bin to a LiDAR is that
 a person moves. The tracker reports such a track only once its path, in a world frame, shows
 it moving (``TrackerConfig.moving_only_min_speed_mps``); without the sensor's poses it never

@@ -122,12 +122,8 @@ class ScanView:
     def hidden_in_front(self, start_xy, end_xy, z_low: float, z_high: float) -> bool:
         """Whether something clearly nearer than the segment (by more than ``on_line_m``, so
         not the object's own points beside it) stands between it and the sensor."""
-        rays = self._rays_across(start_xy, end_xy, z_low, z_high)
-        if rays is None:
-            return False
-        ranges, seg_range, crossing_z, low, high, _, is_ground = rays
-        in_front = (ranges < seg_range - self.config.on_line_m) & (crossing_z >= low) & (crossing_z <= high) & ~is_ground
-        return int(in_front.sum()) >= self.config.min_points
+        in_front, _ = self._in_front_and_through(start_xy, end_xy, z_low, z_high)
+        return in_front >= self.config.min_points
 
     def hidden_below(self, start_xy, end_xy, z_low: float, z_high: float) -> bool:
         """Whether the band between heights ``z_low`` and ``z_high`` along the segment (an
@@ -135,14 +131,22 @@ class ScanView:
         ``min_points`` rays in the band hit something clearly in front of it, and at least
         ``HIDDEN_SHARE`` of the rays that tell did (under a tree crown or an awning the rays
         pass and hit what lies beyond)."""
+        in_front, through = self._in_front_and_through(start_xy, end_xy, z_low, z_high)
+        return in_front >= self.config.min_points and in_front >= HIDDEN_SHARE * (in_front + through)
+
+    def _in_front_and_through(self, start_xy, end_xy, z_low: float, z_high: float) -> tuple[int, int]:
+        """How many rays crossing the segment in the height band hit something clearly nearer
+        than it (by more than ``on_line_m``, so not the object's own points beside it; ground
+        returns hide nothing), and how many went on clearly beyond it; (0, 0) where no ray can
+        tell."""
         rays = self._rays_across(start_xy, end_xy, z_low, z_high)
         if rays is None:
-            return False
+            return 0, 0
         ranges, seg_range, crossing_z, low, high, _, is_ground = rays
         in_band = (crossing_z >= low) & (crossing_z <= high)
-        in_front = int((in_band & (ranges < seg_range - self.config.on_line_m) & ~is_ground).sum())
-        through = int((in_band & (ranges > seg_range + self.config.on_line_m)).sum())
-        return in_front >= self.config.min_points and in_front >= HIDDEN_SHARE * (in_front + through)
+        in_front = in_band & (ranges < seg_range - self.config.on_line_m) & ~is_ground
+        through = in_band & (ranges > seg_range + self.config.on_line_m)
+        return int(in_front.sum()), int(through.sum())
 
     def _rays_across(self, start_xy, end_xy, z_low: float, z_high: float):
         """The scan's points whose rays cross the segment: (their ranges, the segment's range
