@@ -17,6 +17,7 @@ instead of -> 14.13 (``benchmarks/bench_lidar_proposals.py``). A vehicle straigh
 along it (``end_on``): its box is laid along the line of sight. On the 9 synthetic scenes
 that took the whole scan's operations per object 7.50 -> 6.77, the camera's view unchanged;
 on kitti_raw it adds 4 boxes in 20 frames, 3 of them the car ahead in the sensor's lane.
+From afar such a car may be two clusters, stacked along the line of sight (``join_stacked``).
 
 Where an image model looks, it has the say where it judged (``fusion.judged_points``): a
 per-pixel model judges every point in view; a detector all but the points under a vehicle's
@@ -80,6 +81,10 @@ class LidarProposalConfig:
     end_on_min_face_m: float = 1.2
     end_on_max_face_m: float = 2.2
     end_on_min_angle_deg: float = 60.0  # between the face and the line of sight
+    # a vehicle seen end-on from afar may fall into two clusters, its bumper and boot and,
+    # behind them, its rear window and roof (the boot lid between, flat to the beams, returns
+    # little): such stacked parts are joined
+    join_stacked: bool = True
     max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
     score: float = 0.5
     # person-sized clusters, for the tracker to report once they move (see the module's text)
@@ -116,9 +121,11 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
     near = np.flatnonzero(np.all(np.isfinite(points), axis=1) & (np.hypot(offset[:, 0], offset[:, 1]) <= config.max_range_m))
     heights = points[:, 2] - np.asarray(ground_under_points, dtype=float)[:, 2]
     out: list[LabelRecord] = []
-    for cluster in euclidean_clusters(points[near], eps_m=config.cluster_eps_m, min_points=config.min_points,
-                                      voxel_m=config.cluster_voxel_m):
-        members = near[cluster]
+    clusters = [near[c] for c in euclidean_clusters(points[near], eps_m=config.cluster_eps_m,
+                                                    min_points=config.min_points, voxel_m=config.cluster_voxel_m)]
+    if config.join_stacked:
+        clusters = _stacked_joined(clusters, points, heights, view.sensor_xy)
+    for members in clusters:
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
         cluster, cluster_heights, under = points[members], heights[members], ground_under_points[members]
@@ -134,6 +141,47 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=score,
                                source="proposal", stamp_ns=stamp_ns, extra={**extra, "visible_lw": visible_lw}))
     return out
+
+
+STACK_LOW_TOP_M = 1.0       # the lower part's top above the ground, at most
+STACK_HIGH_BOTTOM_M = 0.4   # the upper part's bottom, at least
+STACK_GAP_M = (0.0, 1.5)    # from the lower part's far end to the upper part's near end, along the line of sight
+STACK_OVERLAP = 0.6         # of the narrower part's angular span, shared with the other
+
+
+def _stacked_joined(clusters: list[np.ndarray], points_xyz: np.ndarray, heights_m: np.ndarray,
+                    sensor_xy) -> list[np.ndarray]:
+    """The clusters (point indices), each low one joined with the one stacked above and
+    behind it along the line of sight, over the same angular span."""
+    shape = [_sight_extent(points_xyz[c], heights_m[c], sensor_xy) for c in clusters]
+    joined: dict[int, int] = {}
+    for low, (low_az, low_span, low_near, low_far, _, low_top) in enumerate(shape):
+        if low_top > STACK_LOW_TOP_M:
+            continue
+        for high, (high_az, high_span, high_near, _, high_bottom, _) in enumerate(shape):
+            if high == low or high in joined or high in joined.values() or high_bottom < STACK_HIGH_BOTTOM_M:
+                continue
+            gap = high_near - low_far
+            apart = float(np.angle(np.exp(1j * (high_az - low_az))))  # across the azimuth seam too
+            shared = min(low_span, apart + high_span) - max(-low_span, apart - high_span)
+            if STACK_GAP_M[0] <= gap <= STACK_GAP_M[1] and shared >= STACK_OVERLAP * 2 * min(low_span, high_span):
+                joined[low] = high
+                break
+    parts = set(joined) | set(joined.values())
+    return [c for k, c in enumerate(clusters) if k not in parts] + [
+        np.concatenate([clusters[low], clusters[high]]) for low, high in joined.items()]
+
+
+def _sight_extent(cluster_xyz: np.ndarray, heights_m: np.ndarray, sensor_xy) -> tuple[float, ...]:
+    """(azimuth of its middle, half its angular span (rad), its near and far range (m) along
+    the line of sight, its bottom (2 %) and top above the ground (m))."""
+    offset = cluster_xyz[:, :2] - np.asarray(sensor_xy, dtype=float)
+    middle = float(np.arctan2(*offset.mean(axis=0)[::-1]))
+    azimuth = np.angle(np.exp(1j * (np.arctan2(offset[:, 1], offset[:, 0]) - middle)))
+    ranges = np.hypot(offset[:, 0], offset[:, 1])
+    low, high = float(azimuth.min()), float(azimuth.max())
+    return (middle + 0.5 * (low + high), 0.5 * (high - low), float(np.percentile(ranges, 5)),
+            float(np.percentile(ranges, 95)), float(np.percentile(heights_m, 2)), float(heights_m.max()))
 
 
 def _stands(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,

@@ -250,11 +250,8 @@ def test_a_car_seen_end_on_is_proposed_along_the_line_of_sight_and_a_panel_seen_
     across) refused. End-on, its box lies along the line of sight, away from the sensor."""
     gx, gy = np.meshgrid(np.arange(-40, 40, 0.25), np.arange(-10, 10, 0.25))
     ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
-    # its profile, from the sensor: the bumper, the boot lid, the rear window sloping up to the roof
-    profile = [(20.0, -1.4), (20.0, -0.8), (20.5, -0.8), (21.0, -0.25)]
-    stations = np.vstack([np.linspace(p, q, 8, endpoint=False) for p, q in zip(profile[:-1], profile[1:])])
-    across = np.arange(-0.8, 0.8 + 1e-9, 0.08)
-    rear = np.array([(x, y, z) for x, z in stations for y in across])
+    # the bumper, the boot lid, the rear window sloping up to the roof
+    rear = _rear_profile(20.0, [(0.0, -1.4), (0.0, -0.8), (0.5, -0.8), (1.0, -0.25)])
     panel = _face(-15.0, 0.8, -1.7, -0.2, yaw=np.pi / 2)   # 1.6 m wide, along the line of sight
     cabinet = _face(-12.0, 0.45, -1.7, -0.2)[:, [1, 0, 2]] + np.array([0.0, 12.0, 0.0])  # 0.9 m wide, to the left
     points = np.vstack([ground, rear, panel, cabinet])
@@ -286,7 +283,8 @@ def test_vehicles_seen_end_on_outside_the_view_are_boxed_on_the_synthetic_street
                  and g.box.contains(nonground).sum() >= 10 and not seen[g.box.contains(nonground)].any()]
         assert truth, (scene, index)
         for end_on, least in ((False, 0.0), (True, 0.5)):
-            boxes = lidar_proposals(nonground, under, view, LidarProposalConfig(end_on=end_on), seen=seen)
+            config = LidarProposalConfig(end_on=end_on, join_stacked=False)  # (joined, the car's parts pass)
+            boxes = lidar_proposals(nonground, under, view, config, seen=seen)
             best = max((bev_iou(r.box, g.box) for r in boxes for g in truth if r.cls == cls), default=0.0)
             assert best >= least if end_on else best < 0.1, (scene, end_on, best)
 
@@ -325,3 +323,39 @@ def test_a_person_whose_legs_something_nearer_hides_is_a_candidate_and_a_floatin
         people = [r for r in lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
                   if r.cls == "Pedestrian" and np.hypot(r.box.center[0] - 12.0, r.box.center[1] - 4.0) < 0.5]
         assert len(people) == int(proposed), proposed
+
+
+def _rear_profile(x_m: float, profile_xz, half_width_m: float = 0.8) -> np.ndarray:
+    """Points on a vehicle's rear seen from straight behind: ``profile_xz`` (m past ``x_m``,
+    height) are the corners of its outline in the vertical plane along the line of sight."""
+    stations = np.vstack([np.linspace(p, q, 8, endpoint=False) for p, q in zip(profile_xz[:-1], profile_xz[1:])])
+    across = np.arange(-half_width_m, half_width_m + 1e-9, 0.08)
+    return np.array([(x_m + x, y, z) for x, z in stations for y in across])
+
+
+def test_a_car_split_into_its_bumper_and_its_rear_window_is_joined_and_a_queue_of_cars_is_not():
+    """35 m behind the sensor a car seen end-on falls into two clusters: its bumper and boot
+    (0.15-0.76 m above the ground) and, 1.4 m farther along the line of sight, its rear window
+    and roof (0.64-1.32 m); the boot lid between returned nothing. Joined, they are one car
+    (seed 7 driving, frame 15: boxed in none of its 30 frames before). Two cars queued one
+    behind the other are not joined: the front one is no low part."""
+    frame = Synthetic(SyntheticConfig(frames=30, seed=7, ego_speed_mps=8.0))[15]
+    truth = min((g for g in frame.gt if g.cls == "Car"), key=lambda g: np.hypot(g.box.center[0] + 35.57,
+                                                                               g.box.center[1] + 1.8))
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    for join, least in ((False, 0.0), (True, 0.7)):
+        boxes = lidar_proposals(nonground, under, view, LidarProposalConfig(join_stacked=join),
+                                seen=_seen(frame, nonground))
+        best = max((bev_iou(r.box, truth.box) for r in boxes if r.cls == "Car"), default=0.0)
+        assert best >= least if join else best < 0.1, (join, best)
+
+    gx, gy = np.meshgrid(np.arange(-40, 40, 0.25), np.arange(-10, 10, 0.25))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
+    front = _rear_profile(20.0, [(0.0, -1.4), (0.0, -0.8), (0.5, -0.8), (1.0, -0.25)])
+    behind = _rear_profile(25.0, [(0.6, -0.45), (1.0, -0.2)])  # its rear window over the front car's roof
+    points = np.vstack([ground, front, behind])
+    result = segment_ground(points)
+    nonground = points[~result.ground]
+    under = ground_under(nonground, result.heights_m[~result.ground])
+    cars = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
+    assert [r.cls for r in cars] == ["Car"] and cars[0].box.size[0] == pytest.approx(3.9, abs=0.2)
