@@ -155,8 +155,8 @@ def _stacked_joined(clusters: list[np.ndarray], points_xyz: np.ndarray, heights_
     behind it along the line of sight, over the same angular span."""
     shape = [_sight_extent(points_xyz[c], heights_m[c], sensor_xy) for c in clusters]
     joined: dict[int, int] = {}
-    for low, (low_az, low_span, low_near, low_far, _, low_top) in enumerate(shape):
-        if low_top > STACK_LOW_TOP_M:
+    for low, (low_az, low_span, _, low_far, _, low_top) in enumerate(shape):
+        if low_top > STACK_LOW_TOP_M or low in joined.values():  # (each cluster in one join at most)
             continue
         for high, (high_az, high_span, high_near, _, high_bottom, _) in enumerate(shape):
             if high == low or high in joined or high in joined.values() or high_bottom < STACK_HIGH_BOTTOM_M:
