@@ -4,6 +4,8 @@ and refitting on the non-ground cloud."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -113,6 +115,43 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
         assert node.refit_config.oneclick.cluster.stray_snap_m == 0.0  # the re-fit defaults stand
     finally:
         node.destroy_node()
+
+
+def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_publisher(tmp_path, ros_context,
+                                                                                           domain_id):
+    """A graph starting up: the first frame's proposals may come before discovery has matched
+    the non-ground cloud's publisher. The frame waits for its cloud (its re-fits need it) for
+    the first ``pose_wait_s``; once that has passed, a frame with no cloud publisher in sight
+    is stepped at once (once seen, a publisher's cloud is waited for as before)."""
+    node = Node("refit_wait_tester", context=ros_context)
+    boxes_seen: list[MarkerArray] = []
+    proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
+    spinner = Spinner(ros_context, node)
+    log = tmp_path / "tracker.log"
+    process = node_process("latte-ros-box-tracker", [
+        "--ros-args", "-p", f"step_topic:={TOPICS['proposals']}", "-p", "min_hits:=1", "-p", "pose_wait_s:=3.0"],
+        domain_id, log)
+    try:
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1, 30), log.read_text()
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 1.0), "stepped without its cloud"
+        clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
+        assert wait_until(lambda: clouds.get_subscription_count() >= 1, 30)
+        clouds.publish(cloud_msg(make_xyz_points(np.array([[10.0, 0.0, -1.0]], dtype=np.float32)), NS, "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
+
+        node.destroy_publisher(clouds)
+        assert wait_until(lambda: node.count_publishers(TOPICS["nonground"]) == 0, 10)
+        time.sleep(3.0)  # the start-up window is over
+        later = NS + NS // 10
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, later) is not None, 2.0), log.read_text()
+        assert process.poll() is None, "the node died"
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()
 
 
 def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ros_context, domain_id):

@@ -59,6 +59,7 @@ class BoxTrackerNode(Node):
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
         self.pose_wait_s = self.declare_parameter("pose_wait_s", 2.0).value
         self.pending_since: dict[int, float] = {}
+        self.first_frame_s: float | None = None  # when the first frame came (discovery may lag it)
         self.odometry = None
         if self.declare_parameter("scan_odometry", False).value:
             self.odometry = ScanOdometry(declare_config(self, ScanOdometryConfig, "odometry"))
@@ -80,7 +81,7 @@ class BoxTrackerNode(Node):
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
         if self.odom_topic:
             self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
-        if self.odom_topic or self.odometry is not None:
+        if self.odom_topic or self.odometry is not None or self.refit_enabled:
             self.create_timer(0.2, self._step_overdue)
 
     def _measurement_callback(self, topic: str, is_correction: bool):
@@ -110,6 +111,7 @@ class BoxTrackerNode(Node):
     def _step_frame(self, stamp: int, measured, frame_id: str) -> None:
         """One step per frame (pre-labelling): its step-topic boxes plus the re-fits of the
         tracks they leave uncovered, once its cloud is here."""
+        self.first_frame_s = self.first_frame_s or time.monotonic()
         if stamp in self.stepped:
             self._publish(self.stepped[stamp])  # the frame came again (a lockstep resend)
         elif self._awaits_cloud(stamp) or self._awaits_pose(stamp):
@@ -122,8 +124,14 @@ class BoxTrackerNode(Node):
                                                                  self.refit_config, self._pose_at(stamp)))
 
     def _awaits_cloud(self, stamp: int) -> bool:
-        """Its non-ground cloud is on the way: re-fit once it is here."""
-        return bool(self.refit_enabled and stamp not in self.clouds and self.count_publishers(TOPICS["nonground"]))
+        """Its non-ground cloud is on the way: re-fit once it is here. While the cloud's
+        publisher is not yet seen, frames wait too, for the graph's first ``pose_wait_s``: a
+        frame may come before discovery has matched the cloud's publisher, and a re-fit
+        without its cloud makes the graph's labels differ from the in-process run's."""
+        if not self.refit_enabled or stamp in self.clouds:
+            return False
+        starting = self.first_frame_s is not None and time.monotonic() - self.first_frame_s <= self.pose_wait_s
+        return self.count_publishers(TOPICS["nonground"]) > 0 or starting
 
     def _awaits_pose(self, stamp: int) -> bool:
         """Its pose is on the way: odometry is published but has not yet reached this stamp
