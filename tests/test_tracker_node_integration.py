@@ -117,21 +117,32 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
         node.destroy_node()
 
 
+def _stepping_tester(name: str, ros_context):
+    """(a test node, its publisher of step-topic proposals, the tracker boxes it has seen, its spinner)."""
+    node = Node(name, context=ros_context)
+    boxes_seen: list[MarkerArray] = []
+    proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
+    return node, proposals, boxes_seen, Spinner(ros_context, node)
+
+
+def _stepping_args(*parameters: str) -> list[str]:
+    """box_tracker's arguments: stepped by the proposals, a track reported from its first hit."""
+    args = ["--ros-args", "-p", f"step_topic:={TOPICS['proposals']}", "-p", "min_hits:=1"]
+    for parameter in parameters:
+        args += ["-p", parameter]
+    return args
+
+
 def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_publisher(tmp_path, ros_context,
                                                                                            domain_id):
     """A graph starting up: the first frame's proposals may come before discovery has matched
     the non-ground cloud's publisher. The frame waits for its cloud (its re-fits need it) for
     the first ``pose_wait_s``; once that has passed, a frame with no cloud publisher in sight
     is stepped at once (once seen, a publisher's cloud is waited for as before)."""
-    node = Node("refit_wait_tester", context=ros_context)
-    boxes_seen: list[MarkerArray] = []
-    proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
-    spinner = Spinner(ros_context, node)
+    node, proposals, boxes_seen, spinner = _stepping_tester("refit_wait_tester", ros_context)
     log = tmp_path / "tracker.log"
-    process = node_process("latte-ros-box-tracker", [
-        "--ros-args", "-p", f"step_topic:={TOPICS['proposals']}", "-p", "min_hits:=1", "-p", "pose_wait_s:=3.0"],
-        domain_id, log)
+    process = node_process("latte-ros-box-tracker", _stepping_args("pose_wait_s:=3.0"), domain_id, log)
     try:
         assert wait_until(lambda: proposals.get_subscription_count() >= 1, 30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
@@ -163,15 +174,10 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     from latte_ros.ground import GroundConfig, segment_ground
     from latte_ros.msgs_util.pointcloud2 import xyz_array
 
-    node = Node("odometry_tester", context=ros_context)
-    boxes_seen: list[MarkerArray] = []
-    proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
-    spinner = Spinner(ros_context, node)
+    node, proposals, boxes_seen, spinner = _stepping_tester("odometry_tester", ros_context)
     log = tmp_path / "tracker.log"
-    process = node_process("latte-ros-box-tracker", [
-        "--ros-args", "-p", f"step_topic:={TOPICS['proposals']}", "-p", "scan_odometry:=true",
-        "-p", "min_hits:=1", "-p", "pose_wait_s:=1.0"], domain_id, log)
+    process = node_process("latte-ros-box-tracker", _stepping_args("scan_odometry:=true", "pose_wait_s:=1.0"),
+                           domain_id, log)
     frame = next(iter(Synthetic(SyntheticConfig(frames=1, seed=7))))
     xyz = xyz_array(frame.points, np.float64)
     nonground = xyz[~segment_ground(xyz, GroundConfig()).ground].astype(np.float32)
