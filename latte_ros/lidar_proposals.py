@@ -44,7 +44,7 @@ import numpy as np
 
 from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters
-from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.geometry import Box3D, bev_iou, sight_axes, wrap_angle
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
@@ -162,7 +162,7 @@ def _stacked_joined(clusters: list[np.ndarray], points_xyz: np.ndarray, heights_
             if high == low or high in joined or high in joined.values() or high_bottom < STACK_HIGH_BOTTOM_M:
                 continue
             gap = high_near - low_far
-            apart = float(np.angle(np.exp(1j * (high_az - low_az))))  # across the azimuth seam too
+            apart = wrap_angle(high_az - low_az)  # across the azimuth seam too
             shared = min(low_span, apart + high_span) - max(-low_span, apart - high_span)
             if STACK_GAP_M[0] <= gap <= STACK_GAP_M[1] and shared >= STACK_OVERLAP * 2 * min(low_span, high_span):
                 joined[low] = high
@@ -177,7 +177,7 @@ def _sight_extent(cluster_xyz: np.ndarray, heights_m: np.ndarray, sensor_xy) -> 
     the line of sight, its bottom (2 %) and top above the ground (m))."""
     offset = cluster_xyz[:, :2] - np.asarray(sensor_xy, dtype=float)
     middle = float(np.arctan2(*offset.mean(axis=0)[::-1]))
-    azimuth = np.angle(np.exp(1j * (np.arctan2(offset[:, 1], offset[:, 0]) - middle)))
+    azimuth = wrap_angle(np.arctan2(offset[:, 1], offset[:, 0]) - middle)
     ranges = np.hypot(offset[:, 0], offset[:, 1])
     low, high = float(azimuth.min()), float(azimuth.max())
     return (middle + 0.5 * (low + high), 0.5 * (high - low), float(np.percentile(ranges, 5)),
@@ -211,8 +211,7 @@ def _near_face(cluster_xyz: np.ndarray, sensor_xy) -> tuple[np.ndarray, np.ndarr
     """The ends (BEV) of a cluster's near side: across the line of sight to its middle, at
     the range of its nearest points."""
     offset = cluster_xyz[:, :2] - np.asarray(sensor_xy, dtype=float)
-    ray = offset.mean(axis=0) / max(float(np.hypot(*offset.mean(axis=0))), 1e-9)
-    lateral = np.array([-ray[1], ray[0]])
+    ray, lateral = sight_axes(offset.mean(axis=0))
     near = float(np.percentile(offset @ ray, 5))
     across = offset @ lateral
     base = np.asarray(sensor_xy, dtype=float) + near * ray
@@ -281,10 +280,9 @@ def _end_on(visible: Box3D, view: ScanView, config: LidarProposalConfig) -> bool
     if not (config.end_on and config.end_on_min_face_m <= length <= config.end_on_max_face_m
             and width < config.min_width_m):
         return False
-    ray = np.asarray(visible.center[:2]) - np.asarray(view.sensor_xy)
+    ray, _ = sight_axes(np.asarray(visible.center[:2]) - np.asarray(view.sensor_xy))
     face = np.array([np.cos(visible.yaw), np.sin(visible.yaw)])
-    cos_angle = abs(float(face @ ray)) / max(float(np.hypot(*ray)), 1e-6)
-    return cos_angle <= np.cos(np.deg2rad(config.end_on_min_angle_deg))
+    return abs(float(face @ ray)) <= np.cos(np.deg2rad(config.end_on_min_angle_deg))
 
 
 def beside(image_boxes: list[LabelRecord], lidar_boxes: list[LabelRecord], iou: float) -> list[LabelRecord]:

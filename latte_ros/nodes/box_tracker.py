@@ -6,7 +6,9 @@ the track they fix by marker id), the non-ground cloud (with ``refit``: each fra
 predictions are re-fitted on it, so tracks move with their points even before anyone
 clicks), and optionally nav_msgs/Odometry (``odom_topic``: tracking then runs in the odometry
 frame, its pose taken as the sensor's, interpolated to each frame's stamp; with ``step_topic``
-a frame waits up to ``pose_wait_s`` for the pose at or after its stamp). With
+a frame waits up to ``pose_wait_s`` for the pose at or after its stamp; with ``refit``, for its
+cloud, and at start-up, before discovery has matched the cloud's publisher, for the node's
+first ``pose_wait_s``). With
 ``scan_odometry`` (a source without poses) the poses come from the non-ground clouds
 themselves instead (``odometry.ScanOdometry``, parameters ``odometry.*``), and what comes on
 ``odom_topic`` is ignored.
