@@ -200,34 +200,63 @@ def _nodes_of(graph: Graph, executable: str) -> list[NodeSpec]:
 
 
 def fit_to_source(graph: Graph, out: TextIO | None = None) -> Graph:
-    """The graph set up for its player's source as ``latte-ros prelabel`` sets it up: a KITTI
-    object split's frames are unrelated snapshots, so each tracker not told otherwise carries
-    nothing between them (``independent_frames``), and each recorder names its label files
-    after the split's ids (``label_2/007347.txt`` for ``velodyne/007347.bin``)."""
+    """The graph set up for its player's source as ``latte-ros prelabel`` sets it up. A
+    sequence without poses (a bag without odometry, a KITTI drive without ``oxts/``) gets
+    them from its scans: each tracker whose ``scan_odometry`` is ``auto`` or unset runs scan
+    odometry (to learn that, a bag is opened here as the player opens it). A KITTI object
+    split's frames are unrelated snapshots, so each tracker not told otherwise carries nothing
+    between them (``independent_frames``), and each recorder names its label files after the
+    split's ids (``label_2/007347.txt`` for ``velodyne/007347.bin``)."""
     from latte_ros.datasets import DatasetError, dataset_type, open_dataset
     from latte_ros.recording import DEFAULT_OUT_DIR, LabelStore
 
-    sources = {str(n.parameters["source"]) for n in _nodes_of(graph, "latte-ros-player") if n.parameters.get("source")}
-    if len(sources) != 1:
-        return graph
-    source = sources.pop()
+    out = out or sys.stdout
+    players = [n for n in _nodes_of(graph, "latte-ros-player") if n.parameters.get("source")]
+    source = str(players[0].parameters["source"]) if len({str(n.parameters["source"]) for n in players}) == 1 else ""
     try:
-        # told from the path: a bag's index is read (an unclosed mcap salvaged) by the player alone
-        if dataset_type(source).sequential:
-            return graph
-        dataset = open_dataset(source)
+        # told from the path: a snapshot split is opened here, a sequence only to learn if it has poses
+        sequential = bool(source) and dataset_type(source).sequential
+        dataset = open_dataset(source) if source and not sequential else None
     except (DatasetError, OSError, ValueError):
-        return graph  # the player names what is wrong with its source
+        source, sequential, dataset = "", False, None  # the player names what is wrong with its source
+    _set_scan_odometry(graph, source if sequential else "", players[0].parameters if players else {}, out)
+    if dataset is None:
+        return graph
     trackers = [n for n in _nodes_of(graph, "latte-ros-box-tracker") if "independent_frames" not in n.parameters]
     for node in trackers:
         node.parameters["independent_frames"] = True
     if trackers:
         print(f"[launch] the frames of {source} are unrelated snapshots: {', '.join(n.name for n in trackers)} "
-              f"carries nothing between them (independent_frames)", file=out or sys.stdout, flush=True)
+              f"carries nothing between them (independent_frames)", file=out, flush=True)
     names = getattr(dataset, "frame_names", None)
     for node in _nodes_of(graph, "latte-ros-label-recorder") if names else ():
         LabelStore(Path(str(node.parameters.get("out_dir", DEFAULT_OUT_DIR)))).name_frames(names)
     return graph
+
+
+def _set_scan_odometry(graph: Graph, sequence: str, player_parameters: dict, out: TextIO) -> None:
+    """Each tracker's ``scan_odometry`` left ``auto`` (or unset) made true where the player
+    plays ``sequence`` (a sequence, else "") and its frames do not know the LiDAR's pose, else
+    false: live, the poses come from ``odom_topic``."""
+    trackers = [n for n in _nodes_of(graph, "latte-ros-box-tracker")
+                if str(n.parameters.get("scan_odometry", "auto")).lower() == "auto"]
+    if not trackers:
+        return
+    scans = False
+    if sequence:
+        from latte_ros.datasets import DatasetError, bag_options_of_player
+        from latte_ros.source_info import describe_source, use_scan_odometry
+
+        try:
+            info = describe_source(sequence, 0, bag_options_of_player(player_parameters))
+            scans = use_scan_odometry("auto", info)
+        except (DatasetError, OSError, ValueError):
+            pass  # the player names what is wrong with its source
+    for node in trackers:
+        node.parameters["scan_odometry"] = scans
+    if scans:
+        print(f"[launch] {sequence} has no poses: {', '.join(n.name for n in trackers)} takes the LiDAR's poses "
+              f"from its scans (scan_odometry, KISS-ICP)", file=out, flush=True)
 
 
 def run_graph(path: str | Path, overrides: dict[str, dict] | None = None) -> int:

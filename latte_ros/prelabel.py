@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from latte_ros.config_params import config_from_parameters
-from latte_ros.datasets import BAG_OPTIONS, DatasetError, is_sequence, open_dataset, player_parameter, points_at
+from latte_ros.datasets import BAG_OPTIONS, DatasetError, open_dataset, player_parameter, points_at
 from latte_ros.ground import GroundConfig
 from latte_ros.launcher import LAUNCH_DIR, GraphError, GraphRun, load_graph
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.label_refine import refine_labels
 from latte_ros.recording import LabelStore
+from latte_ros.source_info import describe_source, use_scan_odometry
 from latte_ros.track_backfill import BackfillConfig, needed_frames
 from latte_ros.track_consensus import ConsensusConfig
 
@@ -39,30 +40,6 @@ class PrelabelResult:
     frames_this_run: int
     seconds: float
     summary: dict
-
-
-@dataclass(frozen=True)
-class SourceInfo:
-    frames: int
-    sequential: bool  # the frames follow each other in time (not a KITTI object split's snapshots)
-    frame_names: list[str] | None = None  # the source's own names of its frames, for the label files
-    has_poses: bool = True  # its frames know the LiDAR's pose (OXTS, /tf odometry)
-    odometry_topic: str = ""  # a bag's nav_msgs/Odometry topic those poses come from (else /tf)
-
-
-def describe_source(source: str, synthetic_frames: int, bag_options: dict[str, str] | None = None) -> SourceInfo:
-    if source == "synthetic":
-        return SourceInfo(synthetic_frames, True)
-    dataset = open_dataset(source, **(bag_options or {}))
-    return SourceInfo(len(dataset), is_sequence(dataset), getattr(dataset, "frame_names", None),
-                      bool(getattr(dataset, "has_poses", False)), getattr(dataset, "odometry_topic", ""))
-
-
-def use_scan_odometry(choice: str, info: SourceInfo) -> bool:
-    """``choice`` auto: a sequence whose frames do not know the LiDAR's pose; on; off."""
-    if choice not in ("auto", "on", "off"):
-        raise ValueError(f"scan odometry must be auto, on or off, got {choice!r}")
-    return info.sequential and (choice == "on" or choice == "auto" and not info.has_poses)
 
 
 class Progress:

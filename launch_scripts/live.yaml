@@ -30,8 +30,15 @@ nodes:
   - name: box_tracker
     executable: latte-ros-box-tracker
     parameters:
+      # one step per frame, when its proposals come (they come after its cloud: a step on the
+      # cloud would leave them older than the tracker, and ignored); "" with no image_fusion
+      step_topic: /latte/fusion/proposals
+      min_hits: 2                  # a one-frame proposal is not a label (most false ones are)
+      max_coast_s: 0.5
       odom_topic: /latte/odom      # the player's LiDAR poses; live, your robot's odometry of the LiDAR
-      scan_odometry: false         # true: no odometry to read, the poses come from the scans (KISS-ICP)
+      # auto: the poses come from the scans (KISS-ICP) where the player plays a source without
+      # them (launch decides); true: no odometry to read, from the scans; false: odom_topic's
+      scan_odometry: auto
   - name: label_recorder
     executable: latte-ros-label-recorder
     parameters:

@@ -194,7 +194,7 @@ def test_bags_carry_the_lidar_pose_from_an_odometry_topic(tmp_path):
         open_dataset(tmp_path / "robot", odom_topic="/gnss/odom")
     with pytest.raises(DatasetError, match="no topic '/nope'"):
         open_dataset(tmp_path / "robot", odom_topic="/nope")
-    from latte_ros.prelabel import describe_source, use_scan_odometry
+    from latte_ros.source_info import describe_source, use_scan_odometry
     info = describe_source(str(tmp_path / "robot"), 0)
     assert info.has_poses and info.odometry_topic == "/odom" and not use_scan_odometry("auto", info)
     # where /tf has the poses it wins, unless an odometry topic is named: that one then replaces

@@ -15,8 +15,9 @@ from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.demo import run_demo
 from latte_ros.evaluation_table import evaluate_table, format_table_modes
 from latte_ros.geometry import Box3D
-from latte_ros.labels import LabelRecord, read_kitti_object_labels, read_kitti_tracking_labels
+from latte_ros.labels import LabelRecord, read_jsonl, read_kitti_object_labels, read_kitti_tracking_labels
 from latte_ros.launcher import GraphError, GraphRun, NodeSpec, command_line, load_graph
+from latte_ros.pipeline import PrelabelPipeline
 from latte_ros.recording import LabelStore
 from latte_ros.segmentation import open_model
 
@@ -290,7 +291,8 @@ def test_work_after_the_graph_takes_the_graph_files_node_settings(tmp_path):
 def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
     """live.yaml plays at the sensor's rate, where nothing is sent again: the player starts only
     once every stage listens, so frame 0 is labelled too (before, the first frames went out
-    while the recorder was still starting, and were lost)."""
+    while the recorder was still starting, and were lost), and every frame's proposals reach
+    the tracker."""
     from latte_ros.launcher import LAUNCH_DIR
 
     out = tmp_path / "live"
@@ -305,6 +307,16 @@ def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
     assert sorted(store.done) == list(range(6)), log.getvalue()
     assert sorted(store.done.values()) == [k * 100_000_000 for k in range(6)]  # each frame under its own stamp
     assert "no frame index" not in log.getvalue()
+    # each frame is stepped once, when its proposals come after its cloud: the labels are the
+    # in-process pipeline's (a step on the cloud left the slower proposals older than the
+    # tracker, and ignored: 0.5-0.6 recall where these give 0.74)
+    assert "older than the tracker" not in log.getvalue(), log.getvalue()
+    pipeline = PrelabelPipeline(open_model("synthetic"))
+    for frame in Synthetic(SyntheticConfig(frames=6, seed=7)):
+        expected = sorted(pipeline.run_frame(frame), key=lambda r: r.track_id)
+        written = sorted(read_jsonl(out / "labels" / "jsonl" / f"{frame.index:06d}.jsonl"), key=lambda r: r.track_id)
+        assert [(r.track_id, r.cls) for r in written] == [(r.track_id, r.cls) for r in expected], frame.index
+        assert all(np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(written, expected))
 
 
 def test_label_recorder_closes_its_bag_whatever_fails_before(tmp_path, ros_context):
@@ -332,8 +344,8 @@ def test_label_recorder_closes_its_bag_whatever_fails_before(tmp_path, ros_conte
 def test_launch_sets_the_graph_up_for_a_source_of_snapshots(tmp_path):
     """``latte-ros launch`` on a graph playing a KITTI object split: its frames are unrelated
     snapshots, so the tracker is set to carry nothing between them and the recorder names its
-    files after the split's ids, as prelabel does; a drive is a sequence, and a setting the
-    graph file makes is kept."""
+    files after the split's ids, as prelabel does; a drive is a sequence (without poses: scan
+    odometry), and a setting the graph file makes is kept."""
     from conftest import shared_path
     from latte_ros.launcher import LAUNCH_DIR, fit_to_source
 
@@ -351,8 +363,43 @@ def test_launch_sets_the_graph_up_for_a_source_of_snapshots(tmp_path):
     assert store.stem(2) == "007347" and store.stem(0) == "000000"
     params, said = fitted(split, {"independent_frames": False})
     assert params["independent_frames"] is False and said == ""
+    assert params["scan_odometry"] is False  # no odometry between snapshots
     params, said = fitted(str(shared_path("kitti_raw_2011_09_26")), out="drive")
-    assert "independent_frames" not in params and said == ""
+    assert "independent_frames" not in params and "unrelated" not in said
+    assert params["scan_odometry"] is True and "has no poses" in said  # the drive has no oxts/
     assert LabelStore(tmp_path / "drive").names == {}
     params, _ = fitted("/no/such/folder", out="none")  # the player reports it
     assert "independent_frames" not in params
+
+
+def test_launch_turns_scan_odometry_on_for_a_sequence_without_poses(tmp_path, small_synthetic):
+    """A tracker whose ``scan_odometry`` is ``auto`` (live.yaml's) or unset takes the LiDAR's
+    poses from its scans where the player plays a sequence without them: a bag recorded
+    without odometry, the kitti_raw drive (no ``oxts/``); not where the source has them (the
+    same bag with ``/tf``, the synthetic scene), not between a split's snapshots, never
+    against the graph file's own true or false, and not without a player (live)."""
+    from latte_ros.datasets.bag_writer import write_bag
+    from latte_ros.launcher import LAUNCH_DIR, fit_to_source
+
+    frames = [small_synthetic[i] for i in range(3)]
+    with_poses = write_bag(frames, tmp_path / "with_tf")
+    without = write_bag([replace(f, extra={k: v for k, v in f.extra.items() if k != "T_world_from_lidar"})
+                         for f in frames], tmp_path / "without_tf")
+
+    def fitted(source: str, tracker: dict | None = None, graph_file: str = "live.yaml") -> tuple[object, str]:
+        graph = load_graph(LAUNCH_DIR / graph_file, {"player": {"source": source}, "box_tracker": tracker or {}})
+        log = io.StringIO()
+        graph = fit_to_source(graph, log)
+        return next(n.parameters for n in graph.nodes if n.name == "box_tracker").get("scan_odometry"), log.getvalue()
+
+    assert load_graph(LAUNCH_DIR / "live.yaml").nodes[4].parameters["scan_odometry"] == "auto"
+    scans, said = fitted(str(without))
+    assert scans is True and "has no poses: box_tracker takes the LiDAR's poses from its scans" in said
+    assert fitted(str(without), graph_file="prelabel.yaml")[0] is True  # unset is auto
+    assert fitted(str(without), {"scan_odometry": False}) == (False, "")
+    assert fitted(str(with_poses)) == (False, "")
+    assert fitted("synthetic") == (False, "")
+    assert fitted(str(tmp_path / "no_such_bag"))[0] is False  # the player reports it
+    live = load_graph(LAUNCH_DIR / "live.yaml")
+    live.nodes = [n for n in live.nodes if n.name != "player"]  # a sensor's driver publishes
+    assert fit_to_source(live, io.StringIO()).nodes[3].parameters["scan_odometry"] is False

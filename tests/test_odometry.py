@@ -134,7 +134,7 @@ def test_prelabel_turns_scan_odometry_on_for_sequences_without_poses():
     and a KITTI object split (unrelated snapshots) do not; on and off say so."""
     from conftest import shared_path
 
-    from latte_ros.prelabel import describe_source, use_scan_odometry
+    from latte_ros.source_info import describe_source, use_scan_odometry
 
     drive = describe_source(str(shared_path("kitti_raw_2011_09_26")), 0)
     split = describe_source(str(shared_path("kitti_object")), 0)

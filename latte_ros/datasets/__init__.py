@@ -18,6 +18,12 @@ def player_parameter(option: str) -> str:
     return f"{option}_in" if option in BAG_TOPIC_OPTIONS else option
 
 
+def bag_options_of_player(parameters: dict) -> dict:
+    """The bag options a player node's parameters set (the empty ones left out)."""
+    return {option: parameters[player_parameter(option)] for option in BAG_OPTIONS
+            if parameters.get(player_parameter(option))}
+
+
 def open_dataset(source: str | Path, **options):
     """A dataset from a path: a bag (file or ROS 2 folder), a KITTI object split, raw drive or
     tracking folder (``sequence`` option), or ``synthetic`` for the embedded scene."""

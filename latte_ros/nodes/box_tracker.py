@@ -31,6 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -63,7 +64,7 @@ class BoxTrackerNode(Node):
         self.pending_since: dict[int, float] = {}
         self.first_frame_s: float | None = None  # when the first frame came (discovery may lag it)
         self.odometry = None
-        if self.declare_parameter("scan_odometry", False).value:
+        if self._scan_odometry_wanted():
             self.odometry = ScanOdometry(declare_config(self, ScanOdometryConfig, "odometry"))
             self.get_logger().info("scan_odometry: the LiDAR's poses come from its non-ground clouds"
                                    + (f", not {self.odom_topic}" if self.odom_topic else ""))
@@ -85,6 +86,19 @@ class BoxTrackerNode(Node):
             self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
         if self.odom_topic or self.odometry is not None or self.refit_enabled:
             self.create_timer(0.2, self._step_overdue)
+
+    def _scan_odometry_wanted(self) -> bool:
+        """``scan_odometry``: true, false, or auto (``latte-ros launch`` makes that true or false
+        from the player's source; a node started otherwise has nothing to tell, so off)."""
+        choice = self.declare_parameter("scan_odometry", False, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(choice, bool):
+            return choice
+        if str(choice).lower() not in ("auto", "true", "false"):
+            raise ValueError(f"scan_odometry must be true, false or auto, got {choice!r}")
+        if str(choice).lower() == "auto":
+            self.get_logger().info("scan_odometry auto, not set by latte-ros launch from a player's source: off "
+                                   + (f"(the poses come from {self.odom_topic})" if self.odom_topic else "(no poses)"))
+        return str(choice).lower() == "true"
 
     def _measurement_callback(self, topic: str, is_correction: bool):
         def on_markers(msg: MarkerArray) -> None:

@@ -40,7 +40,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, String, UInt32
 from visualization_msgs.msg import MarkerArray
 
-from latte_ros.datasets import BAG_OPTIONS, DatasetError, Frame, open_dataset, player_parameter
+from latte_ros.datasets import DatasetError, Frame, bag_options_of_player, open_dataset
 from latte_ros.msgs_util.convert import (CameraModel, camera_info_msg, cloud_msg, image_msg, odometry_msg,
                                         transform_stamped_msg)
 from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
@@ -107,8 +107,7 @@ class PlayerNode(Node):
         if source == "synthetic":
             options = {"frames": self.params["synthetic_frames"], "seed": self.params["synthetic_seed"]}
         else:
-            options = {option: self.params[player_parameter(option)] for option in BAG_OPTIONS
-                       if self.params[player_parameter(option)]}
+            options = bag_options_of_player(self.params)
         return open_dataset(source, **options)
 
     def _send_extrinsic(self, frame: Frame, stamp: int) -> None:
