@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -94,6 +96,58 @@ def test_player_rate_mode_on_real_ros1_bag(tmp_path, ros_context, domain_id):
     for msg in collector.clouds.values():
         points = decode_cloud(msg)
         assert points.dtype.names == ("x", "y", "z", "intensity") and len(points) <= 541
+
+
+class SlowRecorder(Collector):
+    """Acknowledges each cloud ``delay_s`` after it came, as a graph slower than the rate
+    does, except the ones it ``skips`` (a live graph drops what it cannot keep up with)."""
+
+    def __init__(self, context, delay_s: float, skips: int) -> None:
+        super().__init__(context, ack=False)
+        self.delay_s, self.skips = delay_s, skips
+        self.due: list[tuple[float, Header]] = []
+        self.acked: list[tuple[float, int]] = []
+        self.done_at: list[float] = []
+        self.create_subscription(UInt32, TOPICS["player_done"], lambda m: self.done_at.append(time.monotonic()),
+                                 latched_qos())
+        self.create_timer(0.05, self._ack_due)
+
+    def _on_cloud(self, msg) -> None:
+        super()._on_cloud(msg)
+        if stamp_to_ns(msg.header.stamp) not in self.skips:
+            self.due.append((time.monotonic() + self.delay_s, msg.header))
+
+    def _ack_due(self) -> None:
+        while self.due and self.due[0][0] <= time.monotonic():
+            header = self.due.pop(0)[1]
+            self.ack_pub.publish(Header(stamp=header.stamp, frame_id=header.frame_id))
+            self.acked.append((time.monotonic(), stamp_to_ns(header.stamp)))
+
+
+def test_player_at_rate_ends_once_the_graph_has_recorded_the_frames_still_in_it(tmp_path, small_synthetic,
+                                                                               ros_context, domain_id):
+    """At the sensor's rate the player used to end the run right after its last frame, and the
+    frames a slower graph still held were lost: it now waits for the recorder's acks until
+    none has come for ``settle_s``, then says how many frames went unrecorded."""
+    bag = write_bag(small_synthetic, tmp_path / "seq_mcap")
+    skipped = small_synthetic[1].stamp_ns
+    recorder = SlowRecorder(ros_context, delay_s=1.5, skips={skipped})
+    spinner = Spinner(ros_context, recorder)
+    process = node_process("latte-ros-player", ["--ros-args", "-p", f"source:={bag}", "-p", "rate:=4.0",
+                                                "-p", "wait_for_subscribers:=true", "-p", "settle_s:=2.5"],
+                           domain_id, tmp_path / "player.log")
+    try:
+        assert process.wait(timeout=60) == 0, (tmp_path / "player.log").read_text()
+        assert wait_until(lambda: recorder.done_at, 5)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        spinner.close()
+    log = (tmp_path / "player.log").read_text()
+    assert sorted(stamp for _, stamp in recorder.acked) == sorted(f.stamp_ns for f in small_synthetic
+                                                                   if f.stamp_ns != skipped)
+    assert recorder.done_at[0] >= max(t for t, _ in recorder.acked), log  # done only after every late ack
+    assert "1 of the last pass's 4 frames were not recorded" in log, log
 
 
 def test_player_reports_bad_source(tmp_path, domain_id):

@@ -4,7 +4,8 @@ Parameters: ``source`` (bag path, KITTI folder or ``synthetic``), ``mode`` (``ra
 ``lockstep``), ``rate`` (real-time factor), ``loop``, ``start``, ``max_frames``,
 ``lockstep_timeout_s`` (send a frame again when its ack is this late: a stage that matched late lost it),
 ``wait_for_subscribers`` (rate mode: start once someone subscribes to the points),
-``wait_timeout_s`` (give up if nobody subscribes/acks), bag topic names ``points_topic_in``,
+``wait_timeout_s`` (give up if nobody subscribes/acks), ``settle_s`` (rate mode: after the last
+frame, wait for the recorder's acks until this long passes without one), bag topic names ``points_topic_in``,
 ``image_topic_in``, ``camera_info_topic_in``, ``odom_topic_in`` (a nav_msgs/Odometry topic to
 take the LiDAR's poses from, where the bag's /tf has none), a bag's ``world_frame`` (its odometry frame, when
 not odom, map or world) and ``rectify`` (auto, yes, no), and ``synthetic_frames`` /
@@ -59,6 +60,7 @@ class PlayerNode(Node):
             ("camera_info_topic_in", ""), ("odom_topic_in", ""), ("world_frame", ""), ("rectify", ""),
             ("wait_for_subscribers", False), ("synthetic_frames", 30),
             ("synthetic_seed", 7), ("qos_depth", 5), ("ready_topics", [""]), ("lockstep_window", 1),
+            ("settle_s", 5.0),
         ])
         self.params = {param.name: param.value for param in p}
         if self.params["mode"] not in ("rate", "lockstep"):
@@ -212,12 +214,35 @@ class PlayerNode(Node):
             code = self._play_once(dataset, lockstep)
             if code or not self.params["loop"] or lockstep:
                 break
+        if not lockstep:
+            self._await_last_frames()
         self.pub_done.publish(UInt32(data=self.published))
         self.get_logger().info(f"done: {self.published} frames published" +
                                (f", {self.unreadable} unreadable" if self.unreadable else "") +
                                (f", {self.restamped} moved off a repeated stamp" if self.restamped else ""))
         self.drain()
         return code
+
+    def _await_last_frames(self) -> None:
+        """Rate mode, with a recorder that acknowledges what it records: the graph finishes the
+        frames still in it before the run ends, until each sent frame is acknowledged or none
+        has been for ``settle_s`` (a graph slower than the rate skips frames)."""
+        settle_s = self.params["settle_s"]
+        if settle_s <= 0 or not self.count_publishers(TOPICS["ack"]):
+            return
+        acked, changed = len(self.acked), time.monotonic()
+        while rclpy.ok(context=self.context) and not self.sent_stamps <= self.acked:
+            self.ack_event.wait(0.1)
+            self.ack_event.clear()
+            if len(self.acked) != acked:
+                acked, changed = len(self.acked), time.monotonic()
+            elif time.monotonic() - changed > settle_s:
+                break
+        skipped = len(self.sent_stamps - self.acked)
+        if skipped:
+            self.get_logger().warn(f"{skipped} of the last pass's {len(self.sent_stamps)} frames were not recorded: "
+                                   f"the graph skipped them, slower than rate {self.params['rate']:g} "
+                                   "(latte-ros prelabel, in lockstep, labels every frame)")
 
     def drain(self, timeout_s: float = 5.0) -> None:
         """Wait until subscribers acknowledged every reliable message, so exiting loses none."""
