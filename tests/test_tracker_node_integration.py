@@ -134,6 +134,43 @@ def _stepping_args(*parameters: str) -> list[str]:
     return args
 
 
+def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp_path, ros_context, domain_id):
+    """Live, a click on the newest cloud comes before that frame's (slower) proposals. It
+    waits for the frame's step and joins it: stepped at once, it put the tracker ahead of the
+    proposals of that frame and the ones before, and they were ignored. A click on a frame
+    whose proposals never come is stepped before the next frame."""
+    node, proposals, boxes_seen, spinner = _stepping_tester("held_click_tester", ros_context)
+    clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
+    log = tmp_path / "tracker.log"
+    process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false"), domain_id, log)
+    stamps = [k * NS // 10 for k in range(7)]
+
+    def propose(k: int) -> None:
+        proposals.publish(boxes_to_marker_array([_car(10 + k, 0, source="proposal")], stamps[k], "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, stamps[k]) is not None, 10), log.read_text()
+
+    try:
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and clicks.get_subscription_count() >= 1,
+                          30), log.read_text()
+        propose(1)
+        clicks.publish(boxes_to_marker_array([_car(-5, 6)], stamps[3], "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, stamps[3]) is not None, 1.0), "the click stepped its frame"
+        propose(2)
+        propose(3)
+        assert sorted(round(b.box.center[1]) for b in _latest(boxes_seen, stamps[3])) == [0, 6]
+        clicks.publish(boxes_to_marker_array([_car(-5, 9)], stamps[5], "velodyne"))  # frame 5's proposals are lost
+        time.sleep(0.5)
+        propose(6)
+        assert 9 in [round(b.box.center[1]) for b in _latest(boxes_seen, stamps[5])]
+        assert [round(b.box.center[0]) for b in _latest(boxes_seen, stamps[6]) if round(b.box.center[1]) == 0] == [16]
+        assert "older than the tracker" not in log.read_text(), log.read_text()
+        assert process.poll() is None, "the node died"
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()
+
+
 def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_publisher(tmp_path, ros_context,
                                                                                            domain_id):
     """A graph starting up: the first frame's proposals may come before discovery has matched

@@ -14,9 +14,10 @@ themselves instead (``odometry.ScanOdometry``, parameters ``odometry.*``), and w
 ``odom_topic`` is ignored.
 Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
 ``/latte/tracker/predictions`` (the next frame's, stamped with it). With ``step_topic``
-(pre-labelling: the proposals topic) a frame is stepped once, when that topic's message for
-it arrives, with its boxes plus the re-fits of tracks they do not cover; otherwise every
-message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+(pre-labelling, and live.yaml: the proposals topic) a frame is stepped once, when that topic's
+message for it arrives, with its boxes plus the re-fits of tracks they do not cover; a click or
+correction on a frame not yet stepped waits for that step and joins it (on a frame stepped
+already, it is a second step at the same stamp); otherwise every message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
 ``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...), and ``sight.sensor_xyz``: where
 the LiDAR is in the cloud's frame, for the re-fits' lines of sight and the corner a resized
 box keeps.
@@ -57,6 +58,7 @@ class BoxTrackerNode(Node):
         self.step_topic = self.declare_parameter("step_topic", "").value
         self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pending: dict[int, tuple[list, str]] = {}
+        self.held: dict[int, list] = {}  # with step_topic: clicks and corrections awaiting their frame's step
         self.stepped: OrderedDict[int, TrackerStep] = OrderedDict()
         self.odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
@@ -120,6 +122,11 @@ class BoxTrackerNode(Node):
                 measured = [r for r in records if r.stamp_ns == stamp]
                 if is_step:
                     self._step_frame(stamp, measured, frame_id)
+                elif self.step_topic and (self.tracker.stamp_ns is None or stamp > self.tracker.stamp_ns):
+                    # a click on a frame not yet stepped joins its step: stepped now, it would
+                    # leave that frame's proposals, and those of the frames before, behind the
+                    # tracker, and ignored
+                    self.held.setdefault(stamp, []).extend(measured)
                 else:
                     self._step(stamp, measured, frame_id)
         return on_markers
@@ -135,6 +142,9 @@ class BoxTrackerNode(Node):
             self.pending_since.setdefault(stamp, time.monotonic())
         else:
             self.pending_since.pop(stamp, None)
+            for earlier in sorted(s for s in self.held if s < stamp):  # frames whose proposals never came
+                self._step(earlier, self.held.pop(earlier), frame_id)
+            measured = measured + self.held.pop(stamp, [])
             cloud = self.clouds.get(stamp) if self.refit_enabled else None
             self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
                                                                  self.refit_config, self._pose_at(stamp)))
