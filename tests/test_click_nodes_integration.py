@@ -3,6 +3,8 @@ calls the ClickToBox service over real DDS."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped
 from latte_interfaces.srv import ClickToBox
@@ -105,6 +107,15 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
         assert wait_until(lambda: clicked.get_subscription_count() >= 1, 20)
         clicked.publish(_stamped(inside[0], frame.stamp_ns))
         assert wait_until(lambda: any(r.cls == "Truck" for r in boxes_seen), 10), [r.cls for r in boxes_seen]
+        # RViz stamps a click with the wall clock's time of the click: it is answered against the
+        # cloud that came last before it (the one on screen), not refused for want of a cloud of its stamp
+        trucks = sum(r.cls == "Truck" for r in boxes_seen)
+        clicked.publish(_stamped(inside[0], time.time_ns()))
+        assert wait_until(lambda: sum(r.cls == "Truck" for r in boxes_seen) > trucks, 10), \
+            (tmp_path / "click.log").read_text()
+        assert boxes_seen[-1].stamp_ns == frame.stamp_ns
+        clicked.publish(_stamped(inside[0], time.time_ns() - 3600 * 10 ** 9))  # before any cloud came
+        assert wait_until(lambda: "click not answered: no cloud with stamp" in (tmp_path / "click.log").read_text(), 10)
         assert _call(node, client, inside[0], frame.stamp_ns, label="Car").box.ns == "Car"  # the request's wins
         for process in processes:
             assert process.poll() is None, "a node died on bad input"

@@ -1,7 +1,9 @@
 """click_to_box: the ClickToBox service and RViz's /clicked_point -> a fitted box.
 
 Keeps the last ``history_size`` non-ground (and ground) clouds by stamp, so a click on an
-earlier frame is answered against that frame. The box is fitted as the class the annotator
+earlier frame is answered against that frame (a click on ``/clicked_point`` whose stamp
+matches no cloud, as RViz's, stamped with the wall clock's time of the click, against the
+cloud that came last before it). The box is fitted as the class the annotator
 chose: the request's ``label``, else the ``label`` parameter (settable while running, for
 RViz's clicks, which carry none), else the class the points' shape suggests. Parameters:
 ``label``, ``history_size``,
@@ -15,21 +17,24 @@ the LiDAR's position in the cloud's frame).
 from __future__ import annotations
 
 import sys
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from latte_interfaces.srv import ClickToBox
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.boxfit import TYPICAL_SIZE, BoxFitConfig
 from latte_ros.cluster import ClickError, ClusterConfig
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.convert import cloud_msg
-from latte_ros.msgs_util.factory import stamp_to_ns
+from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
 from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
@@ -69,6 +74,7 @@ class ClickToBoxNode(Node):
         # frame's first click
         self.nonground: OrderedDict[int, tuple[str, np.ndarray, ScanView | None]] = OrderedDict()
         self.ground: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.arrived: OrderedDict[int, int] = OrderedDict()  # stamp -> the wall clock's ns when it came
         self.next_id = 0
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
@@ -85,6 +91,7 @@ class ClickToBoxNode(Node):
         if xyz is not None:
             stamp = stamp_to_ns(msg.header.stamp)
             remember(self.nonground, stamp, (msg.header.frame_id, xyz, None), self.history_size)
+            remember(self.arrived, stamp, time.time_ns(), self.history_size)
             self._prepare(stamp)
 
     def on_ground(self, msg: PointCloud2) -> None:
@@ -170,7 +177,21 @@ class ClickToBoxNode(Node):
         return response
 
     def on_clicked_point(self, msg: PointStamped) -> None:
+        """RViz's *Publish Point* stamps a click with the wall clock's time of the click
+        (``rclcpp::Clock().now()``), not with the stamp of the cloud clicked on. A stamp that
+        matches no cloud is taken for that: the click is answered against the cloud that came
+        last before it, the one on screen."""
+        stamp = stamp_to_ns(msg.header.stamp)
+        if stamp and self._frame_for(stamp) is None:
+            shown = [key for key, wall_ns in self.arrived.items() if wall_ns <= stamp and key in self.nonground]
+            if shown:
+                msg = PointStamped(header=Header(stamp=_time(shown[-1]), frame_id=msg.header.frame_id),
+                                   point=msg.point)
         self._publish(self.answer(msg))
+
+
+def _time(stamp_ns: int) -> Time:
+    return Time(**stamp_fields(stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
