@@ -10,7 +10,7 @@ away from the sensor to the class's typical size (the hidden side is never seen)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -75,6 +75,16 @@ class BoxFitConfig:
     # classes whose L-shape search runs on their outline (the points facing the sensor, one per
     # ``outline_bin_m``): see ``class_heading``
     outline_heading_classes: tuple[str, ...] = ("Truck",)
+
+
+@dataclass
+class Headings:
+    """The headings (rad) the fits of one cluster found, for another fit of the same points
+    with the same heading settings (a proposal's visible box, then its box): the searches
+    are most of a fit's time. ``by_class``: (class, sensor x, y) -> ``class_heading``'s."""
+
+    lshape: float | None = None
+    by_class: dict[tuple[str, float, float], float] = field(default_factory=dict)
 
 
 def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
@@ -458,22 +468,24 @@ def guess_class(size_lwh: tuple[float, float, float], upper_share: float = 0.0, 
     return "Car"
 
 
-def visible_box(points_xyz: np.ndarray, ground_z: float | None, config: BoxFitConfig = BoxFitConfig()) -> Box3D:
+def visible_box(points_xyz: np.ndarray, ground_z: float | None, config: BoxFitConfig = BoxFitConfig(),
+                headings: Headings | None = None) -> Box3D:
     """The box the points alone show, fitted as a vehicle's and not completed to any class's
     size: its length and width are what the LiDAR saw of the object (a proposal's
     ``visible_lw``, the extent its class and plausibility are judged by)."""
-    return fit_box(points_xyz, ground_z, replace(config, complete_extent=False), cls="Car")[0]
+    return fit_box(points_xyz, ground_z, replace(config, complete_extent=False), cls="Car", headings=headings)[0]
 
 
 def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFitConfig = BoxFitConfig(),
             prior_yaw: float | None = None, cls: str | None = None,
             sensor_xy: tuple[float, float] = (0.0, 0.0), view: ScanView | None = None,
-            across_view_m: float | None = None) -> tuple[Box3D, str]:
+            across_view_m: float | None = None, headings: Headings | None = None) -> tuple[Box3D, str]:
     """(box, class) of a cluster. ``ground_z``: local ground height under the cluster (m);
     ``view``: the scan around it, to tell a face's true end from a hidden one (its sensor
     position then overrides ``sensor_xy``); ``across_view_m``: how wide the whole object
     looks across the line of sight, where an image saw it (m), to tell a car's rear from
-    its side when the points show too little of either."""
+    its side when the points show too little of either; ``headings``: what earlier fits of
+    these points (with these heading settings) found, taken and added to."""
     if view is not None:
         sensor_xy = view.sensor_xy
     points = np.asarray(points_xyz, dtype=float)[:, :3]
@@ -487,7 +499,12 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     elif config.method == "pca":
         theta = pca_heading(xy)
     elif config.method == "lshape":
-        theta = lshape_heading(xy, config)
+        if headings is None or headings.lshape is None:
+            theta = lshape_heading(xy, config)
+            if headings is not None:
+                headings.lshape = theta
+        else:
+            theta = headings.lshape
     else:
         raise ValueError(f"unknown box fit method {config.method!r} (lshape, pca)")
     axes, mins, maxs = _rectangle(xy, theta)
@@ -502,7 +519,13 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         label = guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                             _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)
     if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
-        theta = class_heading(xy, label, sensor_xy, config, closest=theta)
+        key = (label, float(sensor_xy[0]), float(sensor_xy[1]))
+        if headings is None or key not in headings.by_class:
+            theta = class_heading(xy, label, sensor_xy, config, closest=theta)
+            if headings is not None:
+                headings.by_class[key] = theta
+        else:
+            theta = headings.by_class[key]
         axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and len(points) >= 3:
         mins, maxs = _sampling_corrected(points, axes, mins, maxs, sensor_xyz)

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from latte_ros.calibration import Calibration
-from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box, visible_box
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, Headings, fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters, euclidean_labels, shrink_along_ray
 from latte_ros.geometry import Box3D, bev_iou, image_box_area, image_box_intersection, sight_axes
 from latte_ros.labels import LabelRecord
@@ -535,10 +535,11 @@ def proposals(points_xyz: np.ndarray, point_labels: PointLabels, ground=None, st
             body, ground_z = footprint(cluster, local_ground, config.oneclick)
             if KIND.get(max(instance.votes, key=instance.votes.get)) == "vehicle":
                 body = body[without_poles(body)]  # a post the car passes, painted with it
-            seen = visible_box(body, ground_z, config.oneclick.boxfit)
+            headings = Headings()  # both fits search the same points: once
+            seen = visible_box(body, ground_z, config.oneclick.boxfit, headings)
             cls = most_likely_class(instance.votes, seen.size, config.vote_floor)
             box, _ = fit_box(body, ground_z, config.oneclick.boxfit, cls=cls, view=view,
-                             across_view_m=instance.across_view_m)
+                             across_view_m=instance.across_view_m, headings=headings)
             instance.cls = cls  # the points carry the class their box was given
             point_labels.label[members] = LABEL_CLASSES.index(cls) + 1 if cls in LABEL_CLASSES else 0
         except ValueError:

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, fit_box, visible_box
+from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, Headings, fit_box, visible_box
 from latte_ros.cluster import euclidean_clusters
 from latte_ros.geometry import Box3D, bev_iou, sight_axes, wrap_angle
 from latte_ros.labels import LabelRecord
@@ -253,7 +253,8 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
-    visible = visible_box(body, ground_z, oneclick.boxfit)
+    headings = Headings()  # its three fits search the same points: once
+    visible = visible_box(body, ground_z, oneclick.boxfit, headings)
     length, width = visible.size[:2]
     end_on = not (config.min_length_m <= length <= config.max_length_m
                   and config.min_width_m <= width <= config.max_width_m)
@@ -262,12 +263,13 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     # seen end-on, the face is the vehicle's width across the line of sight: its length lies
     # along it, however the face compares with the class's width
     across_view_m = length if end_on else None
-    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, across_view_m=across_view_m)
+    box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, across_view_m=across_view_m, headings=headings)
     # within a van's height and length only its width (2.3-2.6 m) says truck; end-on, a face
     # wider than a car's is a van's, however low the points on it reach (its cabin's rear,
     # set back, may be another cluster)
     if cls == "Truck" or end_on and cls == "Car" and length > TYPICAL_SIZE["Car"][1] + 2 * SIZE_STD["Car"][1]:
-        box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, cls="Van", across_view_m=across_view_m)
+        box, cls = fit_box(body, ground_z, oneclick.boxfit, view=view, cls="Van", across_view_m=across_view_m,
+                           headings=headings)
     if cls not in PROPOSED_CLASSES:
         return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import shared_path
-from latte_ros.boxfit import BoxFitConfig, fit_box, fit_box_to_prior, lshape_heading, vehicle_heading
+from latte_ros.boxfit import (BoxFitConfig, Headings, fit_box, fit_box_to_prior, lshape_heading, vehicle_heading,
+                             visible_box)
 from latte_ros.datasets.kitti import KittiRaw
 from latte_ros.geometry import Box3D, yaw_difference_mod_pi
 from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -57,6 +58,23 @@ def test_a_curved_rear_seen_face_on_gets_the_car_axis():
     off = replace(BoxFitConfig(), face_on_symmetry=False)
     assert vehicle_heading(_rounded_rear(0.05)[:, :2], CAR_WIDTH_M, config=off) == \
         lshape_heading(_rounded_rear(0.05)[:, :2])
+
+
+def test_fits_of_one_cluster_share_its_heading_searches():
+    """A proposal fits its points three ways (the visible box as a car's, then its box with
+    the class guessed, then as a van's): with one ``Headings`` the searches run once per
+    class, and every box is the one fitted without it."""
+    points = _rounded_rear(0.05)
+    headings = Headings()
+    seen = visible_box(points, -1.7, headings=headings)
+    assert headings.lshape == lshape_heading(points[:, :2]) and list(headings.by_class) == [("Car", 0.0, 0.0)]
+    assert seen == visible_box(points, -1.7)
+    assert fit_box(points, -1.7, headings=headings) == fit_box(points, -1.7)
+    assert fit_box(points, -1.7, cls="Van", headings=headings) == fit_box(points, -1.7, cls="Van")
+    assert sorted(headings.by_class) == [("Car", 0.0, 0.0), ("Van", 0.0, 0.0)]
+    # the class's heading hangs on where the sensor is: one seen from elsewhere is searched again
+    moved = fit_box(points, -1.7, cls="Van", sensor_xy=(0.0, 8.0), headings=headings)
+    assert moved == fit_box(points, -1.7, cls="Van", sensor_xy=(0.0, 8.0)) and len(headings.by_class) == 3
 
 
 def _sharp_l(yaw: float, centre, sensor=(0.0, 0.0), seed: int = 1) -> np.ndarray:
