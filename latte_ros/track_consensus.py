@@ -42,12 +42,17 @@ class ConsensusConfig:
     # hedge or a patch of ground becomes (on the 9 synthetic scenes such tracks gave 36 false
     # boxes and 1 true one); 0 keeps every track
     min_confirmed_frames: int = 2
+    # a pedestrian track whose median speed (m/s, world frame) is above this is a rider whose
+    # bicycle the scan barely shows (far off, or behind a parked car): a cyclist's box
+    rider_min_speed_mps: float = 3.0
+    rider_min_frames: int = 5  # measured frames with a speed, to tell
 
 
 @dataclass(frozen=True)
 class TrackShape:
     cls: str
     size_lwh: tuple[float, float, float] | None  # None: keep each box's own size
+    about_centre: bool = False  # resized about the box's centre, not its corner nearest the sensor
 
 
 def online(record: LabelRecord) -> LabelRecord:
@@ -79,15 +84,32 @@ def track_shapes(records: list[LabelRecord], config: ConsensusConfig = Consensus
         measured = [r for r in members if r.source == "tracker"] or members
         votes = Counter(r.cls for r in measured)
         cls = votes.most_common(1)[0][0]
-        size = None
-        if config.size:
-            sizes = np.array([r.box.size for r in measured])
-            weights = np.array([float(r.extra.get("num_points") or config.unknown_points_weight) for r in measured])
-            size = tuple(_weighted_median(sizes[:, k], weights) for k in range(3))
-            if not _plausible(cls, size, config.max_size_std):
-                size = None
+        size = _median_size(measured, config) if config.size else None
+        if cls == "Pedestrian" and _rides(measured, config):
+            # a rider's points lie over the middle of the bicycle: resized about its centre
+            length, width, _ = TYPICAL_SIZE["Cyclist"]
+            shapes[track_id] = TrackShape("Cyclist", (length, width, size[2]) if size else None, about_centre=True)
+            continue
+        if size is not None and not _plausible(cls, size, config.max_size_std):
+            size = None
         shapes[track_id] = TrackShape(cls, size)
     return shapes
+
+
+def _median_size(measured: list[LabelRecord], config: ConsensusConfig) -> tuple[float, float, float]:
+    """Per dimension, the median of the boxes' sizes weighted by the points each was fitted to."""
+    sizes = np.array([r.box.size for r in measured])
+    weights = np.array([float(r.extra.get("num_points") or config.unknown_points_weight) for r in measured])
+    return tuple(_weighted_median(sizes[:, k], weights) for k in range(3))
+
+
+def _rides(measured: list[LabelRecord], config: ConsensusConfig) -> bool:
+    """Whether a pedestrian track moves faster than a walker or a jogger goes: a rider whose
+    bicycle the scan barely shows (far off, or behind a parked car). On the 9 synthetic
+    scenes: turn's cyclist 37-45 m off, boxed a pedestrian in 18 frames, whole scan
+    operations per object 5.590 -> 5.481 (turn's cyclists 2.10 -> 1.12 each)."""
+    speeds = [float(r.extra["speed_mps"]) for r in measured if r.extra.get("speed_mps") is not None]
+    return len(speeds) >= config.rider_min_frames and float(np.median(speeds)) > config.rider_min_speed_mps
 
 
 def _plausible(cls: str, size_lwh: tuple[float, float, float], max_std: float) -> bool:
@@ -140,7 +162,9 @@ def _consolidated(record: LabelRecord, shape: TrackShape | None, config: Consens
     cls = shape.cls if config.cls and _same_kind(shape.cls, record.cls) else record.cls
     box = record.box
     if shape.size_lwh is not None and not np.allclose(shape.size_lwh, box.size, rtol=0.0, atol=1e-6):
-        box = resized_about_near_corner(box, shape.size_lwh, config.sensor_xy)
+        box = (Box3D((box.center[0], box.center[1], box.bottom_z + 0.5 * shape.size_lwh[2]), shape.size_lwh, box.yaw,
+                     box.frame_id) if shape.about_centre else resized_about_near_corner(box, shape.size_lwh,
+                                                                                       config.sensor_xy))
     if cls != record.cls and not _plausible(cls, box.size, config.max_size_std):
         cls = record.cls  # an 8 m box the track's majority calls a car stays the truck it looks like
     if cls == record.cls and box == record.box:

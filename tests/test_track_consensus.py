@@ -168,3 +168,29 @@ def test_a_track_one_proposal_began_and_only_its_own_refits_carried_is_dropped()
     # a box a person made in the track (accepted, corrected) keeps it whatever its measurements
     with_person = _track(1, ["proposal", "refit", "refit", "refit"], source="accepted")
     assert weak_tracks([r for records in with_person.values() for r in records], 2) == set()
+
+
+def _person_track(speed_mps: float, frames: int = 8, track_id: int = 9) -> dict[int, list[LabelRecord]]:
+    """A person-sized track 37 m off, moving along x at ``speed_mps``, boxed a pedestrian
+    (0.85 x 0.66 x 1.5, its heading the motion's) as a rider far off is, whose bicycle's few
+    points the box fit cannot tell from legs."""
+    return {k: [LabelRecord(k, "Pedestrian", Box3D((37.0 + speed_mps * 0.1 * k, 9.0, -0.98), (0.85, 0.66, 1.5), 0.0),
+                            track_id=track_id, source="tracker",
+                            extra={"num_points": 21, "speed_mps": None if k == 0 else speed_mps})]
+            for k in range(frames)}
+
+
+def test_a_pedestrian_track_faster_than_a_jogger_is_a_cyclist_about_its_rider():
+    riding = apply_consensus(_person_track(4.4))
+    for frame, (record,) in riding.items():
+        assert record.cls == "Cyclist"
+        np.testing.assert_allclose(record.box.size, (1.76, 0.6, 1.5), atol=1e-9)
+        # about the rider: the centre and the bottom stay (a corner would shift it 0.45 m)
+        np.testing.assert_allclose(record.box.center, (37.0 + 0.44 * frame, 9.0, -0.98), atol=1e-9)
+        assert online(record).cls == "Pedestrian"
+    walking = apply_consensus(_person_track(1.4))
+    assert all(r.cls == "Pedestrian" and r.box.size == (0.85, 0.66, 1.5) for (r,) in walking.values())
+    glimpsed = apply_consensus(_person_track(4.4, frames=4))  # 3 speeds do not tell
+    assert all(r.cls == "Pedestrian" for (r,) in glimpsed.values())
+    unsized = apply_consensus(_person_track(4.4), ConsensusConfig(size=False))
+    assert all(r.cls == "Cyclist" and r.box.size == (0.85, 0.66, 1.5) for (r,) in unsized.values())
