@@ -138,11 +138,12 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
     """Live, a click on the newest cloud comes before that frame's (slower) proposals. It
     waits for the frame's step and joins it: stepped at once, it put the tracker ahead of the
     proposals of that frame and the ones before, and they were ignored. A click on a frame
-    whose proposals never come is stepped before the next frame."""
+    whose proposals never come is stepped before the next frame, or after ``pose_wait_s``."""
     node, proposals, boxes_seen, spinner = _stepping_tester("held_click_tester", ros_context)
     clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
     log = tmp_path / "tracker.log"
-    process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false"), domain_id, log)
+    process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false", "pose_wait_s:=1.0"), domain_id,
+                           log)
     stamps = [k * NS // 10 for k in range(7)]
 
     def propose(k: int) -> None:
@@ -164,6 +165,11 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         assert 9 in [round(b.box.center[1]) for b in _latest(boxes_seen, stamps[5])]
         assert [round(b.box.center[0]) for b in _latest(boxes_seen, stamps[6]) if round(b.box.center[1]) == 0] == [16]
         assert "older than the tracker" not in log.read_text(), log.read_text()
+        last = 8 * NS // 10  # no proposals come any more: the click is stepped after pose_wait_s (1 s)
+        clicks.publish(boxes_to_marker_array([_car(-5, 12)], last, "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, last) is not None, 0.5)
+        assert wait_until(lambda: _latest(boxes_seen, last) is not None, 5), log.read_text()
+        assert 12 in [round(b.box.center[1]) for b in _latest(boxes_seen, last)]
         assert process.poll() is None, "the node died"
     finally:
         process.terminate()

@@ -16,8 +16,9 @@ Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
 ``/latte/tracker/predictions`` (the next frame's, stamped with it). With ``step_topic``
 (pre-labelling, and live.yaml: the proposals topic) a frame is stepped once, when that topic's
 message for it arrives, with its boxes plus the re-fits of tracks they do not cover; a click or
-correction on a frame not yet stepped waits for that step and joins it (on a frame stepped
-already, it is a second step at the same stamp); otherwise every message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+correction on a frame not yet stepped waits for that step and joins it (for ``pose_wait_s`` at
+most; on a frame stepped already, it is a second step at the same stamp); otherwise every
+message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
 ``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...), and ``sight.sensor_xyz``: where
 the LiDAR is in the cloud's frame, for the re-fits' lines of sight and the corner a resized
 box keeps.
@@ -59,6 +60,7 @@ class BoxTrackerNode(Node):
         self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pending: dict[int, tuple[list, str]] = {}
         self.held: dict[int, list] = {}  # with step_topic: clicks and corrections awaiting their frame's step
+        self.held_since: dict[int, float] = {}
         self.stepped: OrderedDict[int, TrackerStep] = OrderedDict()
         self.odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
@@ -86,7 +88,7 @@ class BoxTrackerNode(Node):
         self.create_subscription(PointCloud2, TOPICS["nonground"], self.on_nonground, data_qos())
         if self.odom_topic:
             self.create_subscription(Odometry, self.odom_topic, self.on_odometry, control_qos())
-        if self.odom_topic or self.odometry is not None or self.refit_enabled:
+        if self.odom_topic or self.odometry is not None or self.refit_enabled or self.step_topic:
             self.create_timer(0.2, self._step_overdue)
 
     def _scan_odometry_wanted(self) -> bool:
@@ -127,6 +129,7 @@ class BoxTrackerNode(Node):
                     # leave that frame's proposals, and those of the frames before, behind the
                     # tracker, and ignored
                     self.held.setdefault(stamp, []).extend(measured)
+                    self.held_since.setdefault(stamp, time.monotonic())
                 else:
                     self._step(stamp, measured, frame_id)
         return on_markers
@@ -143,8 +146,9 @@ class BoxTrackerNode(Node):
         else:
             self.pending_since.pop(stamp, None)
             for earlier in sorted(s for s in self.held if s < stamp):  # frames whose proposals never came
-                self._step(earlier, self.held.pop(earlier), frame_id)
+                self._step_held(earlier, frame_id)
             measured = measured + self.held.pop(stamp, [])
+            self.held_since.pop(stamp, None)
             cloud = self.clouds.get(stamp) if self.refit_enabled else None
             self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
                                                                  self.refit_config, self._pose_at(stamp)))
@@ -171,11 +175,21 @@ class BoxTrackerNode(Node):
         return not overdue and self.count_publishers(self.odom_topic) > 0
 
     def _step_overdue(self) -> None:
-        """Step the waiting frames that need wait no more, oldest first (the tracker goes forward)."""
+        """Step the waiting frames that need wait no more, oldest first (the tracker goes forward),
+        and the clicks whose frame's step has not come within ``pose_wait_s`` (no proposals come)."""
         for stamp in sorted(self.pending):
             if self._awaits_cloud(stamp) or self._awaits_pose(stamp):
                 break
             self._step_frame(stamp, *self.pending.pop(stamp))
+        for stamp in sorted(self.held):
+            if stamp in self.pending or time.monotonic() - self.held_since[stamp] <= self.pose_wait_s:
+                break
+            self._step_held(stamp, self.frame_id)
+
+    def _step_held(self, stamp: int, frame_id: str) -> None:
+        """A frame stepped with the clicks held for it alone (its step-topic message never came)."""
+        self.held_since.pop(stamp, None)
+        self._step(stamp, self.held.pop(stamp), frame_id)
 
     def on_nonground(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
