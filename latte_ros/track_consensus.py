@@ -4,8 +4,13 @@ Online, a track's class and size are what the frames so far showed: a car first 
 is given the class's typical length, a cyclist half hidden behind a car shrinks to a
 walker's box. Once a whole sequence is labelled, each track takes its majority class and,
 per dimension, the median size of its measured boxes weighted by the points each was fitted
-to (a close, full view outweighs a far glimpse). Every box of the track is then resized
-about its corner nearest the sensor, the part of the object the LiDAR saw, bottom kept.
+to (a close, full view outweighs a far glimpse). Every box of a vehicle track is then
+resized about its corner nearest the sensor, the part of the object the LiDAR saw, and every
+box of a person track about its centre (a person's box holds the swing of arms and legs
+around the points: a walker boxed a cyclist for a few frames, resized about the corner, was
+set off 0.3-0.5 m); the bottom stays. On the 9 synthetic scenes, about the centre instead of
+the corner: operations per object in the camera's view 3.124 -> 3.051, over the whole scan
+5.481 -> 5.424.
 
 Boxes a person made (any source but the machine's) are never changed. A box's machine
 original is kept in its ``extra["online"]``, and the consensus is always computed from the
@@ -52,7 +57,7 @@ class ConsensusConfig:
 class TrackShape:
     cls: str
     size_lwh: tuple[float, float, float] | None  # None: keep each box's own size
-    about_centre: bool = False  # resized about the box's centre, not its corner nearest the sensor
+    about_centre: bool = False  # resized about the box's centre (a person's), not its corner nearest the sensor
 
 
 def online(record: LabelRecord) -> LabelRecord:
@@ -86,13 +91,12 @@ def track_shapes(records: list[LabelRecord], config: ConsensusConfig = Consensus
         cls = votes.most_common(1)[0][0]
         size = _median_size(measured, config) if config.size else None
         if cls == "Pedestrian" and _rides(measured, config):
-            # a rider's points lie over the middle of the bicycle: resized about its centre
-            length, width, _ = TYPICAL_SIZE["Cyclist"]
+            length, width, _ = TYPICAL_SIZE["Cyclist"]  # about its centre: the rider sits mid-bicycle
             shapes[track_id] = TrackShape("Cyclist", (length, width, size[2]) if size else None, about_centre=True)
             continue
         if size is not None and not _plausible(cls, size, config.max_size_std):
             size = None
-        shapes[track_id] = TrackShape(cls, size)
+        shapes[track_id] = TrackShape(cls, size, about_centre=cls not in RIGID_CLASSES)
     return shapes
 
 

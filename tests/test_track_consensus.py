@@ -194,3 +194,21 @@ def test_a_pedestrian_track_faster_than_a_jogger_is_a_cyclist_about_its_rider():
     assert all(r.cls == "Pedestrian" for (r,) in glimpsed.values())
     unsized = apply_consensus(_person_track(4.4), ConsensusConfig(size=False))
     assert all(r.cls == "Cyclist" and r.box.size == (0.85, 0.66, 1.5) for (r,) in unsized.values())
+
+
+def test_a_persons_boxes_are_resized_about_their_centres():
+    """A walker the image model took for a cyclist in its first frames: those boxes are 1.76 m
+    long, centred on the walker's points as a person's box is. Made the track's pedestrian
+    size about the corner nearest the sensor, they would be set off 0.48 m; about the centre,
+    they stay on the walker."""
+    frames = {}
+    for k in range(8):
+        cyclist = k < 3
+        size = (1.76, 0.6, 1.5) if cyclist else (0.8, 0.6, 1.5)
+        frames[k] = [LabelRecord(k, "Cyclist" if cyclist else "Pedestrian", Box3D((12.0, 4.0 - 0.14 * k, -0.97), size,
+                                                                                  2.1), track_id=6, source="tracker",
+                                 extra={"num_points": 170})]
+    for k, (record,) in apply_consensus(frames).items():
+        assert record.cls == "Pedestrian"
+        np.testing.assert_allclose(record.box.size, (0.8, 0.6, 1.5), atol=1e-9)
+        np.testing.assert_allclose(record.box.center, (12.0, 4.0 - 0.14 * k, -0.97), atol=1e-9)
