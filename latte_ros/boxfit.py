@@ -11,6 +11,7 @@ away from the sensor to the class's typical size (the hidden side is never seen)
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
@@ -81,10 +82,19 @@ class BoxFitConfig:
 class Headings:
     """The headings (rad) the fits of one cluster found, for another fit of the same points
     with the same heading settings (a proposal's visible box, then its box): the searches
-    are most of a fit's time. ``by_class``: (class, sensor x, y) -> ``class_heading``'s."""
+    are most of a fit's time. ``found``: ("lshape",) -> the L-shape search's, (class,
+    sensor x, sensor y) -> ``class_heading``'s."""
 
-    lshape: float | None = None
-    by_class: dict[tuple[str, float, float], float] = field(default_factory=dict)
+    found: dict[tuple, float] = field(default_factory=dict)
+
+
+def _searched(headings: Headings | None, key: tuple, search: Callable[[], float]) -> float:
+    """``search()``, or what it gave an earlier fit that shares ``headings``."""
+    if headings is None:
+        return search()
+    if key not in headings.found:
+        headings.found[key] = search()
+    return headings.found[key]
 
 
 def _criterion_scores(c1: np.ndarray, c2: np.ndarray, criterion: str, d0: float) -> np.ndarray:
@@ -499,12 +509,7 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
     elif config.method == "pca":
         theta = pca_heading(xy)
     elif config.method == "lshape":
-        if headings is None or headings.lshape is None:
-            theta = lshape_heading(xy, config)
-            if headings is not None:
-                headings.lshape = theta
-        else:
-            theta = headings.lshape
+        theta = _searched(headings, ("lshape",), lambda: lshape_heading(xy, config))
     else:
         raise ValueError(f"unknown box fit method {config.method!r} (lshape, pca)")
     axes, mins, maxs = _rectangle(xy, theta)
@@ -519,13 +524,9 @@ def fit_box(points_xyz: np.ndarray, ground_z: float | None = None, config: BoxFi
         label = guess_class(tuple(sorted(visible[:2], reverse=True)) + (visible[2],),
                             _upper_share(points, axes, mins, maxs, z_bottom, z_top), top_cut)
     if config.method == "lshape" and label in TYPICAL_SIZE and len(points) >= 3 and np.max(spread) >= 1e-6:
-        key = (label, float(sensor_xy[0]), float(sensor_xy[1]))
-        if headings is None or key not in headings.by_class:
-            theta = class_heading(xy, label, sensor_xy, config, closest=theta)
-            if headings is not None:
-                headings.by_class[key] = theta
-        else:
-            theta = headings.by_class[key]
+        closest = theta
+        theta = _searched(headings, (label, float(sensor_xy[0]), float(sensor_xy[1])),
+                          lambda: class_heading(xy, label, sensor_xy, config, closest=closest))
         axes, mins, maxs = _rectangle(xy, theta)
     if config.complete_extent and len(points) >= 3:
         mins, maxs = _sampling_corrected(points, axes, mins, maxs, sensor_xyz)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import shared_path
-from latte_ros.boxfit import (BoxFitConfig, Headings, fit_box, fit_box_to_prior, lshape_heading, vehicle_heading,
-                             visible_box)
+from latte_ros.boxfit import (FACE_WIDTH_MARGIN_M, BoxFitConfig, Headings, fit_box, fit_box_to_prior,
+                              lshape_heading, vehicle_heading, visible_box)
 from latte_ros.datasets.kitti import KittiRaw
 from latte_ros.geometry import Box3D, yaw_difference_mod_pi
 from latte_ros.msgs_util.pointcloud2 import xyz_array
@@ -67,14 +67,15 @@ def test_fits_of_one_cluster_share_its_heading_searches():
     points = _rounded_rear(0.05)
     headings = Headings()
     seen = visible_box(points, -1.7, headings=headings)
-    assert headings.lshape == lshape_heading(points[:, :2]) and list(headings.by_class) == [("Car", 0.0, 0.0)]
+    assert headings.found == {("lshape",): lshape_heading(points[:, :2]),
+                              ("Car", 0.0, 0.0): vehicle_heading(points[:, :2], 1.6 + FACE_WIDTH_MARGIN_M)}
     assert seen == visible_box(points, -1.7)
     assert fit_box(points, -1.7, headings=headings) == fit_box(points, -1.7)
     assert fit_box(points, -1.7, cls="Van", headings=headings) == fit_box(points, -1.7, cls="Van")
-    assert sorted(headings.by_class) == [("Car", 0.0, 0.0), ("Van", 0.0, 0.0)]
+    assert sorted(headings.found) == [("Car", 0.0, 0.0), ("Van", 0.0, 0.0), ("lshape",)]
     # the class's heading hangs on where the sensor is: one seen from elsewhere is searched again
     moved = fit_box(points, -1.7, cls="Van", sensor_xy=(0.0, 8.0), headings=headings)
-    assert moved == fit_box(points, -1.7, cls="Van", sensor_xy=(0.0, 8.0)) and len(headings.by_class) == 3
+    assert moved == fit_box(points, -1.7, cls="Van", sensor_xy=(0.0, 8.0)) and len(headings.found) == 4
 
 
 def _sharp_l(yaw: float, centre, sensor=(0.0, 0.0), seed: int = 1) -> np.ndarray:

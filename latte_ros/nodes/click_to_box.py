@@ -22,19 +22,17 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from latte_interfaces.srv import ClickToBox
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from latte_ros.boxfit import TYPICAL_SIZE, BoxFitConfig
 from latte_ros.cluster import ClickError, ClusterConfig
 from latte_ros.labels import LabelRecord
 from latte_ros.msgs_util.convert import cloud_msg
-from latte_ros.msgs_util.factory import stamp_fields, stamp_to_ns
+from latte_ros.msgs_util.factory import RCLPY, header, stamp_to_ns
 from latte_ros.msgs_util.markers import box_marker, boxes_to_marker_array
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, decode_points, remember, run_node
@@ -185,13 +183,8 @@ class ClickToBoxNode(Node):
         if stamp and self._frame_for(stamp) is None:
             shown = [key for key, wall_ns in self.arrived.items() if wall_ns <= stamp and key in self.nonground]
             if shown:
-                msg = PointStamped(header=Header(stamp=_time(shown[-1]), frame_id=msg.header.frame_id),
-                                   point=msg.point)
+                msg = PointStamped(header=header(RCLPY, shown[-1], msg.header.frame_id), point=msg.point)
         self._publish(self.answer(msg))
-
-
-def _time(stamp_ns: int) -> Time:
-    return Time(**stamp_fields(stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
