@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -317,6 +318,58 @@ def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
         written = sorted(read_jsonl(out / "labels" / "jsonl" / f"{frame.index:06d}.jsonl"), key=lambda r: r.track_id)
         assert [(r.track_id, r.cls) for r in written] == [(r.track_id, r.cls) for r in expected], frame.index
         assert all(np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(written, expected))
+
+
+def test_live_graph_boxes_a_click_stamped_as_rviz_stamps_it(tmp_path, ros_context, domain_id):
+    """The live loop: RViz's Publish Point on a parked car while live.yaml plays, stamped with
+    the wall clock's time of the click. click_to_box answers it against the cloud on screen,
+    the tracker takes it into that frame's step, and the recorder writes the car as the click
+    measured it (before, the click was refused: no cloud had its stamp)."""
+    from geometry_msgs.msg import Point, PointStamped
+    from rclpy.node import Node
+    from visualization_msgs.msg import MarkerArray
+
+    from latte_ros.launcher import LAUNCH_DIR
+    from latte_ros.msgs_util.factory import RCLPY, header
+    from latte_ros.msgs_util.markers import marker_array_to_boxes
+    from latte_ros.msgs_util.pointcloud2 import xyz_array
+    from latte_ros.nodes.common import TOPICS, control_qos
+    from ros_helpers import Spinner, wait_until
+
+    scene = Synthetic(SyntheticConfig(frames=30, seed=7))
+    first, last = scene[0], scene[29]
+    parked = next(r for r in first.gt if r.cls == "Car" and any(
+        g.track_id == r.track_id and np.allclose(g.box.center, r.box.center, atol=1e-6) for g in last.gt))
+    points = xyz_array(first.points, np.float64)
+    on_car = points[parked.box.contains(points) & (points[:, 2] > parked.box.bottom_z + 0.5)][0]
+    out, log = tmp_path / "live", io.StringIO()
+    graph = load_graph(LAUNCH_DIR / "live.yaml", {"player": {"synthetic_frames": 30, "rate": 0.5},
+                                                  "label_recorder": {"out_dir": str(out)}})
+    node = Node("rviz_like", context=ros_context)
+    clicks = node.create_publisher(PointStamped, TOPICS["clicked_point"], control_qos())
+    tracked, answered = [], []
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], tracked.append, control_qos())
+    node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: answered.extend(marker_array_to_boxes(m)),
+                             control_qos())
+    spinner = Spinner(ros_context, node)
+    run = GraphRun(graph, out=log, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
+    try:
+        run.start()
+        assert wait_until(lambda: len(tracked) >= 5 and clicks.get_subscription_count() >= 1, 60), log.getvalue()
+        clicks.publish(PointStamped(header=header(RCLPY, time.time_ns(), "velodyne"),
+                                    point=Point(x=float(on_car[0]), y=float(on_car[1]), z=float(on_car[2]))))
+        assert wait_until(lambda: answered, 10), log.getvalue()
+        assert run.wait() == 0, log.getvalue()
+    finally:
+        run.stop()
+        spinner.close()
+    from latte_ros.geometry import bev_iou
+
+    assert answered[0].stamp_ns in LabelStore(out).done.values() and bev_iou(answered[0].box, parked.box) > 0.7
+    clicked = [r for k in LabelStore(out).done for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")
+               if r.extra.get("measured_by") == "click"]
+    assert clicked and all(bev_iou(r.box, parked.box) > 0.7 for r in clicked), log.getvalue()
+    assert "older than the tracker" not in log.getvalue() and "click not answered" not in log.getvalue()
 
 
 def test_label_recorder_closes_its_bag_whatever_fails_before(tmp_path, ros_context):
