@@ -185,6 +185,12 @@ def resized_about_near_corner(box: Box3D, size_lwh: tuple[float, float, float],
                  box.yaw, box.frame_id)
 
 
+def resized_about_centre(box: Box3D, size_lwh: tuple[float, float, float]) -> Box3D:
+    """``box`` with ``size_lwh``, its BEV centre and its bottom unchanged."""
+    return Box3D((box.center[0], box.center[1], box.bottom_z + 0.5 * size_lwh[2]), tuple(float(v) for v in size_lwh),
+                 box.yaw, box.frame_id)
+
+
 def sight_axes(offset_xy) -> tuple[np.ndarray, np.ndarray]:
     """(along, across): unit vectors along the line of sight to a point ``offset_xy`` (m,
     from the sensor) and perpendicular to it, counter-clockwise (zero for the sensor itself)."""

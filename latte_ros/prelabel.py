@@ -147,7 +147,7 @@ def run_prelabel(source: str, out: str | Path, config: str | Path | None = None,
     for node, params in (extra or {}).items():
         overrides.setdefault(node, {}).update(params)
     graph = load_graph(config or LAUNCH_DIR / "prelabel.yaml", overrides)
-    refine = Refine(_node_config(graph, "ground_segmentation", GroundConfig), consensus)
+    refine = Refine(_node_config(graph, "ground_segmentation", GroundConfig), consensus, odometry or info.has_poses)
     if start >= total:
         print(f"prelabel: all {total} frames of {source} are already done in {out}", file=stream)
         refine.run(store, stream)
@@ -191,6 +191,7 @@ class Refine:
 
     ground: GroundConfig
     consensus: bool = True
+    world_frame: bool = True  # the tracker tracked in a world frame (the source's poses, or scan odometry)
 
     def run(self, store: LabelStore, stream) -> None:
         if self.consensus and store.corrected:
@@ -220,7 +221,8 @@ class Refine:
             print(f"prelabel: no backfill: {error}", file=stream)
             clouds = {}
         changed, added, dropped = refine_labels(
-            store, ConsensusConfig(sensor_xy=store.sensor_xy), BackfillConfig().with_ground(self.ground),
+            store, ConsensusConfig(sensor_xy=store.sensor_xy, world_frame=self.world_frame),
+            BackfillConfig().with_ground(self.ground),
             lambda frame: xyz_array(clouds[frame], np.float64) if frame in clouds else None)
         print(f"prelabel: track consensus and backfill: {changed} boxes took their track's class and size, "
               f"were added or dropped; {added} carried back before a track's first frame, {dropped} dropped "

@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from latte_ros.boxfit import RIGID_CLASSES, SIZE_STD, TYPICAL_SIZE
-from latte_ros.geometry import Box3D, resized_about_near_corner
+from latte_ros.geometry import Box3D, resized_about_centre, resized_about_near_corner
 from latte_ros.labels import LabelRecord
 from latte_ros.tracking import MACHINE_SOURCES
 
@@ -48,8 +48,11 @@ class ConsensusConfig:
     # boxes and 1 true one); 0 keeps every track
     min_confirmed_frames: int = 2
     # a pedestrian track whose median speed (m/s, world frame) is above this is a rider whose
-    # bicycle the scan barely shows (far off, or behind a parked car): a cyclist's box
+    # bicycle the scan barely shows (far off, or behind a parked car): a cyclist's box. Only
+    # where the tracks were tracked in a world frame (``world_frame``): in a moving sensor's
+    # frame a walker's speed holds the sensor's
     rider_min_speed_mps: float = 3.0
+    world_frame: bool = True
     rider_min_frames: int = 5  # measured frames with a speed, to tell
 
 
@@ -113,7 +116,8 @@ def _rides(measured: list[LabelRecord], config: ConsensusConfig) -> bool:
     scenes: turn's cyclist 37-45 m off, boxed a pedestrian in 18 frames, whole scan
     operations per object 5.590 -> 5.481 (turn's cyclists 2.10 -> 1.12 each)."""
     speeds = [float(r.extra["speed_mps"]) for r in measured if r.extra.get("speed_mps") is not None]
-    return len(speeds) >= config.rider_min_frames and float(np.median(speeds)) > config.rider_min_speed_mps
+    return (config.world_frame and len(speeds) >= config.rider_min_frames
+            and float(np.median(speeds)) > config.rider_min_speed_mps)
 
 
 def _plausible(cls: str, size_lwh: tuple[float, float, float], max_std: float) -> bool:
@@ -166,9 +170,8 @@ def _consolidated(record: LabelRecord, shape: TrackShape | None, config: Consens
     cls = shape.cls if config.cls and _same_kind(shape.cls, record.cls) else record.cls
     box = record.box
     if shape.size_lwh is not None and not np.allclose(shape.size_lwh, box.size, rtol=0.0, atol=1e-6):
-        box = (Box3D((box.center[0], box.center[1], box.bottom_z + 0.5 * shape.size_lwh[2]), shape.size_lwh, box.yaw,
-                     box.frame_id) if shape.about_centre else resized_about_near_corner(box, shape.size_lwh,
-                                                                                       config.sensor_xy))
+        box = (resized_about_centre(box, shape.size_lwh) if shape.about_centre
+               else resized_about_near_corner(box, shape.size_lwh, config.sensor_xy))
     if cls != record.cls and not _plausible(cls, box.size, config.max_size_std):
         cls = record.cls  # an 8 m box the track's majority calls a car stays the truck it looks like
     if cls == record.cls and box == record.box:

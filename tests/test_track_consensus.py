@@ -192,6 +192,9 @@ def test_a_pedestrian_track_faster_than_a_jogger_is_a_cyclist_about_its_rider():
     assert all(r.cls == "Pedestrian" and r.box.size == (0.85, 0.66, 1.5) for (r,) in walking.values())
     glimpsed = apply_consensus(_person_track(4.4, frames=4))  # 3 speeds do not tell
     assert all(r.cls == "Pedestrian" for (r,) in glimpsed.values())
+    # tracked in a moving sensor's frame, a walker's speed holds the sensor's: it tells nothing
+    sensor_frame = apply_consensus(_person_track(4.4), ConsensusConfig(world_frame=False))
+    assert all(r.cls == "Pedestrian" for (r,) in sensor_frame.values())
     unsized = apply_consensus(_person_track(4.4), ConsensusConfig(size=False))
     assert all(r.cls == "Cyclist" and r.box.size == (0.85, 0.66, 1.5) for (r,) in unsized.values())
 
