@@ -59,8 +59,8 @@ class BoxTrackerNode(Node):
         self.step_topic = self.declare_parameter("step_topic", "").value
         self.clouds: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pending: dict[int, tuple[list, str]] = {}
-        self.held: dict[int, list] = {}  # with step_topic: clicks and corrections awaiting their frame's step
-        self.held_since: dict[int, float] = {}
+        # with step_topic: clicks and corrections awaiting their frame's step (since when, boxes)
+        self.held: dict[int, tuple[float, list]] = {}
         self.stepped: OrderedDict[int, TrackerStep] = OrderedDict()
         self.odom_topic = self.declare_parameter("odom_topic", "").value
         self.pose_tolerance_ns = int(self.declare_parameter("pose_tolerance_s", 0.05).value * 1e9)
@@ -94,15 +94,16 @@ class BoxTrackerNode(Node):
     def _scan_odometry_wanted(self) -> bool:
         """``scan_odometry``: true, false, or auto (``latte-ros launch`` makes that true or false
         from the player's source; a node started otherwise has nothing to tell, so off)."""
-        choice = self.declare_parameter("scan_odometry", False, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(choice, bool):
-            return choice
-        if str(choice).lower() not in ("auto", "true", "false"):
-            raise ValueError(f"scan_odometry must be true, false or auto, got {choice!r}")
-        if str(choice).lower() == "auto":
+        value = self.declare_parameter("scan_odometry", False, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool):
+            return value
+        choice = str(value).lower()
+        if choice not in ("auto", "true", "false"):
+            raise ValueError(f"scan_odometry must be true, false or auto, got {value!r}")
+        if choice == "auto":
             self.get_logger().info("scan_odometry auto, not set by latte-ros launch from a player's source: off "
                                    + (f"(the poses come from {self.odom_topic})" if self.odom_topic else "(no poses)"))
-        return str(choice).lower() == "true"
+        return choice == "true"
 
     def _measurement_callback(self, topic: str, is_correction: bool):
         def on_markers(msg: MarkerArray) -> None:
@@ -128,8 +129,7 @@ class BoxTrackerNode(Node):
                     # a click on a frame not yet stepped joins its step: stepped now, it would
                     # leave that frame's proposals, and those of the frames before, behind the
                     # tracker, and ignored
-                    self.held.setdefault(stamp, []).extend(measured)
-                    self.held_since.setdefault(stamp, time.monotonic())
+                    self.held.setdefault(stamp, (time.monotonic(), []))[1].extend(measured)
                 else:
                     self._step(stamp, measured, frame_id)
         return on_markers
@@ -147,8 +147,7 @@ class BoxTrackerNode(Node):
             self.pending_since.pop(stamp, None)
             for earlier in sorted(s for s in self.held if s < stamp):  # frames whose proposals never came
                 self._step_held(earlier, frame_id)
-            measured = measured + self.held.pop(stamp, [])
-            self.held_since.pop(stamp, None)
+            measured = measured + self.held.pop(stamp, (0.0, []))[1]
             cloud = self.clouds.get(stamp) if self.refit_enabled else None
             self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
                                                                  self.refit_config, self._pose_at(stamp)))
@@ -182,14 +181,13 @@ class BoxTrackerNode(Node):
                 break
             self._step_frame(stamp, *self.pending.pop(stamp))
         for stamp in sorted(self.held):
-            if stamp in self.pending or time.monotonic() - self.held_since[stamp] <= self.pose_wait_s:
+            if stamp in self.pending or time.monotonic() - self.held[stamp][0] <= self.pose_wait_s:
                 break
             self._step_held(stamp, self.frame_id)
 
     def _step_held(self, stamp: int, frame_id: str) -> None:
         """A frame stepped with the clicks held for it alone (its step-topic message never came)."""
-        self.held_since.pop(stamp, None)
-        self._step(stamp, self.held.pop(stamp), frame_id)
+        self._step(stamp, self.held.pop(stamp)[1], frame_id)
 
     def on_nonground(self, msg: PointCloud2) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
