@@ -184,6 +184,8 @@ class Track:
     lidar_only: bool = False
     # begun by a measurement only motion confirms, and not seen moving yet: not reported
     awaiting_motion: bool = False
+    # begun by a person's box (a click, a correction): reported at once, min_hits aside
+    person_made: bool = False
 
     @property
     def cls(self) -> str:
@@ -331,7 +333,8 @@ class BoxTracker:
                       measured_points=int(record.extra.get("num_points", 0)), measured_score=float(record.score),
                       path=[(stamp_ns, record.box.center[0], record.box.center[1])], size_seen=~completed(record),
                       lidar_only=bool(record.extra.get("lidar_only")),
-                      awaiting_motion=bool(record.extra.get("moving_only")))
+                      awaiting_motion=bool(record.extra.get("moving_only")),
+                      person_made=record.source not in MACHINE_SOURCES)
         self.next_id += 1
         return track
 
@@ -467,32 +470,27 @@ class BoxTracker:
                 claimed.add(track.track_id)
                 self._update(track, record, stamp_ns, moving_frame)
                 done.append((index, track.track_id))
-        candidates = [t for t in self.tracks if t.track_id not in claimed]
-        matched: set[int] = set()
-        if candidates and free:
-            cost = np.array([[self._distance(t, r) for _, r in free] for t in candidates])
-            walking = self._walking(candidates, free, moving_frame)
-            gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
-                               if self._same_kind(t, r) and self._may_measure(t, r, walking) else -1.0
-                               for _, r in free] for t in candidates])
-            for col, (_, record) in enumerate(free):
-                host = self._host(record)
-                if host is not None:  # a part of that vehicle: no track farther than it takes the box
-                    gates[cost[:, col] > self._distance(host, record), col] = -1.0
-            rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
-            for row, col in zip(rows, cols):
-                if cost[row, col] <= gates[row, col]:
-                    self._update(candidates[row], free[col][1], stamp_ns, moving_frame)
-                    matched.add(col)
-                    done.append((free[col][0], candidates[row].track_id))
+        # a person's boxes first: a click on an object the machine also proposed this frame
+        # measures its track, and the proposal, a part of it now, is dropped (else the click
+        # began a second track of the object, and the machine's box stood)
+        person = [(i, r) for i, r in free if r.source not in MACHINE_SOURCES]
+        machine = [(i, r) for i, r in free if r.source in MACHINE_SOURCES]
+        for group in (person, machine):
+            candidates = [t for t in self.tracks if t.track_id not in claimed]
+            for col, track in self._matched(candidates, group, moving_frame):
+                claimed.add(track.track_id)
+                self._update(track, group[col][1], stamp_ns, moving_frame)
+                done.append((group[col][0], track.track_id))
         updated = claimed | {t.track_id for t in self.tracks if t.last_measured_ns == stamp_ns}
-        for position, (index, record) in enumerate(free):
-            if position in matched:
+        assigned = {index for index, _ in done}
+        for index, record in person + machine:
+            if index in assigned:
                 continue
-            host = self._host(record)
+            host = self._host(record, stamp_ns)
             if host is None:
                 track = self._new_track(record, stamp_ns, moving_frame)
                 self.tracks.append(track)
+                updated.add(track.track_id)
                 done.append((index, track.track_id))
             elif host.track_id not in updated:  # its centre is off: it moves the track little
                 self._update(host, record, stamp_ns, moving_frame, partial=True)
@@ -500,16 +498,37 @@ class BoxTracker:
                 done.append((index, host.track_id))
         return done
 
-    def _host(self, record: LabelRecord) -> Track | None:
+    def _matched(self, candidates: list[Track], records: list[tuple[int, LabelRecord]],
+                 moving_frame: bool) -> list[tuple[int, Track]]:
+        """(position in ``records``, track) pairs of the cheapest assignment within the gates."""
+        if not candidates or not records:
+            return []
+        cost = np.array([[self._distance(t, r) for _, r in records] for t in candidates])
+        walking = self._walking(candidates, records, moving_frame)
+        gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
+                           if self._same_kind(t, r) and self._may_measure(t, r, walking) else -1.0
+                           for _, r in records] for t in candidates])
+        for col, (_, record) in enumerate(records):
+            host = self._host(record)
+            if host is not None:  # a part of that vehicle: no track farther than it takes the box
+                gates[cost[:, col] > self._distance(host, record), col] = -1.0
+        rows, cols = linear_sum_assignment(np.where(cost <= gates, cost, 1e6))
+        return [(col, candidates[row]) for row, col in zip(rows, cols) if cost[row, col] <= gates[row, col]]
+
+    def _host(self, record: LabelRecord, stamp_ns: int | None = None) -> Track | None:
         """The vehicle track whose box holds most of a machine-made vehicle box: a part of
         that vehicle (a truck leaving the camera's view is proposed from its visible end and
-        completed the wrong way), not a new object, nor a measurement of a track farther off."""
+        completed the wrong way), not a new object, nor a measurement of a track farther off.
+        A track is a host from its second measurement on, or once a person measured it at
+        ``stamp_ns`` (a click's new track: the machine's box of that frame is the same object)."""
         if record.source not in MACHINE_SOURCES or record.cls not in RIGID_CLASSES:
             return None
         area = record.box.size[0] * record.box.size[1]
         for track in self.tracks:
             box = track.box_at(track.kf.x)
-            if track.cls in RIGID_CLASSES and track.hits >= 2 and bev_intersection_area(box, record.box) \
+            established = track.hits >= 2 or (track.last_measured_ns == stamp_ns
+                                              and track.source not in MACHINE_SOURCES)
+            if track.cls in RIGID_CLASSES and established and bev_intersection_area(box, record.box) \
                     >= self.config.part_overlap * min(area, box.size[0] * box.size[1]):
                 return track
         return None
@@ -550,7 +569,7 @@ class BoxTracker:
     # ------------------------------------------------------------------ output
     def _reported(self) -> list[Track]:
         return [t for t in self.tracks if not t.awaiting_motion and (
-            self.config.independent_frames or t.confirmations >= self.config.min_hits
+            self.config.independent_frames or t.person_made or t.confirmations >= self.config.min_hits
             or t.first_points >= self.config.instant_min_points)]
 
     def _record(self, track: Track, box: Box3D, stamp_ns: int, T_world_from_sensor: np.ndarray | None,

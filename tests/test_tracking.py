@@ -453,6 +453,24 @@ def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
     assert sorted(b.box.center[1] for b in step.boxes) == [0, 8]
 
 
+def test_a_click_in_the_step_of_the_machines_proposal_measures_the_object_once():
+    """A live graph's click joins its frame's step with the proposals: the person's box takes
+    the track and the proposal of the same car is dropped, for a known and a new object alike."""
+    tracker = BoxTracker(TrackerConfig(min_hits=2, max_coast_s=0.5))
+    for k in range(5):
+        tracker.step(k * NS // 10, [car(-14.9, -5.9, source="proposal")])
+    step = tracker.step(5 * NS // 10, [car(-14.9, -5.9, source="proposal"), car(-14.75, -5.9, source="click")])
+    assert [(b.extra["measured_by"], b.box.center[0]) for b in step.boxes] == [("click", -14.75)]
+    assert step.assigned == [-1, step.boxes[0].track_id]  # the proposal: a part of the clicked car
+    # an object the machine proposes for the first time, clicked in the same frame (the
+    # proposal comes first): one track, the click's, reported at once despite min_hits
+    step = tracker.step(6 * NS // 10, [car(-14.9, -5.9, source="proposal"), car(8.0, 3.0, source="proposal"),
+                                       car(8.1, 3.05, source="click", size=(4.3, 1.9, 1.5))])
+    clicked = [b for b in step.boxes if b.box.center[0] > 0]
+    assert [(b.extra["measured_by"], b.box.center[0], b.box.size[0]) for b in clicked] == [("click", 8.1, 4.3)]
+    assert step.assigned[1:] == [-1, clicked[0].track_id] and len(tracker.tracks) == 2
+
+
 def test_a_vehicle_box_turned_90_degrees_in_a_frame_does_not_turn_the_track():
     """A car driving straight; one frame's box is completed along the wrong side (yaw 90 deg
     off, centre 1 m aside): the track keeps heading and size and stays on its course. A

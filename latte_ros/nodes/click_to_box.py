@@ -149,7 +149,7 @@ class ClickToBoxNode(Node):
             return ClickAnswer(str(error), key, frame_id)
         self.next_id += 1
         record = LabelRecord(frame=-1, cls=result.cls, box=result.box, track_id=self.next_id, score=1.0,
-                             source="click", stamp_ns=key)
+                             source="click", stamp_ns=key, extra={"num_points": len(result.cluster_xyz)})
         box = result.box
         message = (f"{result.cls} {box.size[0]:.2f} x {box.size[1]:.2f} x {box.size[2]:.2f} m at "
                    f"({box.center[0]:.2f}, {box.center[1]:.2f}) yaw {np.rad2deg(box.yaw):.1f} deg, "
