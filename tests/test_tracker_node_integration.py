@@ -138,7 +138,8 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
     """Live, a click on the newest cloud comes before that frame's (slower) proposals. It
     waits for the frame's step and joins it: stepped at once, it put the tracker ahead of the
     proposals of that frame and the ones before, and they were ignored. A click on a frame
-    whose proposals never come is stepped before the next frame, or after ``pose_wait_s``."""
+    whose proposals never come is stepped before the next frame, or after ``pose_wait_s``. A
+    click on a proposed object measures its track; the proposal of it in that step is dropped."""
     node, proposals, boxes_seen, spinner = _stepping_tester("held_click_tester", ros_context)
     clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
     log = tmp_path / "tracker.log"
@@ -159,6 +160,13 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         propose(2)
         propose(3)
         assert sorted(round(b.box.center[1]) for b in _latest(boxes_seen, stamps[3])) == [0, 6]
+        # a click on the car the proposals follow, held for frame 4: the click measures the
+        # car's track and frame 4's proposal of it is dropped (not a second box of the car)
+        clicks.publish(boxes_to_marker_array([_car(14.3, 0.1)], stamps[4], "velodyne"))
+        time.sleep(0.3)
+        propose(4)
+        on_car = [b for b in _latest(boxes_seen, stamps[4]) if round(b.box.center[1]) == 0]
+        assert [(b.extra["measured_by"], b.box.center[0]) for b in on_car] == [("click", 14.3)]
         clicks.publish(boxes_to_marker_array([_car(-5, 9)], stamps[5], "velodyne"))  # frame 5's proposals are lost
         time.sleep(0.5)
         propose(6)
