@@ -28,6 +28,14 @@ Each proposal is fitted like a click's (``fit_box``, completed where the LiDAR s
 ends) as the class its shape gives (Car or Van: one wider than 2.3 m, which the fit's guess
 calls a truck, is a Van within these heights and lengths), with ``extra.lidar_only`` set.
 
+A cluster taller than a van (``trucks``) that shows a truck's L or, end-on, its rear or
+front face, or one longer than a van whose top the highest beam cuts off (a truck passing
+close by), is proposed as a Truck with ``extra.moving_only``: where the beams end below a
+building's first storey, a building's corner looks the same, and only motion tells them
+apart (the tracker wants 3 m/s along the box's length: ``TrackerConfig.moving_only_vehicle_*``).
+9 synthetic scenes, whole scan 5.424 -> 4.997 operations per object, the camera's view
+unchanged; on kitti_raw with YOLOX the labels are unchanged.
+
 A person-sized cluster (``people``: standing on the ground, or with its legs hidden behind
 something nearer, its top 1.0-2.2 m above it, at most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
 ``extra.moving_only``: what tells a person from a pole, a trunk or a bin to a LiDAR is that
@@ -85,6 +93,19 @@ class LidarProposalConfig:
     # behind them, its rear window and roof (the boot lid between, flat to the beams, returns
     # little): such stacked parts are joined
     join_stacked: bool = True
+    # taller than a van (its top above max_top_m): a truck, shown by an L of a truck's length
+    # and width or, end-on, by its rear or front face alone (a truck's width, shallow, across
+    # the line of sight); a single long face (a wall's, a fence's) is no truck. Where the
+    # highest beam ends below a building's first storey, a building's corner shows such an L:
+    # as a person's, a truck's track is reported once it moves (``extra.moving_only``)
+    trucks: bool = True
+    truck_max_top_m: float = 4.5
+    truck_min_length_m: float = 4.0
+    truck_max_length_m: float = 18.0
+    truck_min_width_m: float = 1.8
+    truck_max_width_m: float = 2.9
+    truck_min_face_m: float = 2.0
+    truck_max_face_m: float = 2.9
     max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
     score: float = 0.5
     # person-sized clusters, for the tracker to report once they move (see the module's text)
@@ -138,6 +159,8 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
         if found is None:
             continue
         box, cls, visible_lw = found
+        if cls == "Truck":  # as tall as a building's lowest storey where the beams end: only motion tells
+            extra["moving_only"] = True
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=score,
                                source="proposal", stamp_ns=stamp_ns, extra={**extra, "visible_lw": visible_lw}))
     return out
@@ -244,7 +267,10 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
              config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
-    if not _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m, config.min_top_m, config.max_top_m):
+    tall = config.trucks and _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m,
+                                     config.max_top_m, config.truck_max_top_m)
+    if not tall and not _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m, config.min_top_m,
+                                config.max_top_m):
         return None
     # no heading makes a footprint longer than its axis-aligned extent's diagonal: most
     # clusters (poles, people, bins) are told from a vehicle before any fit
@@ -256,6 +282,10 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     headings = Headings()  # its three fits search the same points: once
     visible = visible_box(body, ground_z, oneclick.boxfit, headings)
     length, width = visible.size[:2]
+    if tall or config.trucks and length > config.max_length_m and view.top_cut(body):
+        # taller than a van, or longer than one where the highest beam hides how tall (a
+        # truck passing close by shows its lowest 2 m)
+        return _truck(body, ground_z, visible, view, config, oneclick, headings)
     end_on = not (config.min_length_m <= length <= config.max_length_m
                   and config.min_width_m <= width <= config.max_width_m)
     if end_on and not _end_on(visible, view, config):
@@ -275,12 +305,27 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     return box, cls, [round(float(length), 3), round(float(width), 3)]
 
 
-def _end_on(visible: Box3D, view: ScanView, config: LidarProposalConfig) -> bool:
-    """Whether a visible box is a vehicle's rear or front face seen end-on: as long as a car
-    is wide, shallow, and across the line of sight."""
+def _truck(body_xyz: np.ndarray, ground_z: float, visible: Box3D, view: ScanView, config: LidarProposalConfig,
+           oneclick: OneClickConfig, headings: Headings) -> tuple[Box3D, str, list[float]] | None:
+    """(box, "Truck", visible length and width) of a cluster taller than a van that shows a
+    truck's L or, end-on, its rear or front face; else None."""
     length, width = visible.size[:2]
-    if not (config.end_on and config.end_on_min_face_m <= length <= config.end_on_max_face_m
-            and width < config.min_width_m):
+    side = (config.truck_min_length_m <= length <= config.truck_max_length_m
+            and config.truck_min_width_m <= width <= config.truck_max_width_m)
+    if not side and not _end_on(visible, view, config, (config.truck_min_face_m, config.truck_max_face_m)):
+        return None
+    box, _ = fit_box(body_xyz, ground_z, oneclick.boxfit, view=view, cls="Truck",
+                     across_view_m=None if side else length, headings=headings)
+    return box, "Truck", [round(float(length), 3), round(float(width), 3)]
+
+
+def _end_on(visible: Box3D, view: ScanView, config: LidarProposalConfig,
+            face_m: tuple[float, float] | None = None) -> bool:
+    """Whether a visible box is a vehicle's rear or front face seen end-on: as long as a car
+    (``face_m``: (shortest, longest), m) is wide, shallow, and across the line of sight."""
+    length, width = visible.size[:2]
+    shortest, longest = face_m or (config.end_on_min_face_m, config.end_on_max_face_m)
+    if not (config.end_on and shortest <= length <= longest and width < config.min_width_m):
         return False
     ray, _ = sight_axes(np.asarray(visible.center[:2]) - np.asarray(view.sensor_xy))
     face = np.array([np.cos(visible.yaw), np.sin(visible.yaw)])

@@ -140,6 +140,11 @@ class TrackerConfig:
     # person-sized fragment of a passing car is no pedestrian
     moving_only_max_speed_mps: dict[str, float] = field(
         default_factory=lambda: {"Pedestrian": 3.5, "Cyclist": 12.0})
+    # A truck-sized cluster (``lidar_proposals``) moves along its length, faster than this: a
+    # building's corner, boxed anew each frame as nearer things hide more or less of it,
+    # seems to move up to 2.5 m/s, and mostly across its length
+    moving_only_vehicle_min_speed_mps: float = 3.0
+    moving_only_vehicle_max_off_heading_deg: float = 30.0
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # Each stamp is a scene of its own (a KITTI object split: snapshots of unrelated drives):
     # nothing is carried from one frame to the next, and every measurement is reported, since
@@ -430,11 +435,16 @@ class BoxTracker:
         track.path.append((stamp_ns, *track.measured_xy))
 
     def _seen_moving(self, track: Track) -> bool:
-        """Whether a person track's path moves as one of its class does."""
+        """Whether a track's path moves as one of its class does: a vehicle drives along its
+        length (``moving_only_vehicle_*``)."""
         velocity = path_velocity(track.path, self.config.moving_only_min_span_s)
         if velocity is None:
             return False
         speed = float(np.hypot(*velocity))
+        if track.cls in RIGID_CLASSES:
+            off_heading = yaw_difference_mod_pi(float(np.arctan2(velocity[1], velocity[0])), track.yaw)
+            return (speed >= self.config.moving_only_vehicle_min_speed_mps
+                    and np.rad2deg(off_heading) <= self.config.moving_only_vehicle_max_off_heading_deg)
         return self.config.moving_only_min_speed_mps <= speed <= self.config.moving_only_max_speed_mps.get(
             track.cls, np.inf)
 
@@ -483,6 +493,7 @@ class BoxTracker:
                 done.append((group[col][0], track.track_id))
         updated = claimed | {t.track_id for t in self.tracks if t.last_measured_ns == stamp_ns}
         assigned = {index for index, _ in done}
+        walking = self._walking(self.tracks, free, moving_frame)
         for index, record in person + machine:
             if index in assigned:
                 continue
@@ -492,7 +503,9 @@ class BoxTracker:
                 self.tracks.append(track)
                 updated.add(track.track_id)
                 done.append((index, track.track_id))
-            elif host.track_id not in updated:  # its centre is off: it moves the track little
+            elif host.track_id not in updated and self._may_measure(host, record, walking):
+                # its centre is off: it moves the track little (a building's corner the car
+                # track stands by, proposed as a truck that has yet to move, is dropped)
                 self._update(host, record, stamp_ns, moving_frame, partial=True)
                 updated.add(host.track_id)
                 done.append((index, host.track_id))
@@ -526,8 +539,9 @@ class BoxTracker:
         area = record.box.size[0] * record.box.size[1]
         for track in self.tracks:
             box = track.box_at(track.kf.x)
-            established = track.hits >= 2 or (track.last_measured_ns == stamp_ns
-                                              and track.source not in MACHINE_SOURCES)
+            # (a track awaiting its motion is no vehicle yet: a building's corner, perhaps)
+            established = not track.awaiting_motion and (track.hits >= 2 or (
+                track.last_measured_ns == stamp_ns and track.source not in MACHINE_SOURCES))
             if track.cls in RIGID_CLASSES and established and bev_intersection_area(box, record.box) \
                     >= self.config.part_overlap * min(area, box.size[0] * box.size[1]):
                 return track
@@ -541,20 +555,23 @@ class BoxTracker:
         return record.source not in MACHINE_SOURCES or (track.cls in RIGID_CLASSES) == (record.cls in RIGID_CLASSES)
 
     def _walking(self, tracks: list[Track], records: list[tuple[int, LabelRecord]], moving_frame: bool) -> set[int]:
-        """Ids of the person tracks seen moving in a world frame, where a measurement needs it."""
+        """Ids of the tracks seen moving in a world frame (a walker, a truck driving off), where
+        a measurement needs it."""
         if moving_frame or not any(r.extra.get("moving_only") for _, r in records):
             return set()
-        return {t.track_id for t in tracks
-                if t.cls not in RIGID_CLASSES and not t.awaiting_motion and self._seen_moving(t)}
+        return {t.track_id for t in tracks if not t.awaiting_motion and self._seen_moving(t)}
 
     @staticmethod
     def _may_measure(track: Track, record: LabelRecord, walking: set[int]) -> bool:
-        """A person-sized cluster only motion confirms (``extra.moving_only``) measures a track
-        begun by one, or a person seen moving in a world frame (``walking``): a pole the image
-        model once took for a pedestrian is not kept alive by its own points. A track awaiting
-        its motion takes nothing else: the pole's one false detection stays a track of one frame."""
+        """A person-sized or truck-sized cluster only motion confirms (``extra.moving_only``)
+        measures a track begun by one, or a person (a truck) seen moving in a world frame
+        (``walking``): a pole the image model once took for a pedestrian is not kept alive by
+        its own points, nor is a building's corner by a car track that strayed onto it. A track
+        awaiting its motion takes nothing else: the pole's one false detection stays a track of
+        one frame."""
         if record.extra.get("moving_only"):
-            return track.awaiting_motion or track.track_id in walking
+            same = record.cls not in RIGID_CLASSES or track.cls == record.cls
+            return track.awaiting_motion or track.track_id in walking and same
         return not track.awaiting_motion
 
     def _uncertainty_gate(self, track: Track, record: LabelRecord) -> float:

@@ -44,7 +44,11 @@ def test_vehicles_outside_the_cameras_view_are_proposed_and_clutter_mostly_is_no
         nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
         seen = _seen(frame, nonground)
         for record in lidar_proposals(nonground, under, view, LidarProposalConfig(people=False), seen=seen):
-            assert record.cls in ("Car", "Van") and record.extra["lidar_only"] and record.source == "proposal"
+            assert record.extra["lidar_only"] and record.source == "proposal"
+            # a truck (or a building's corner) is a candidate its motion confirms
+            assert record.cls in ("Car", "Van") or record.cls == "Truck" and record.extra["moving_only"]
+            if record.cls == "Truck":
+                continue
             beside_the_camera += seen[record.box.contains(nonground)].mean() > 0.5
             best = max((bev_iou(record.box, g.box) for g in frame.gt if g.cls in VEHICLES), default=0.0)
             true += best >= 0.5
@@ -161,8 +165,11 @@ def test_in_the_cameras_view_the_lidar_boxes_a_car_a_detector_scored_too_low_and
 def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_finds(yolox):
     """In the camera's view, against YOLOX's fusion proposals: measured 34 of 41 boxes on
     vehicles YOLOX boxes too (every second frame; the others are vehicles YOLOX missed, or
-    not vehicles: there is no ground truth here to tell)."""
+    not vehicles: there is no ground truth here to tell). Truck candidates, which only their
+    motion confirms, are counted apart: measured 14, 6 of them YOLOX's truck 15-17 m ahead
+    (BEV IoU 0.71-1.0 to its box), the others 45-60 m off, where YOLOX boxes nothing."""
     agree = total = 0
+    trucks: list[float] = []
     everywhere = LidarProposalConfig(where="everywhere", people=False)
     for frame in list(KittiRaw(shared_path("kitti_raw_2011_09_26")))[::2]:
         nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
@@ -172,10 +179,17 @@ def test_on_real_kitti_raw_the_lidar_alone_boxes_the_vehicles_the_image_model_fi
         image_boxes = frame_proposals(nonground, labels, FusionConfig(lidar=LidarProposalConfig(where="off")),
                                       ground_under_points=under, ground_xyz=view.ground_xyz)
         for record in lidar_proposals(nonground, under, view, everywhere):
-            if seen[record.box.contains(nonground)].mean() > 0.5:
-                total += 1
-                agree += max((bev_iou(record.box, b.box) for b in image_boxes), default=0.0) > 0.3
+            if seen[record.box.contains(nonground)].mean() <= 0.5:
+                continue
+            best = max((bev_iou(record.box, b.box) for b in image_boxes if b.cls == record.cls
+                        or record.cls != "Truck"), default=0.0)
+            if record.extra.get("moving_only"):
+                trucks.append(best)
+                continue
+            total += 1
+            agree += best > 0.3
     assert total >= 30 and agree >= 0.75 * total, (agree, total)
+    assert sum(iou > 0.7 for iou in trucks) >= 5, trucks
 
 
 def _people_boxed(people: bool) -> tuple[int, int, int]:
@@ -233,6 +247,46 @@ def test_a_van_as_wide_as_a_truck_but_no_taller_than_a_van_is_proposed_as_a_van(
     assert van.box.size[1] > 2.3 and van.box.center[0] < 0  # behind the sensor, out of the camera's view
     boxes = lidar_proposals(nonground, under, view, seen=_seen(frame, nonground))
     assert max(bev_iou(r.box, van.box) for r in boxes if r.cls == "Van") >= 0.5
+
+
+def _proposed(*objects: np.ndarray, config: LidarProposalConfig = LidarProposalConfig(people=False)) -> list:
+    """The LiDAR proposals of objects standing on flat ground 1.7 m below the sensor."""
+    gx, gy = np.meshgrid(np.arange(-40, 40, 0.25), np.arange(-30, 30, 0.25))
+    points = np.vstack([np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)]), *objects])
+    result = segment_ground(points)
+    nonground = points[~result.ground]
+    under = ground_under(nonground, result.heights_m[~result.ground])
+    return lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]), config)
+
+
+def test_a_truck_taller_than_a_van_is_a_candidate_its_motion_confirms_and_a_wall_is_not():
+    """Taller than a van: a truck's L (9.5 x 2.5 x 3.2 m), or a truck's rear seen end-on, is
+    proposed as a Truck with ``moving_only`` (a building's corner looks the same where the
+    beams end below its first storey); a wall as tall shows one long face and is not. On the
+    9 synthetic scenes the whole scan's operations per object went 5.424 -> 4.997 (a truck
+    driving behind the sensor in two scenes had never been boxed)."""
+    truck = _box_surface((-20.0, 6.0), (9.5, 2.5, 3.2), -1.7)
+    rear = _face(25.0, 1.25, -1.4, 1.5)  # 2.5 m wide, up to 3.2 m above the ground
+    wall = _box_surface((-15.0, -12.0), (12.0, 0.3, 3.5), -1.7)
+    proposed = _proposed(truck, rear, wall)
+    assert sorted((r.cls, bool(r.extra.get("moving_only"))) for r in proposed) == [("Truck", True)] * 2
+    side = min(proposed, key=lambda r: r.box.center[0])
+    assert side.box.center[:2] == pytest.approx((-20.0, 6.0), abs=0.3)
+    assert side.box.size == pytest.approx((9.5, 2.5, 3.2), abs=0.3)
+    end_on = max(proposed, key=lambda r: r.box.center[0])
+    assert abs(np.sin(end_on.box.yaw)) < 0.1 and end_on.box.center[0] - end_on.box.size[0] / 2 == pytest.approx(
+        25.0, abs=0.15)  # along the line of sight, from its rear face on, away
+    assert _proposed(truck, rear, config=LidarProposalConfig(people=False, trucks=False)) == []
+
+
+def test_a_truck_passing_close_by_under_the_highest_beam_is_a_truck_candidate():
+    """6 m off, a 3.2 m truck's top lies above the highest beam: the LiDAR sees its lowest
+    2 m alone, a van's height but no van's length. Where the scan's beams reach higher (a
+    pole's top up there), a 9.5 m long, 2 m tall thing is no vehicle."""
+    low = _box_surface((2.0, 7.25), (9.5, 2.5, 2.0), -1.7)  # what the beams show of it
+    assert [(r.cls, r.extra.get("moving_only")) for r in _proposed(low)] == [("Truck", True)]
+    pole = _box_surface((5.0, -8.0), (0.2, 0.2, 8.0), -1.7)
+    assert [r.cls for r in _proposed(low, pole)] == []
 
 
 def _face(x_m: float, half_width_m: float, z0_m: float, z1_m: float, yaw: float = 0.0, step_m: float = 0.08):

@@ -133,6 +133,44 @@ def test_a_person_sized_cluster_is_reported_once_it_moves_in_a_world_frame(poses
         assert walker in {b.track_id for b in step.boxes}
 
 
+def _truck_candidate(x: float, y: float, yaw: float = 0.0) -> LabelRecord:
+    return replace(car(x, y, yaw, source="proposal", cls="Truck", size=(10.0, 2.6, 3.3)),
+                   extra={"lidar_only": True, "moving_only": True, "num_points": 400})
+
+
+def test_a_truck_sized_cluster_is_reported_once_it_drives_along_its_length():
+    """The LiDAR's truck candidates (or a building's corner, boxed anew each frame as nearer
+    things hide more or less of it): reported once the path runs along the box's length at
+    3 m/s or more, in a world frame."""
+    tracker = BoxTracker(TrackerConfig(min_hits=2))
+    world = np.eye(4)
+    reported: dict[int, set[int]] = {}
+    for k in range(15):
+        # 10 m/s along its length; a corner seeming to move 4 m/s across its length; 2.5 m/s along
+        step = tracker.step(k * NS // 10, [_truck_candidate(30.0 + 1.0 * k, -4.0),
+                                           _truck_candidate(-20.0, 12.0 + 0.4 * k),
+                                           _truck_candidate(15.0 + 0.25 * k, 4.0)], world)
+        driving, corner, slow = step.assigned
+        reported[k] = {b.track_id for b in step.boxes}
+    first = min(k for k, ids in reported.items() if driving in ids)
+    assert 8 <= first <= 10  # its path spans 0.8 s at frame 8
+    assert all(driving in reported[k] for k in range(first, 15))
+    assert not any(corner in ids or slow in ids for ids in reported.values())
+    box = next(b for b in step.boxes if b.track_id == driving)
+    assert box.cls == "Truck" and box.extra["speed_mps"] == pytest.approx(10.0, abs=0.5)
+
+
+def test_a_truck_candidate_over_a_car_track_neither_confirms_it_nor_starts_a_track():
+    """A building's corner the LiDAR proposes as a truck candidate, over a parked car's
+    track: a part of that vehicle it may not measure (only motion confirms it), so dropped;
+    it kept a false car track alive in the synthetic turn scene."""
+    tracker = BoxTracker(TrackerConfig(min_hits=2))
+    for k in range(3):
+        tracker.step(k * NS // 10, [car(-20.0, 10.5, source="proposal")], np.eye(4))
+    step = tracker.step(3 * NS // 10, [_truck_candidate(-20.0, 11.0)], np.eye(4))
+    assert step.assigned == [-1] and [(t.cls, t.confirmations) for t in tracker.tracks] == [("Car", 3)]
+
+
 def test_a_person_sized_cluster_faster_than_its_class_is_not_reported():
     """A person-sized fragment of a passing car moves at the car's speed: no pedestrian."""
     tracker = BoxTracker(TrackerConfig(min_hits=1))
