@@ -131,9 +131,9 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
         found = [g for g in vehicles if any(bev_iou(b.box, g.box) >= 0.5 for b in boxes)]
         assert boxes and {b.cls for b in boxes} <= {"Car", "Van"} and len(found) >= 0.5 * len(vehicles), \
             ([b.box for b in boxes], [g.box for g in vehicles])
-        # and the person-sized clusters, for box_tracker to report once they move
+        # and the person-sized and truck-sized clusters, for box_tracker to report once they move
         candidates = [b for b in proposed if b.extra.get("moving_only")]
-        assert candidates and {b.cls for b in candidates} <= {"Pedestrian", "Cyclist"}
+        assert candidates and {b.cls for b in candidates} <= {"Pedestrian", "Cyclist", "Truck"}
     finally:
         process.terminate()
         process.wait(timeout=20)
