@@ -21,7 +21,8 @@ from typing import Callable
 
 import numpy as np
 
-from latte_ros.geometry import Box3D, bev_iou
+from latte_ros.boxfit import RIGID_CLASSES
+from latte_ros.geometry import Box3D, bev_iou, resized_about_near_corner
 from latte_ros.ground import GroundConfig
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import PreparedFrame, prepare
@@ -42,6 +43,9 @@ class BackfillConfig:
     min_track_frames: int = 5    # tracks with fewer boxes are not carried back
     max_overlap_iou: float = 0.1  # a re-fit overlapping another box (BEV) is that object's
     near_m: float = 2.0          # a re-fit within this of another box of the frame is not made
+    # a vehicle's carried box keeps its track's size (9 synthetic scenes, whole scan 4.997 ->
+    # 4.965 operations per object: a truck's carried boxes had grown 0.7 m wide)
+    keep_vehicle_size: bool = True
     refit: RefitConfig = field(default_factory=RefitConfig)
 
     def with_ground(self, ground: GroundConfig) -> "BackfillConfig":
@@ -110,6 +114,10 @@ def _carried(anchor: LabelRecord, step: np.ndarray, scan: PreparedFrame | None, 
     if not fitted or any(bev_iou(fitted[0].box, other.box) > config.max_overlap_iou for other in others):
         return None
     box = fitted[0].box
+    if anchor.cls in RIGID_CLASSES and config.keep_vehicle_size:
+        # a re-fit grows to hold all the region took in (the ground, a neighbour); the track's
+        # size stands, about the corner the LiDAR saw (as the tracker takes a re-fit)
+        box = resized_about_near_corner(box, anchor.box.size, scan.sight.sensor_xyz[:2])
     extra = {"num_points": int(fitted[0].extra.get("num_points", 0))}
     if anchor.extra.get("lidar_only"):
         extra["lidar_only"] = True  # carried back from a track no camera has seen

@@ -71,6 +71,28 @@ def test_moving_objects_are_carried_back_onto_their_true_boxes(scene):
     assert all(set(labels[k]) <= set(filled[k]) for k in labels)
 
 
+def test_a_vehicles_carried_boxes_keep_its_tracks_size(scene):
+    """A re-fit grows to hold all its region took in; a vehicle's carried box keeps the
+    track's size about the corner the LiDAR saw, and lies on the truth as well or better."""
+    frames, points = scene
+    ids = [t for t in _moving_objects(frames, points)
+           if next(g for g in frames[0].gt if g.track_id == t).cls in ("Car", "Van", "Truck")]
+    assert ids, "the scene should have moving vehicles"
+    labels = _tracker_labels(frames, ids)
+    scores = {}
+    for keep in (False, True):
+        filled = backfill(labels, points.get, BackfillConfig(max_frames=5, keep_vehicle_size=keep))
+        ious = []
+        for f in frames[FIRST - 5:FIRST]:
+            for record in (r for r in filled[f.index] if r.source == BACKFILL_SOURCE):
+                truth = next(g for g in f.gt if g.track_id == record.track_id - 100)
+                ious.append(bev_iou(record.box, truth.box))
+                if keep:
+                    assert record.box.size == pytest.approx(truth.box.size, abs=1e-6)  # the anchor's: GT's
+        scores[keep] = float(np.mean(ious))
+    assert scores[True] >= scores[False] - 0.01, scores
+
+
 def test_again_gives_the_same_labels(scene):
     frames, points = scene
     labels = _tracker_labels(frames, _moving_objects(frames, points))
