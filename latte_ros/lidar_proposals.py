@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from latte_ros.boxfit import SIZE_STD, TYPICAL_SIZE, Headings, fit_box, visible_box
-from latte_ros.cluster import euclidean_clusters
+from latte_ros.cluster import euclidean_clusters, voxel_representatives
 from latte_ros.geometry import Box3D, bev_iou, sight_axes, wrap_angle
 from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
@@ -277,6 +277,12 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     shortest = min(config.min_length_m, config.end_on_min_face_m) if config.end_on else config.min_length_m
     if np.hypot(*np.ptp(cluster_xyz[:, :2], axis=0)) < shortest:
         return None
+    if tall and _diameter_at_least(cluster_xyz) > np.hypot(config.truck_max_length_m, config.truck_max_width_m) + 1.0:
+        return None  # a building's front (most tall clusters), before any fit
+    if tall and len(cluster_xyz) > TALL_FIT_MAX_POINTS:
+        # a truck beside the sensor returns 25k points (40 ms a fit on kitti_raw): one a voxel
+        kept = np.sort(voxel_representatives(cluster_xyz, TALL_FIT_VOXEL_M)[0])
+        cluster_xyz, under_xyz = cluster_xyz[kept], under_xyz[kept]
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
     headings = Headings()  # its three fits search the same points: once
@@ -303,6 +309,17 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     if cls not in PROPOSED_CLASSES:
         return None
     return box, cls, [round(float(length), 3), round(float(width), 3)]
+
+
+TALL_FIT_MAX_POINTS = 3000
+TALL_FIT_VOXEL_M = 0.1
+
+
+def _diameter_at_least(points_xyz: np.ndarray) -> float:
+    """A lower bound of the points' BEV diameter (m): their longest extent along 4 directions."""
+    directions = np.deg2rad([0.0, 45.0, 90.0, 135.0])
+    extents = np.ptp(points_xyz[:, :2] @ np.stack([np.cos(directions), np.sin(directions)]), axis=0)
+    return float(extents.max())
 
 
 def _truck(body_xyz: np.ndarray, ground_z: float, visible: Box3D, view: ScanView, config: LidarProposalConfig,
