@@ -34,7 +34,7 @@ close by), is proposed as a Truck with ``extra.moving_only``: where the beams en
 building's first storey, a building's corner looks the same, and only motion tells them
 apart (the tracker wants 3 m/s along the box's length: ``TrackerConfig.moving_only_vehicle_*``).
 9 synthetic scenes, whole scan 5.424 -> 4.997 operations per object, the camera's view
-unchanged; on kitti_raw with YOLOX the labels are unchanged.
+unchanged; on kitti_raw (with scan odometry) one more track: a bus driving behind the sensor.
 
 A person-sized cluster (``people``: standing on the ground, or with its legs hidden behind
 something nearer, its top 1.0-2.2 m above it, at most 2.3 x 1.3 m of footprint) is proposed as the Pedestrian or Cyclist its shape gives, with
