@@ -537,7 +537,11 @@ class BoxTracker:
         if record.source not in MACHINE_SOURCES or record.cls not in RIGID_CLASSES:
             return None
         area = record.box.size[0] * record.box.size[1]
+        reach = 0.5 * float(np.hypot(record.box.size[0], record.box.size[1]))
         for track in self.tracks:
+            apart = np.hypot(track.kf.x[0, 0] - record.box.center[0], track.kf.x[1, 0] - record.box.center[1])
+            if apart > reach + 0.5 * np.hypot(track.size_lwh[0], track.size_lwh[1]):
+                continue  # the footprints cannot meet (the polygon clipping is the step's dearest part)
             box = track.box_at(track.kf.x)
             # (a track awaiting its motion is no vehicle yet: a building's corner, perhaps)
             established = not track.awaiting_motion and (track.hits >= 2 or (
