@@ -261,7 +261,7 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
     length, width = np.ptp(box.to_local(body)[:, :2], axis=0)  # along and across its heading
     if length > config.person_max_length_m or width > config.person_max_width_m:
         return None
-    return box, cls, [round(float(length), 3), round(float(width), 3)]
+    return box, cls, _visible_lw(length, width)
 
 
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
@@ -308,7 +308,12 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
                            headings=headings)
     if cls not in PROPOSED_CLASSES:
         return None
-    return box, cls, [round(float(length), 3), round(float(width), 3)]
+    return box, cls, _visible_lw(length, width)
+
+
+def _visible_lw(length_m: float, width_m: float) -> list[float]:
+    """A proposal's ``extra.visible_lw``: what the LiDAR saw of it along and across, mm-rounded."""
+    return [round(float(length_m), 3), round(float(width_m), 3)]
 
 
 TALL_FIT_MAX_POINTS = 3000
@@ -333,7 +338,7 @@ def _truck(body_xyz: np.ndarray, ground_z: float, visible: Box3D, view: ScanView
         return None
     box, _ = fit_box(body_xyz, ground_z, oneclick.boxfit, view=view, cls="Truck",
                      across_view_m=None if side else length, headings=headings)
-    return box, "Truck", [round(float(length), 3), round(float(width), 3)]
+    return box, "Truck", _visible_lw(length, width)
 
 
 def _end_on(visible: Box3D, view: ScanView, config: LidarProposalConfig,

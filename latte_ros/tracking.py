@@ -485,15 +485,16 @@ class BoxTracker:
         # began a second track of the object, and the machine's box stood)
         person = [(i, r) for i, r in free if r.source not in MACHINE_SOURCES]
         machine = [(i, r) for i, r in free if r.source in MACHINE_SOURCES]
+        # (the tracks a group's updates move are claimed: no later group nor part sees them)
+        walking = self._walking(self.tracks, free, moving_frame)
         for group in (person, machine):
             candidates = [t for t in self.tracks if t.track_id not in claimed]
-            for col, track in self._matched(candidates, group, moving_frame):
+            for col, track in self._matched(candidates, group, walking):
                 claimed.add(track.track_id)
                 self._update(track, group[col][1], stamp_ns, moving_frame)
                 done.append((group[col][0], track.track_id))
         updated = claimed | {t.track_id for t in self.tracks if t.last_measured_ns == stamp_ns}
         assigned = {index for index, _ in done}
-        walking = self._walking(self.tracks, free, moving_frame)
         for index, record in person + machine:
             if index in assigned:
                 continue
@@ -512,12 +513,11 @@ class BoxTracker:
         return done
 
     def _matched(self, candidates: list[Track], records: list[tuple[int, LabelRecord]],
-                 moving_frame: bool) -> list[tuple[int, Track]]:
+                 walking: set[int]) -> list[tuple[int, Track]]:
         """(position in ``records``, track) pairs of the cheapest assignment within the gates."""
         if not candidates or not records:
             return []
         cost = np.array([[self._distance(t, r) for _, r in records] for t in candidates])
-        walking = self._walking(candidates, records, moving_frame)
         gates = np.array([[max(self._gate(t.cls), self._gate(r.cls), self._uncertainty_gate(t, r))
                            if self._same_kind(t, r) and self._may_measure(t, r, walking) else -1.0
                            for _, r in records] for t in candidates])
