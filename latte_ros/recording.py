@@ -252,10 +252,13 @@ class LabelStore:
         write_text_atomic(self.progress_path, json.dumps(data) + "\n")  # no indent: the C encoder, 5x faster
 
     def all_records(self) -> list[LabelRecord]:
-        for frame in self.done:
-            if frame not in self.records:
-                self.records[frame] = read_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl")
-        return [r for frame in sorted(self.done) for r in self.records[frame]]
+        return [r for frame in sorted(self.done) for r in self.frame_records(frame)]
+
+    def frame_records(self, frame: int) -> list[LabelRecord]:
+        """The labels written for a done frame (read from its file once)."""
+        if frame not in self.records:
+            self.records[frame] = read_jsonl(self.jsonl_dir / f"{self.stem(frame)}.jsonl")
+        return self.records[frame]
 
     def by_frame(self) -> dict[int, list[LabelRecord]]:
         """Every done frame's labels, by frame index (read from the files once)."""

@@ -30,6 +30,7 @@ a world frame (a roadside LiDAR).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import Counter
 from dataclasses import dataclass, field, replace
@@ -217,6 +218,18 @@ class TrackerStep:
     assigned: list[int] = field(default_factory=list)  # track id per measurement, -1: rejected
 
 
+@dataclass(frozen=True)
+class TrackerState:
+    """What a step changes, copied (``BoxTracker.snapshot``): its tracks, the next id, its stamp,
+    the period between its stamps and where the LiDAR was."""
+
+    tracks: list[Track]
+    next_id: int
+    stamp_ns: int | None
+    period_ns: int
+    sensor_xy: tuple[float, float]
+
+
 def transition_matrix(dt_s: float) -> np.ndarray:
     """Constant-acceleration F for state [px, py, vx, vy, ax, ay]."""
     f = np.eye(6)
@@ -313,6 +326,17 @@ class BoxTracker:
     def reset(self) -> None:
         self.tracks = []
         self.stamp_ns = None
+
+    def snapshot(self) -> TrackerState:
+        """The tracker as it is now, for ``restore`` to take it back to (steps change the
+        tracks in place: they are copied)."""
+        return TrackerState(copy.deepcopy(self.tracks), self.next_id, self.stamp_ns, self.period_ns, self.sensor_xy)
+
+    def restore(self, state: TrackerState) -> None:
+        """Back to ``state`` (which stays as it is: it may be restored again)."""
+        self.tracks = copy.deepcopy(state.tracks)
+        self.next_id, self.stamp_ns, self.period_ns, self.sensor_xy = (state.next_id, state.stamp_ns,
+                                                                        state.period_ns, state.sensor_xy)
 
     # ------------------------------------------------------------------ filter
     def _noise(self, cls: str) -> MotionNoise:

@@ -17,8 +17,10 @@ Out: ``/latte/tracker/boxes`` (this frame's boxes, marker id = track id) and
 (pre-labelling, and live.yaml: the proposals topic) a frame is stepped once, when that topic's
 message for it arrives, with its boxes plus the re-fits of tracks they do not cover; a click or
 correction on a frame not yet stepped waits for that step and joins it (for ``pose_wait_s`` at
-most; on a frame stepped already, it is a second step at the same stamp); otherwise every
-message steps. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
+most); otherwise every message steps. A click or correction on a frame stepped already (one of
+the last ``replay_depth`` steps) joins that frame's step, which is redone with the steps after
+it (``latte_ros.tracking_replay``): their boxes are published again, and the label recorder
+writes those frames again. Tracker parameters: TrackerConfig's fields (``max_coast_s``, ``gate_m.Car``,
 ``noise.Car.jerk_std``, ``measurement_std_m.proposal``, ...), and ``sight.sensor_xyz``: where
 the LiDAR is in the cloud's frame, for the re-fits' lines of sight and the corner a resized
 box keeps.
@@ -46,7 +48,8 @@ from latte_ros.nodes.params import declare_config
 from latte_ros.occlusion import SightConfig
 from latte_ros.odometry import ScanOdometry, ScanOdometryConfig
 from latte_ros.tracking import BoxTracker, TrackerConfig, TrackerStep
-from latte_ros.tracking_refit import RefitConfig, step_with_refits
+from latte_ros.tracking_refit import RefitConfig
+from latte_ros.tracking_replay import LateError, ReplayTracker, StepInputs
 
 
 class BoxTrackerNode(Node):
@@ -78,6 +81,10 @@ class BoxTrackerNode(Node):
         defaults = RefitConfig()
         self.refit_config = replace(defaults, oneclick=replace(defaults.oneclick, sight=sight))
         self.near_m = self.declare_parameter("refit_skip_near_m", 2.0).value
+        # a click or correction on a frame already tracked joins that frame's step, and the
+        # steps since are redone: as many as click_to_box's history_size keeps frames
+        self.replay = ReplayTracker(self.tracker, self.declare_parameter("replay_depth", 20).value, self.near_m,
+                                    self.refit_config)
         self.frame_id = ""
         self.poses: OrderedDict[int, np.ndarray] = OrderedDict()
         self.pub_boxes = self.create_publisher(MarkerArray, TOPICS["tracker_boxes"], control_qos())
@@ -130,9 +137,26 @@ class BoxTrackerNode(Node):
                     # leave that frame's proposals, and those of the frames before, behind the
                     # tracker, and ignored
                     self.held.setdefault(stamp, (time.monotonic(), []))[1].extend(measured)
+                elif self.replay.is_late(stamp, measured):
+                    self._late(stamp, measured, frame_id)
                 else:
                     self._step(stamp, measured, frame_id)
         return on_markers
+
+    def _late(self, stamp: int, measured, frame_id: str) -> None:
+        """A person's boxes for a frame already tracked: into its step, which is redone with
+        the steps after it; the label recorder writes those frames again."""
+        cloud = self.clouds.get(stamp) if self.refit_enabled else None
+        try:
+            redone = self.replay.late(stamp, measured, cloud, self._pose_at(stamp))
+        except LateError as error:
+            self.get_logger().warn(f"{len(measured)} boxes of a person ignored: {error}")
+            return
+        self.get_logger().info(f"{len(measured)} boxes of a person for the frame at {stamp}: "
+                               f"{len(redone)} frames tracked again")
+        for result in redone:
+            self._publish_step(stamp=result.stamp_ns, frame_id=frame_id, result=result,
+                               predictions=result is redone[-1])
 
     def _step_frame(self, stamp: int, measured, frame_id: str) -> None:
         """One step per frame (pre-labelling): its step-topic boxes plus the re-fits of the
@@ -149,8 +173,8 @@ class BoxTrackerNode(Node):
                 self._step_held(earlier, frame_id)
             measured = measured + self.held.pop(stamp, (0.0, []))[1]
             cloud = self.clouds.get(stamp) if self.refit_enabled else None
-            self._publish_step(stamp, frame_id, step_with_refits(self.tracker, stamp, measured, cloud, self.near_m,
-                                                                 self.refit_config, self._pose_at(stamp)))
+            self._publish_step(stamp, frame_id, self.replay.step(StepInputs(stamp, measured, cloud,
+                                                                            self._pose_at(stamp))))
 
     def _awaits_cloud(self, stamp: int) -> bool:
         """Its non-ground cloud is on the way: re-fit once it is here. While the cloud's
@@ -233,19 +257,24 @@ class BoxTrackerNode(Node):
         return pose
 
     def _step(self, stamp: int, measurements, frame_id: str) -> TrackerStep:
-        return self._publish_step(stamp, frame_id, self.tracker.step(stamp, measurements, self._pose_at(stamp)))
+        return self._publish_step(stamp, frame_id, self.replay.step(StepInputs(stamp, measurements,
+                                                                               T_world_from_sensor=self._pose_at(stamp))))
 
-    def _publish_step(self, stamp: int, frame_id: str, result: TrackerStep) -> TrackerStep:
+    def _publish_step(self, stamp: int, frame_id: str, result: TrackerStep, predictions: bool = True) -> TrackerStep:
         self.frame_id = frame_id or self.frame_id
         for warning in result.warnings:
             self.get_logger().warn(warning)
         remember(self.stepped, stamp, result, 20)
-        self._publish(result)
+        self._publish(result, predictions)
         return result
 
-    def _publish(self, result: TrackerStep) -> None:
+    def _publish(self, result: TrackerStep, predictions: bool = True) -> None:
+        """The step's boxes, and its predictions for the next frame (not for a step redone
+        before the last: the next frame of that one is tracked already)."""
         self.pub_boxes.publish(boxes_to_marker_array(result.boxes, result.stamp_ns, self.frame_id))
-        self.pub_predictions.publish(boxes_to_marker_array(result.predictions, result.next_stamp_ns, self.frame_id))
+        if predictions:
+            self.pub_predictions.publish(boxes_to_marker_array(result.predictions, result.next_stamp_ns,
+                                                               self.frame_id))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import sys
 from collections import OrderedDict
+from dataclasses import replace
 
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -120,16 +121,34 @@ class LabelRecorderNode(Node):
         def on_message(msg) -> None:
             stamp = stamp_to_ns(msg.markers[0].header.stamp if msgtype.endswith("MarkerArray") and msg.markers
                                 else getattr(msg, "header", Header()).stamp)
-            if self.bag is not None and self._frame(stamp, quiet=True) not in self.store.done:
-                self.bag.write(topic, msgtype, msg, stamp)
+            revised = False
             if topic == self.label_topic:
                 errors: list[str] = []
                 self.labels[stamp] = marker_array_to_boxes(msg, errors)
                 for error in errors:
                     self.get_logger().warn(f"{topic}: skipping {error}")
+                revised = self._revises(stamp, self.labels[stamp])
+            # a frame done already comes again when the player sends it again (its ack was
+            # late): the bag has it; but a revision (a click on a frame tracked already) goes in
+            if self.bag is not None and (revised or self._frame(stamp, quiet=True) not in self.store.done):
+                self.bag.write(topic, msgtype, msg, stamp)
             self.seen.setdefault(stamp, set()).add(topic)
             self._maybe_complete(stamp)
         return on_message
+
+    def _revises(self, stamp: int, records: list) -> bool:
+        """Whether these labels differ from the ones written for the frame of ``stamp``."""
+        frame = self._frame(stamp, quiet=True)
+        if frame not in self.store.done or self.store.done[frame] != stamp:
+            return False
+        kept = [replace(r, frame=frame) for r in self._labels(records)]
+        if kept == self.store.frame_records(frame):
+            return False
+        self.get_logger().info(f"frame {frame}: labels revised ({len(kept)} boxes), written again")
+        return True
+
+    def _labels(self, records: list) -> list:
+        return [r for r in records if r.box is not None and (self.include_predicted or r.source != "predicted")]
 
     def _frame(self, stamp: int, quiet: bool = False) -> int | None:
         frame = self.frame_of.get(stamp)
@@ -146,8 +165,7 @@ class LabelRecorderNode(Node):
             if self.count_publishers(TOPICS["player_frame"]):
                 return  # its index is on the way
             frame = self._frame(stamp) or self.store.next_frame
-        records = [r for r in self.labels.pop(stamp) if r.box is not None
-                   and (self.include_predicted or r.source != "predicted")]
+        records = self._labels(self.labels.pop(stamp))
         # KITTI files need the camera: the frame's own (an object split's frames have each theirs)
         self.store.write_frame(frame, stamp, records, self.camera.calibration(stamp_ns=stamp))
         self.seen.pop(stamp, None)
