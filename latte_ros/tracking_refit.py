@@ -47,22 +47,47 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
     near = box.contains(nonground_xyz, margin_m=config.search_margin_m)
     if near.sum() < config.min_points:
         return None
-    candidates = nonground_xyz[near]
-    click = candidates[np.argmin(np.hypot(candidates[:, 0] - box.center[0], candidates[:, 1] - box.center[1]))]
-    try:
-        members = cluster_from_click(nonground_xyz, click, config.oneclick.cluster)
-    except ClickError:
-        return None
-    cluster = nonground_xyz[members, :3]
-    margin = config.person_margin_m if prediction.cls in PERSON_CLASSES else config.search_margin_m
-    cluster = cluster[box.contains(cluster, margin_m=margin)]  # not the neighbour it touches
-    if len(cluster) < config.min_points:
+    cluster = _object_points(box, nonground_xyz, np.flatnonzero(near), prediction.cls, config)
+    if cluster is None:
         return None
     keep_size = prediction.cls not in config.reshape_classes
     fitted, _ = fit_cluster(cluster, ground, config.oneclick, cls=prediction.cls, prior_yaw=box.yaw,
                             prior_box=box if keep_size else None)
     return replace(prediction, box=fitted, source="refit",
                    extra={**prediction.extra, "num_points": int(len(cluster))})
+
+
+STRAY_TRIES = 3  # seeds tried in a box, nearest its centre first
+
+
+def _object_points(box, nonground_xyz: np.ndarray, near: np.ndarray, cls: str,
+                   config: RefitConfig) -> np.ndarray | None:
+    """The points of the object in the predicted ``box`` (``near``: the indices of the points
+    in its search region), grown from the point nearest its centre; None where too few.
+
+    Far off, the point nearest a car's centre may stand alone (a roof's or a wheel's, a beam
+    gap away from the rest): then the next nearest point outside what it grew seeds again,
+    within the box alone. Measured on the synthetic street: a car driving away 50 m out lost
+    its re-fits there, and its track."""
+    candidates = nonground_xyz[near]
+    order = near[np.argsort(np.hypot(candidates[:, 0] - box.center[0], candidates[:, 1] - box.center[1]))]
+    margin = config.person_margin_m if cls in PERSON_CLASSES else config.search_margin_m
+    tried = np.zeros(len(nonground_xyz), dtype=bool)
+    for _ in range(STRAY_TRIES):
+        untried = order[~tried[order]]
+        if not len(untried):
+            return None
+        try:
+            members = cluster_from_click(nonground_xyz, nonground_xyz[untried[0]], config.oneclick.cluster)
+        except ClickError:
+            return None
+        cluster = nonground_xyz[members, :3]
+        cluster = cluster[box.contains(cluster, margin_m=margin)]  # not the neighbour it touches
+        if len(cluster) >= config.min_points:
+            return cluster
+        tried[members] = True
+        tried[untried[0]] = True
+    return None
 
 
 def refit_uncovered(predictions: list[LabelRecord], nonground_xyz: np.ndarray, measured: list[LabelRecord],

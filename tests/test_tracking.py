@@ -479,6 +479,28 @@ def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
     assert fitted.box.contains(person).all()
 
 
+def test_refit_of_a_far_car_whose_nearest_point_stands_alone_takes_the_car():
+    """A car driving away, 51 m out on the synthetic street (seed 3, frame 14): the point
+    nearest its predicted centre stands alone, a beam gap from the rest, and grew no object;
+    the re-fit gave nothing there and the next frame, and the car's track was lost. The next
+    nearest point in the box seeds again: the car's 30 points."""
+    from latte_ros.geometry import bev_iou
+    from latte_ros.ground import segment_ground
+    from latte_ros.msgs_util.pointcloud2 import xyz_array
+    from latte_ros.tracking_refit import refit
+
+    frame = Synthetic(SyntheticConfig(frames=30, seed=3))[14]
+    xyz = xyz_array(frame.points, np.float64)
+    ground = segment_ground(xyz)
+    nonground = xyz[~ground.ground]
+    truth = next(r for r in frame.gt if r.track_id == 2)
+    for shift_m in (0.0, -0.3):
+        box = Box3D((truth.box.center[0] + shift_m, *truth.box.center[1:]), (3.9, 1.62, 1.53), truth.box.yaw)
+        fitted = refit(LabelRecord(frame=-1, cls="Car", box=box, source="predicted"), nonground, xyz[ground.ground])
+        assert fitted is not None and fitted.extra["num_points"] >= 25
+        assert bev_iou(fitted.box, truth.box) > 0.75
+
+
 def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
     from dataclasses import replace as with_fields
 
