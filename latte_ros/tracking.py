@@ -89,6 +89,11 @@ class TrackerConfig:
     # at the ego's speed: a new track's velocity prior widens by this (m/s).
     ego_speed_std_mps: float = 10.0
     max_coast_s: float = 1.0        # a track not measured (re-fits aside) this long is dropped
+    # ...or this long while its re-fits find it frame after frame, apart from anything else
+    # (``extra.isolated``), once measured this many times (0 s: as max_coast_s): a car driving
+    # away, far off, whose cluster falls short of a proposal's in some frames
+    refit_coast_s: float = 1.0
+    refit_coast_min_confirmations: int = 5
     min_hits: int = 1               # measurements (re-fits aside) before a track is reported
     # ...unless its first measurement holds this many points (``num_points`` of a proposal):
     # min_hits holds back the one-frame flicker of small fragments, not a car 20 m away.
@@ -192,6 +197,9 @@ class Track:
     awaiting_motion: bool = False
     # begun by a person's box (a click, a correction): reported at once, min_hits aside
     person_made: bool = False
+    # its latest re-fit found the object apart from anything else (``extra.isolated``): no
+    # piece of a wall or a hedge it slides along
+    refit_isolated: bool = False
 
     @property
     def cls(self) -> str:
@@ -378,9 +386,13 @@ class BoxTracker:
                 track.stamp_ns = stamp_ns
 
     def _drop_stale(self, stamp_ns: int) -> None:
-        # a re-fit follows the track's own prediction, so it alone never keeps a track alive
+        # a re-fit follows the track's own prediction, so re-fits alone keep a track alive
+        # only for refit_coast_s, and only while each frame's finds it
         limit = self.config.max_coast_s * 1e9
-        self.tracks = [t for t in self.tracks if stamp_ns - t.last_confirmed_ns <= limit]
+        refit_limit = max(self.config.refit_coast_s, self.config.max_coast_s) * 1e9
+        self.tracks = [t for t in self.tracks if stamp_ns - t.last_confirmed_ns <= limit or (
+            stamp_ns - t.last_confirmed_ns <= refit_limit and t.last_measured_ns == self.stamp_ns
+            and t.refit_isolated and t.confirmations >= self.config.refit_coast_min_confirmations)]
 
     def _update(self, track: Track, record: LabelRecord, stamp_ns: int, moving_frame: bool,
                 partial: bool = False) -> None:
@@ -410,6 +422,7 @@ class BoxTracker:
             if track.awaiting_motion and not moving_frame:
                 track.awaiting_motion = not self._seen_moving(track)
         track.last_measured_ns = stamp_ns
+        track.refit_isolated = record.source == "refit" and bool(record.extra.get("isolated"))
         track.measured_points = int(record.extra.get("num_points", 0))
         track.measured_score = float(record.score)
         track.hits += 1

@@ -47,23 +47,26 @@ def refit(prediction: LabelRecord, nonground_xyz: np.ndarray, ground: GroundResu
     near = box.contains(nonground_xyz, margin_m=config.search_margin_m)
     if near.sum() < config.min_points:
         return None
-    cluster = _object_points(box, nonground_xyz, np.flatnonzero(near), prediction.cls, config)
-    if cluster is None:
+    found = _object_points(box, nonground_xyz, np.flatnonzero(near), prediction.cls, config)
+    if found is None:
         return None
+    cluster, isolated = found
     keep_size = prediction.cls not in config.reshape_classes
     fitted, _ = fit_cluster(cluster, ground, config.oneclick, cls=prediction.cls, prior_yaw=box.yaw,
                             prior_box=box if keep_size else None)
     return replace(prediction, box=fitted, source="refit",
-                   extra={**prediction.extra, "num_points": int(len(cluster))})
+                   extra={**prediction.extra, "num_points": int(len(cluster)), "isolated": isolated})
 
 
 STRAY_TRIES = 3  # seeds tried in a box, nearest its centre first
+ISOLATED_SHARE = 0.9  # of the grown region inside the box: the object alone
 
 
 def _object_points(box, nonground_xyz: np.ndarray, near: np.ndarray, cls: str,
-                   config: RefitConfig) -> np.ndarray | None:
+                   config: RefitConfig) -> tuple[np.ndarray, bool] | None:
     """The points of the object in the predicted ``box`` (``near``: the indices of the points
-    in its search region), grown from the point nearest its centre; None where too few.
+    in its search region), grown from the point nearest its centre, and whether they are all
+    the region grew (``ISOLATED_SHARE``: no wall or hedge it touches); None where too few.
 
     Far off, the point nearest a car's centre may stand alone (a roof's or a wheel's, a beam
     gap away from the rest): then the next nearest point outside what it grew seeds again,
@@ -81,10 +84,10 @@ def _object_points(box, nonground_xyz: np.ndarray, near: np.ndarray, cls: str,
             members = cluster_from_click(nonground_xyz, nonground_xyz[untried[0]], config.oneclick.cluster)
         except ClickError:
             return None
-        cluster = nonground_xyz[members, :3]
-        cluster = cluster[box.contains(cluster, margin_m=margin)]  # not the neighbour it touches
+        grown = nonground_xyz[members, :3]
+        cluster = grown[box.contains(grown, margin_m=margin)]  # not the neighbour it touches
         if len(cluster) >= config.min_points:
-            return cluster
+            return cluster, len(cluster) >= ISOLATED_SHARE * len(grown)
         tried[members] = True
         tried[untried[0]] = True
     return None

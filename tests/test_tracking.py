@@ -477,6 +477,7 @@ def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
     assert fitted is not None and fitted.box.size == pytest.approx(prediction.box.size)
     assert np.hypot(fitted.box.center[0] - 20.0, fitted.box.center[1]) < 0.25
     assert fitted.box.contains(person).all()
+    assert fitted.extra["isolated"] is False  # a piece of the wall's region: it carries no track alone
 
 
 def test_refit_of_a_far_car_whose_nearest_point_stands_alone_takes_the_car():
@@ -497,8 +498,37 @@ def test_refit_of_a_far_car_whose_nearest_point_stands_alone_takes_the_car():
     for shift_m in (0.0, -0.3):
         box = Box3D((truth.box.center[0] + shift_m, *truth.box.center[1:]), (3.9, 1.62, 1.53), truth.box.yaw)
         fitted = refit(LabelRecord(frame=-1, cls="Car", box=box, source="predicted"), nonground, xyz[ground.ground])
-        assert fitted is not None and fitted.extra["num_points"] >= 25
+        assert fitted is not None and fitted.extra["num_points"] >= 25 and fitted.extra["isolated"] is True
         assert bev_iou(fitted.box, truth.box) > 0.75
+
+
+def test_refits_alone_carry_an_established_track_for_refit_coast_s_while_they_find_it():
+    """Far off, a car driving away falls short of a proposal's cluster in some frames, and its
+    track was dropped ``max_coast_s`` after the last proposal though its re-fits found it in
+    every frame. A track measured ``refit_coast_min_confirmations`` times is carried by its
+    re-fits for ``refit_coast_s``, while each frame's finds it apart from anything else; a
+    young track, one whose re-fit missed a frame, or one whose re-fits take in a piece of
+    something larger (a false track sliding along a hedge) is not."""
+    def run(proposed: int, refit_frames: set[int], isolated: bool = True, **config) -> list[int]:
+        tracker = BoxTracker(TrackerConfig(min_hits=2, max_coast_s=0.5, **config))
+        for k in range(proposed):
+            tracker.step(k * NS // 10, [car(10 + k, 0, source="proposal")])
+        (track_id,) = [t.track_id for t in tracker.tracks]
+        alive = []
+        for k in range(proposed, proposed + 14):
+            refitted = car(10 + k, 0, source="refit")
+            refitted.extra.update(isolated=isolated, num_points=40)
+            tracker.step(k * NS // 10, [refitted] if k in refit_frames else [])
+            if any(t.track_id == track_id for t in tracker.tracks):
+                alive.append(k)
+        return alive
+
+    # last proposed at frame 5: carried to frame 15 (1.0 s), dropped at 16
+    assert run(6, set(range(30))) == list(range(6, 16))
+    assert run(6, set(range(30)), refit_coast_s=0.0) == list(range(6, 11))  # 0.5 s
+    assert run(3, set(range(30))) == list(range(3, 8))  # young: 3 proposals
+    assert run(6, set(range(30)) - {12}) == list(range(6, 13))  # no re-fit at frame 12: dropped at 13
+    assert run(6, set(range(30)), isolated=False) == list(range(6, 11))
 
 
 def test_min_hits_holds_back_small_fragments_not_well_seen_objects():
