@@ -14,7 +14,9 @@ Association is Hungarian (scipy ``linear_sum_assignment``) on BEV centre distanc
 per-class gate, widened to ``gate_sigma`` standard deviations of the track's predicted
 position where that is wider (a new track does not know its velocity). A person's
 correction is a high-certainty measurement and may name its track. Tracks coast through
-missed frames for ``max_coast_s`` and are then dropped. A track begun by a person-sized
+missed frames for ``max_coast_s`` and are then dropped; re-fits of a track's own prediction
+do not count, except for a well-measured track whose re-fits find its object alone in every
+frame (``refit_coast_s``). A track begun by a person-sized
 cluster the LiDAR alone proposed (``extra.moving_only``: it may as well be a pole) is not
 reported until its path moves in a world frame (``moving_only_min_speed_mps``).
 
