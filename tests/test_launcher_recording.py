@@ -320,88 +320,40 @@ def test_live_graph_labels_every_frame_from_the_first(tmp_path, domain_id):
         assert all(np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(written, expected))
 
 
-def test_live_graph_boxes_a_click_stamped_as_rviz_stamps_it(tmp_path, ros_context, domain_id):
-    """The live loop: RViz's Publish Point on a parked car while live.yaml plays, stamped with
-    the wall clock's time of the click. click_to_box answers it against the cloud on screen,
-    the tracker takes it into that frame's step, and the recorder writes the car as the click
-    measured it (before, the click was refused: no cloud had its stamp)."""
+def _parked_car_click(frame_index: int):
+    """(the synthetic street's (seed 7) frame, a car parked there all 30 frames, a point of that
+    frame's cloud on the car, 0.5 m above its bottom)."""
+    from latte_ros.msgs_util.pointcloud2 import xyz_array
+
+    scene = Synthetic(SyntheticConfig(frames=30, seed=7))
+    frame = scene[frame_index]
+    parked = next(r for r in frame.gt if r.cls == "Car" and any(
+        g.track_id == r.track_id and np.allclose(g.box.center, r.box.center, atol=1e-6) for g in scene[29].gt))
+    points = xyz_array(frame.points, np.float64)
+    return frame, parked, points[parked.box.contains(points) & (points[:, 2] > parked.box.bottom_z + 0.5)][0]
+
+
+def _click_on_live_graph(out, ros_context, domain_id, clicked_when, click_stamp_ns, on_car) -> tuple[list, str]:
+    """live.yaml on 30 synthetic frames at half rate, recording to ``out``; once
+    ``clicked_when(tracked stamps)`` holds, RViz's Publish Point on ``on_car`` stamped
+    ``click_stamp_ns()``. (click_to_box's answers, the graph's log.)"""
     from geometry_msgs.msg import Point, PointStamped
     from rclpy.node import Node
     from visualization_msgs.msg import MarkerArray
 
     from latte_ros.launcher import LAUNCH_DIR
-    from latte_ros.msgs_util.factory import RCLPY, header
+    from latte_ros.msgs_util.factory import RCLPY, header, stamp_to_ns
     from latte_ros.msgs_util.markers import marker_array_to_boxes
-    from latte_ros.msgs_util.pointcloud2 import xyz_array
     from latte_ros.nodes.common import TOPICS, control_qos
     from ros_helpers import Spinner, wait_until
 
-    scene = Synthetic(SyntheticConfig(frames=30, seed=7))
-    first, last = scene[0], scene[29]
-    parked = next(r for r in first.gt if r.cls == "Car" and any(
-        g.track_id == r.track_id and np.allclose(g.box.center, r.box.center, atol=1e-6) for g in last.gt))
-    points = xyz_array(first.points, np.float64)
-    on_car = points[parked.box.contains(points) & (points[:, 2] > parked.box.bottom_z + 0.5)][0]
-    out, log = tmp_path / "live", io.StringIO()
+    log = io.StringIO()
     graph = load_graph(LAUNCH_DIR / "live.yaml", {"player": {"synthetic_frames": 30, "rate": 0.5},
                                                   "label_recorder": {"out_dir": str(out)}})
     node = Node("rviz_like", context=ros_context)
     clicks = node.create_publisher(PointStamped, TOPICS["clicked_point"], control_qos())
     tracked, answered = [], []
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], tracked.append, control_qos())
-    node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: answered.extend(marker_array_to_boxes(m)),
-                             control_qos())
-    spinner = Spinner(ros_context, node)
-    run = GraphRun(graph, out=log, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
-    try:
-        run.start()
-        assert wait_until(lambda: len(tracked) >= 5 and clicks.get_subscription_count() >= 1, 60), log.getvalue()
-        clicks.publish(PointStamped(header=header(RCLPY, time.time_ns(), "velodyne"),
-                                    point=Point(x=float(on_car[0]), y=float(on_car[1]), z=float(on_car[2]))))
-        assert wait_until(lambda: answered, 10), log.getvalue()
-        assert run.wait() == 0, log.getvalue()
-    finally:
-        run.stop()
-        spinner.close()
-    from latte_ros.geometry import bev_iou
-
-    assert answered[0].stamp_ns in LabelStore(out).done.values() and bev_iou(answered[0].box, parked.box) > 0.7
-    clicked = [r for k in LabelStore(out).done for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")
-               if r.extra.get("measured_by") == "click"]
-    assert clicked and all(bev_iou(r.box, parked.box) > 0.7 for r in clicked), log.getvalue()
-    assert "older than the tracker" not in log.getvalue() and "click not answered" not in log.getvalue()
-
-
-def test_live_graph_takes_a_click_on_a_frame_it_tracked_already(tmp_path, ros_context, domain_id):
-    """A click on an earlier frame (click_to_box keeps 20): the tracker had stepped that frame
-    and the ones after it, and dropped the click ("older than the tracker"). Now the click
-    joins its frame's step, the steps since are redone, and the recorder writes those frames
-    again: the frame's label is the click's box, and its track goes on in the frames after."""
-    from geometry_msgs.msg import Point, PointStamped
-    from rclpy.node import Node
-    from visualization_msgs.msg import MarkerArray
-
-    from latte_ros.geometry import bev_iou
-    from latte_ros.launcher import LAUNCH_DIR
-    from latte_ros.msgs_util.factory import RCLPY, header, stamp_to_ns
-    from latte_ros.msgs_util.markers import marker_array_to_boxes
-    from latte_ros.msgs_util.pointcloud2 import xyz_array
-    from latte_ros.nodes.common import TOPICS, control_qos
-    from ros_helpers import Spinner, wait_until
-
-    scene = Synthetic(SyntheticConfig(frames=30, seed=7))
-    frame = scene[2]
-    parked = next(r for r in frame.gt if r.cls == "Car" and any(
-        g.track_id == r.track_id and np.allclose(g.box.center, r.box.center, atol=1e-6) for g in scene[29].gt))
-    points = xyz_array(frame.points, np.float64)
-    on_car = points[parked.box.contains(points) & (points[:, 2] > parked.box.bottom_z + 0.5)][0]
-    out, log = tmp_path / "live", io.StringIO()
-    graph = load_graph(LAUNCH_DIR / "live.yaml", {"player": {"synthetic_frames": 30, "rate": 0.5},
-                                                  "label_recorder": {"out_dir": str(out)}})
-    node = Node("late_clicker", context=ros_context)
-    clicks = node.create_publisher(PointStamped, TOPICS["clicked_point"], control_qos())
-    tracked_stamps, answered = set(), []
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], lambda m: tracked_stamps.update(
+    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], lambda m: tracked.extend(
         stamp_to_ns(marker.header.stamp) for marker in m.markers[:1]), control_qos())
     node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: answered.extend(marker_array_to_boxes(m)),
                              control_qos())
@@ -409,23 +361,56 @@ def test_live_graph_takes_a_click_on_a_frame_it_tracked_already(tmp_path, ros_co
     run = GraphRun(graph, out=log, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     try:
         run.start()
-        assert wait_until(lambda: len([s for s in tracked_stamps if s > frame.stamp_ns]) >= 3
-                          and clicks.get_subscription_count() >= 1, 60), log.getvalue()
-        clicks.publish(PointStamped(header=header(RCLPY, frame.stamp_ns, "velodyne"),
+        assert wait_until(lambda: clicked_when(tracked) and clicks.get_subscription_count() >= 1, 60), log.getvalue()
+        clicks.publish(PointStamped(header=header(RCLPY, click_stamp_ns(), "velodyne"),
                                     point=Point(x=float(on_car[0]), y=float(on_car[1]), z=float(on_car[2]))))
         assert wait_until(lambda: answered, 10), log.getvalue()
         assert run.wait() == 0, log.getvalue()
     finally:
         run.stop()
         spinner.close()
+    return answered, log.getvalue()
+
+
+def test_live_graph_boxes_a_click_stamped_as_rviz_stamps_it(tmp_path, ros_context, domain_id):
+    """The live loop: RViz's Publish Point on a parked car while live.yaml plays, stamped with
+    the wall clock's time of the click. click_to_box answers it against the cloud on screen,
+    the tracker takes it into that frame's step, and the recorder writes the car as the click
+    measured it (before, the click was refused: no cloud had its stamp)."""
+    from latte_ros.geometry import bev_iou
+
+    _, parked, on_car = _parked_car_click(0)
+    out = tmp_path / "live"
+    answered, log = _click_on_live_graph(out, ros_context, domain_id, lambda tracked: len(tracked) >= 5,
+                                         time.time_ns, on_car)
+    assert answered[0].stamp_ns in LabelStore(out).done.values() and bev_iou(answered[0].box, parked.box) > 0.7
+    clicked = [r for k in LabelStore(out).done for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl")
+               if r.extra.get("measured_by") == "click"]
+    assert clicked and all(bev_iou(r.box, parked.box) > 0.7 for r in clicked), log
+    assert "older than the tracker" not in log and "click not answered" not in log
+
+
+def test_live_graph_takes_a_click_on_a_frame_it_tracked_already(tmp_path, ros_context, domain_id):
+    """A click on an earlier frame (click_to_box keeps 20): the tracker had stepped that frame
+    and the ones after it, and dropped the click ("older than the tracker"). Now the click
+    joins its frame's step, the steps since are redone, and the recorder writes those frames
+    again: the frame's label is the click's box, and its track goes on in the frames after."""
+    from rosbags.highlevel import AnyReader
+
+    from latte_ros.geometry import bev_iou
+    from latte_ros.nodes.common import TOPICS
+
+    frame, parked, on_car = _parked_car_click(2)
+    out = tmp_path / "live"
+    answered, log = _click_on_live_graph(
+        out, ros_context, domain_id, lambda tracked: len({s for s in tracked if s > frame.stamp_ns}) >= 3,
+        lambda: frame.stamp_ns, on_car)
     assert answered[0].stamp_ns == frame.stamp_ns
     labels = {k: read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") for k in LabelStore(out).done}
     clicked = [r for r in labels[2] if r.extra.get("measured_by") == "click"]
-    assert len(clicked) == 1 and bev_iou(clicked[0].box, parked.box) > 0.7, log.getvalue()
+    assert len(clicked) == 1 and bev_iou(clicked[0].box, parked.box) > 0.7, log
     assert clicked[0].track_id in [r.track_id for r in labels[5]]
-    assert "frames tracked again" in log.getvalue() and "older than the tracker" not in log.getvalue()
-    from rosbags.highlevel import AnyReader
-
+    assert "frames tracked again" in log and "older than the tracker" not in log
     with AnyReader(sorted((out / "bags").glob("prelabel_*"))) as reader:  # a viewer sees the revision too
         boxes = [c for c in reader.connections if c.topic == TOPICS["tracker_boxes"]]
         at_frame = [stamp for _, stamp, _ in reader.messages(boxes) if stamp == frame.stamp_ns]
