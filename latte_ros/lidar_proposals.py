@@ -17,7 +17,8 @@ instead of -> 14.13 (``benchmarks/bench_lidar_proposals.py``). A vehicle straigh
 along it (``end_on``): its box is laid along the line of sight. On the 9 synthetic scenes
 that took the whole scan's operations per object 7.50 -> 6.77, the camera's view unchanged;
 on kitti_raw it adds 4 boxes in 20 frames, 3 of them the car ahead in the sensor's lane.
-From afar such a car may be two clusters, stacked along the line of sight (``join_stacked``).
+From afar such a car may be two clusters, stacked along the line of sight (``join_stacked``),
+and so may a van or pickup whose lower body steps down behind its cab.
 
 Where an image model looks, it has the say where it judged (``fusion.judged_points``): a
 per-pixel model judges every point in view; a detector all but the points under a vehicle's
@@ -170,6 +171,14 @@ STACK_LOW_TOP_M = 1.0       # the lower part's top above the ground, at most
 STACK_HIGH_BOTTOM_M = 0.4   # the upper part's bottom, at least
 STACK_GAP_M = (0.0, 1.5)    # from the lower part's far end to the upper part's near end, along the line of sight
 STACK_OVERLAP = 0.6         # of the narrower part's angular span, shared with the other
+# a taller low part (up to STEP_LOW_TOP_M) joins the part above and behind it only as a
+# vehicle's stepped back (a van's or a pickup's lower body, its cab set back): the upper part's
+# top STEP_RISE_M above ground (at least [0] higher, at most [1]), its bottom no more than
+# STEP_CONTINUES_M over the low part's top, as wide across the line of sight (STEP_WIDTH_SHARE)
+STEP_LOW_TOP_M = 2.0
+STEP_RISE_M = (0.2, 2.3)
+STEP_CONTINUES_M = 0.3
+STEP_WIDTH_SHARE = 0.7
 
 
 def _stacked_joined(clusters: list[np.ndarray], points_xyz: np.ndarray, heights_m: np.ndarray,
@@ -179,10 +188,14 @@ def _stacked_joined(clusters: list[np.ndarray], points_xyz: np.ndarray, heights_
     shape = [_sight_extent(points_xyz[c], heights_m[c], sensor_xy) for c in clusters]
     joined: dict[int, int] = {}
     for low, (low_az, low_span, _, low_far, _, low_top) in enumerate(shape):
-        if low_top > STACK_LOW_TOP_M or low in joined.values():  # (each cluster in one join at most)
+        if low_top > STEP_LOW_TOP_M or low in joined.values():  # (each cluster in one join at most)
             continue
-        for high, (high_az, high_span, high_near, _, high_bottom, _) in enumerate(shape):
+        for high, (high_az, high_span, high_near, _, high_bottom, high_top) in enumerate(shape):
             if high == low or high in joined or high in joined.values() or high_bottom < STACK_HIGH_BOTTOM_M:
+                continue
+            if low_top > STACK_LOW_TOP_M and not (
+                    high_top - low_top >= STEP_RISE_M[0] and high_top <= STEP_RISE_M[1]
+                    and high_bottom <= low_top + STEP_CONTINUES_M and high_span >= STEP_WIDTH_SHARE * low_span):
                 continue
             gap = high_near - low_far
             apart = wrap_angle(high_az - low_az)  # across the azimuth seam too

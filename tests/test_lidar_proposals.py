@@ -413,3 +413,28 @@ def test_a_car_split_into_its_bumper_and_its_rear_window_is_joined_and_a_queue_o
     under = ground_under(nonground, result.heights_m[~result.ground])
     cars = lidar_proposals(nonground, under, ScanView(nonground, ground_xyz=points[result.ground]))
     assert [r.cls for r in cars] == ["Car"] and cars[0].box.size[0] == pytest.approx(3.9, abs=0.2)
+
+
+def test_a_vans_stepped_back_is_joined_and_a_person_behind_a_car_is_not():
+    """The synthetic van's lower body (1.8 m) ends 1.35 m behind its cab's rear, as a pickup's
+    bed does: seen end-on 33 m behind the driving sensor (seed 21, frame 10) the scan split it
+    into its lower rear (top 1.73 m) and, behind and above it, its cab (1.9-2.1 m). Each was
+    boxed, a Car of 3.9 m and a Van of 5.1 (BEV IoU 0.69 and 0.62), and the track took the
+    car's class and a length between (d21: 2.87 operations per van box). Joined, they are one
+    Van. A person standing behind a car (as high above it, but a third of its width) is not
+    joined to it."""
+    frame = Synthetic(SyntheticConfig(frames=30, seed=21, ego_speed_mps=10.0, ego_yaw_rate_dps=-4.0))[10]
+    truth = next(g for g in frame.gt if g.track_id == 7)
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    joined = lidar_proposals(nonground, under, view, seen=_seen(frame, nonground))
+    on_van = [(r.cls, bev_iou(r.box, truth.box)) for r in joined if bev_iou(r.box, truth.box) > 0]
+    assert len(on_van) == 1 and on_van[0][0] == "Van" and on_van[0][1] > 0.85, on_van
+    apart = lidar_proposals(nonground, under, view, LidarProposalConfig(join_stacked=False),
+                            seen=_seen(frame, nonground))
+    assert max(bev_iou(r.box, truth.box) for r in apart) < 0.75
+
+    car = _rear_profile(20.0, [(0.0, -1.5), (0.0, -0.75), (0.6, -0.7), (1.3, -0.2)])  # top 1.5 m
+    person = np.array([(22.4 + dx, y, z) for dx in (0.0, 0.15) for y in np.arange(-0.25, 0.26, 0.08)
+                       for z in np.arange(-0.7, 0.1, 0.08)])  # 1.0-1.8 m above the ground, 1.1 m behind
+    (box,) = _proposed(car, person, config=LidarProposalConfig())
+    assert box.cls == "Car" and box.box.size[0] == pytest.approx(3.9, abs=0.2)
