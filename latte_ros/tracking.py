@@ -288,7 +288,7 @@ class BoxTracker:
             self.reset()
         if self.stamp_ns is not None:
             dt_ns = stamp_ns - self.stamp_ns
-            if dt_ns < -self.config.loop_reset_s * 1e9 or dt_ns > self.config.max_gap_s * 1e9:
+            if self.starts_over(stamp_ns) or dt_ns > self.config.max_gap_s * 1e9:
                 warnings.append(f"time jumped by {dt_ns / 1e9:+.3f} s: dropping {len(self.tracks)} tracks")
                 self.reset()
             elif dt_ns < 0:
@@ -336,6 +336,11 @@ class BoxTracker:
     def reset(self) -> None:
         self.tracks = []
         self.stamp_ns = None
+
+    def starts_over(self, stamp_ns: int) -> bool:
+        """Whether ``stamp_ns`` lies so far back (``loop_reset_s``) that the source started over
+        (a bag played again): a step at it resets the tracker."""
+        return self.stamp_ns is not None and self.stamp_ns - stamp_ns > self.config.loop_reset_s * 1e9
 
     def snapshot(self) -> TrackerState:
         """The tracker as it is now, for ``restore`` to take it back to (steps change the

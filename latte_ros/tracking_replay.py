@@ -70,7 +70,7 @@ class ReplayTracker:
         tracker's to answer: it ignores it (not remembered) or, for a source that started
         over, resets (the steps before are forgotten)."""
         if self.depth:
-            resets = self._resets(inputs.stamp_ns)
+            resets = self.tracker.starts_over(inputs.stamp_ns)
             if resets:
                 self.history.clear()
             if resets or self.tracker.stamp_ns is None or inputs.stamp_ns >= self.tracker.stamp_ns:
@@ -109,10 +109,6 @@ class ReplayTracker:
             self.history.append(_Remembered(remembered.inputs, self.tracker.snapshot()))
             results.append(self._run(remembered.inputs))
         return results
-
-    def _resets(self, stamp_ns: int) -> bool:
-        config = self.tracker.config
-        return self.tracker.stamp_ns is not None and self.tracker.stamp_ns - stamp_ns > config.loop_reset_s * 1e9
 
     def _run(self, inputs: StepInputs) -> TrackerStep:
         return step_with_refits(self.tracker, inputs.stamp_ns, inputs.measured, inputs.nonground_xyz, self.near_m,
