@@ -17,6 +17,7 @@ import numpy as np
 
 from latte_ros.geometry import Box3D, sight_axes, wrap_angle
 from latte_ros.occlusion import ScanView, Sight
+from latte_ros.quantiles import median
 from latte_ros.sampling import azimuth_step_rad, outline, silhouette_edges, top_edge_z
 
 # Typical (length, width, height) in metres (KITTI means) for completion and classing.
@@ -191,7 +192,7 @@ def _symmetric_heading(facing: np.ndarray, ray: np.ndarray, theta: float, width_
     across = np.array([-depth[1], depth[0]])
     centred = facing - facing.mean(axis=0)
     a, b = centred @ across, centred @ depth
-    face = np.abs(b - np.median(b)) < config.face_on_depth_m
+    face = np.abs(b - median(b)) < config.face_on_depth_m
     if face.sum() < 5 or not 1e-6 < np.ptp(a[face]) <= width_m:
         return None
     a, b = a[face], b[face]

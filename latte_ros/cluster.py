@@ -99,7 +99,7 @@ def _core(local: np.ndarray, candidates: np.ndarray, config: ClusterConfig) -> n
     # neighbours of the candidates can only lie within eps of them: count over that patch only
     low, high = local[candidates].min(axis=0) - config.eps_m, local[candidates].max(axis=0) + config.eps_m
     patch = local[np.all((local >= low) & (local <= high), axis=1)]
-    counts = np.array([len(n) - 1 for n in cKDTree(patch).query_ball_point(local[candidates], config.eps_m)])
+    counts = cKDTree(patch).query_ball_point(local[candidates], config.eps_m, return_length=True) - 1
     return counts >= config.min_neighbors
 
 

@@ -58,6 +58,7 @@ from latte_ros.labels import LabelRecord
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
+from latte_ros.quantiles import median, percentile
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
@@ -216,8 +217,8 @@ def _sight_extent(cluster_xyz: np.ndarray, heights_m: np.ndarray, sensor_xy) -> 
     azimuth = wrap_angle(np.arctan2(offset[:, 1], offset[:, 0]) - middle)
     ranges = np.hypot(offset[:, 0], offset[:, 1])
     low, high = float(azimuth.min()), float(azimuth.max())
-    return (middle + 0.5 * (low + high), 0.5 * (high - low), float(np.percentile(ranges, 5)),
-            float(np.percentile(ranges, 95)), float(np.percentile(heights_m, 2)), float(heights_m.max()))
+    return (middle + 0.5 * (low + high), 0.5 * (high - low), percentile(ranges, 5),
+            percentile(ranges, 95), percentile(heights_m, 2), float(heights_m.max()))
 
 
 def _stands(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
@@ -233,13 +234,13 @@ def _stands(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
     false box and a miss)."""
     if not min_top_m <= float(heights_m.max()) <= max_top_m:
         return False
-    bottom = float(np.percentile(heights_m, 2))
+    bottom = percentile(heights_m, 2)
     if bottom <= max_bottom_m:
         return True
     if not hidden_bottom or bottom > min_top_m:
         return False
     start, end = _near_face(cluster_xyz, view.sensor_xy)
-    ground_z = float(np.median(under_xyz[:, 2]))
+    ground_z = median(under_xyz[:, 2])
     return view.hidden_below(start, end, ground_z, ground_z + bottom)
 
 
@@ -248,7 +249,7 @@ def _near_face(cluster_xyz: np.ndarray, sensor_xy) -> tuple[np.ndarray, np.ndarr
     the range of its nearest points."""
     offset = cluster_xyz[:, :2] - np.asarray(sensor_xy, dtype=float)
     ray, lateral = sight_axes(offset.mean(axis=0))
-    near = float(np.percentile(offset @ ray, 5))
+    near = percentile(offset @ ray, 5)
     across = offset @ lateral
     base = np.asarray(sensor_xy, dtype=float) + near * ray
     return base + across.min() * lateral, base + across.max() * lateral

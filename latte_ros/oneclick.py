@@ -18,6 +18,7 @@ from latte_ros.geometry import Box3D
 from latte_ros.ground import GroundConfig, GroundResult, segment_ground
 from latte_ros.occlusion import ScanView, SightConfig
 from latte_ros.poles import without_poles
+from latte_ros.quantiles import median
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ def local_ground_z(ground_xyz: np.ndarray, x: float, y: float, radius_m: float =
     if ground_xyz is None or len(ground_xyz) == 0:
         return None
     near = np.hypot(ground_xyz[:, 0] - x, ground_xyz[:, 1] - y) <= radius_m
-    return float(np.median(ground_xyz[near, 2])) if near.sum() >= 3 else None
+    return median(ground_xyz[near, 2]) if near.sum() >= 3 else None
 
 
 def annotate_click(nonground_xyz: np.ndarray, click_xyz: np.ndarray,

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from latte_ros.quantiles import percentile
+
 
 @dataclass(frozen=True)
 class PoleConfig:
@@ -37,7 +39,7 @@ def without_poles(points_xyz: np.ndarray, config: PoleConfig = PoleConfig()) -> 
     tops = np.full(shape, -np.inf)
     np.maximum.at(tops, (cells[:, 0], cells[:, 1]), points[:, 2])
     occupied = np.isfinite(tops)
-    roof = np.percentile(tops[occupied], config.roof_percentile)
+    roof = percentile(tops[occupied], config.roof_percentile)
     towers, count = ndimage.label(tops > roof + config.rise_m, structure=np.ones((3, 3)))
     high = points[:, 2] > roof + config.rise_m
     for tower in range(1, count + 1):

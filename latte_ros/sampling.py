@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from latte_ros.geometry import wrap_angle
+from latte_ros.quantiles import median, percentile
 
 RING_BAND_DEG = 0.1     # points this close in elevation are one beam's
 MAX_STEP_DEG = 1.0      # larger gaps between a beam's points are gaps in the object, not steps
@@ -23,7 +24,7 @@ def bearings(points_xy: np.ndarray, sensor_xy=(0.0, 0.0)) -> tuple[np.ndarray, n
     so that an object behind the sensor does not straddle +-pi)."""
     rel = np.asarray(points_xy, dtype=float)[:, :2] - np.asarray(sensor_xy, dtype=float)[:2]
     bearing = np.arctan2(rel[:, 1], rel[:, 0])
-    return np.hypot(rel[:, 0], rel[:, 1]), wrap_angle(bearing - np.median(bearing))
+    return np.hypot(rel[:, 0], rel[:, 1]), wrap_angle(bearing - median(bearing))
 
 
 def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | None:
@@ -41,10 +42,10 @@ def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> floa
     gaps = gaps[(gaps > 1e-6) & (gaps < np.deg2rad(MAX_STEP_DEG))]
     if len(gaps) == 0:
         return None
-    low, median, high = np.percentile(gaps, [25, 50, 75])
+    low, middle, high = (percentile(gaps, q) for q in (25, 50, 75))
     # a spinning LiDAR's rays are evenly spaced (KITTI: quartiles 0.179-0.181 deg); points
     # scattered through a volume, or clouds merged from several sensors, have no one step
-    return float(median) if high <= REGULAR_QUARTILE_RATIO * low else None
+    return middle if high <= REGULAR_QUARTILE_RATIO * low else None
 
 
 def silhouette_edges(points_xy: np.ndarray, sensor_xy, step_rad: float) -> np.ndarray:
@@ -64,7 +65,7 @@ def outline(points_xy: np.ndarray, sensor_xy=(0.0, 0.0), bin_m: float = 0.1) -> 
     """The points facing the sensor: the nearest in each ``bin_m`` wide slice of bearing
     (at the object's median range)."""
     ranges, bearing = bearings(points_xy, sensor_xy)
-    slices = np.floor(bearing * np.median(ranges) / bin_m).astype(np.int64)
+    slices = np.floor(bearing * median(ranges) / bin_m).astype(np.int64)
     order = np.lexsort((ranges, slices))
     _, first = np.unique(slices[order], return_index=True)
     return np.asarray(points_xy)[order[first]]
@@ -89,11 +90,11 @@ def top_edge_z(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | No
         return None
     beam_elevation = np.bincount(ring, elevation[order]) / np.bincount(ring)
     steps = np.diff(beam_elevation)
-    step = float(np.median(steps))
-    if len(steps) >= 3 and np.percentile(steps, 75) > 2.0 * np.percentile(steps, 25):
+    step = median(steps)
+    if len(steps) >= 3 and percentile(steps, 75) > 2.0 * percentile(steps, 25):
         return None  # beams missing from the object, or no one step: nothing to halve
     top, below = order[ring == ring[-1]], order[ring == ring[-1] - 1]
-    reach = float(np.median(horizontal[top]))
+    reach = median(horizontal[top])
     rise = reach * np.tan(step)  # how far apart two beams are at the top's range
     z_top = float(points[top, 2].max())
     if z_top - float(points[below, 2].max()) < 0.5 * rise:
