@@ -293,9 +293,10 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     if tall and _diameter_at_least(cluster_xyz) > np.hypot(config.truck_max_length_m, config.truck_max_width_m) + 1.0:
         return None  # a building's front (most tall clusters), before any fit
-    if tall and len(cluster_xyz) > TALL_FIT_MAX_POINTS:
-        # a truck beside the sensor returns 25k points (40 ms a fit on kitti_raw): one a voxel
-        kept = np.sort(voxel_representatives(cluster_xyz, TALL_FIT_VOXEL_M)[0])
+    if len(cluster_xyz) > FIT_MAX_POINTS:
+        # a vehicle beside the sensor returns up to 30k points (kitti_raw's tanker: 30-80 ms a
+        # fit): one a voxel shapes the same box
+        kept = np.sort(voxel_representatives(cluster_xyz, FIT_VOXEL_M)[0])
         cluster_xyz, under_xyz = cluster_xyz[kept], under_xyz[kept]
     body, ground_z = footprint(cluster_xyz, under_xyz, oneclick)
     body = body[without_poles(body)]  # a post the car stands by
@@ -330,8 +331,8 @@ def _visible_lw(length_m: float, width_m: float) -> list[float]:
     return [round(float(length_m), 3), round(float(width_m), 3)]
 
 
-TALL_FIT_MAX_POINTS = 3000
-TALL_FIT_VOXEL_M = 0.1
+FIT_MAX_POINTS = 3000
+FIT_VOXEL_M = 0.1
 
 
 def _diameter_at_least(points_xyz: np.ndarray) -> float:

@@ -13,7 +13,7 @@ from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.fusion import FusionConfig, frame_proposals, label_points, project
 from latte_ros.geometry import bev_iou
 from latte_ros.ground import ground_under, segment_ground
-from latte_ros.lidar_proposals import LidarProposalConfig, lidar_proposals
+from latte_ros.lidar_proposals import FIT_MAX_POINTS, LidarProposalConfig, lidar_proposals
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import prepare
@@ -57,6 +57,22 @@ def test_vehicles_outside_the_cameras_view_are_proposed_and_clutter_mostly_is_no
     # measured 13 and 2 (seed 7), 13 and 5 (seed 13: bushes as tall as a car, which the tracker
     # confirms less often than the cars: see benchmarks/bench_lidar_proposals.py)
     assert true >= 10 and false <= 0.5 * true, (true, false)
+
+
+def test_cars_beside_the_sensor_are_fitted_from_one_point_a_voxel_as_well_as_from_all():
+    """Two cars 6-7 m from the sensor (seed 7, frame 0) return 5689 and 4644 points; above
+    FIT_MAX_POINTS a proposal's fit takes one point per FIT_VOXEL_M voxel (kitti_raw's tanker
+    beside the sensor: 30k points, 30-80 ms a fit). Measured: BEV IoU 0.968 and 0.968 (all
+    points: 0.956 and 0.963)."""
+    frame = Synthetic(SyntheticConfig(frames=1, seed=7))[0]
+    near = [g for g in frame.gt if g.extra["num_points"] > FIT_MAX_POINTS]
+    assert len(near) == 2
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    proposed = lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere"))
+    for truth in near:
+        best = max(proposed, key=lambda r: bev_iou(r.box, truth.box))
+        assert best.cls == "Car" and best.extra["num_points"] > FIT_MAX_POINTS
+        assert bev_iou(best.box, truth.box) > 0.93
 
 
 def _box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> np.ndarray:
