@@ -1,7 +1,7 @@
 """What a click on a frame the tracker has stepped already costs box_tracker: its frame's
 step and every step since are redone (``tracking_replay.ReplayTracker``). Times the redo of
 the last 1, 5, 10 and 20 steps against one ordinary step, and the state snapshot every step
-now takes, on kitti_raw (../shared) or, without it, the synthetic street; no image model
+now takes, and the memory its clouds hold, on kitti_raw (../shared) or, without it, the synthetic street; no image model
 (the LiDAR's own proposals), as box_tracker gets them from image_fusion.
 Run: .venv/bin/python benchmarks/bench_late_click.py
 """
@@ -75,10 +75,14 @@ def main() -> None:
     print(f"{source}: {len(inputs)} frames, {len(replay.tracker.tracks)} tracks at the end")
     print(f"one step: {one_step_ms:.1f} ms plain, {replay_s / len(inputs) * 1e3:.1f} ms remembered "
           f"(snapshot {np.median(snapshot) * 1e3:.2f} ms)")
+    held = sum(r.inputs.nonground_xyz.nbytes for r in replay.history)
+    wide = sum(r.inputs.widened().nonground_xyz.nbytes for r in replay.history)
+    print(f"the history's {len(replay.history)} clouds: {held / 2 ** 20:.1f} MiB held "
+          f"({wide / 2 ** 20:.1f} MiB in float64, {held / wide:.2f}x)")
     for back in (1, 5, 10, 20):
         if back > len(replay.history):
             continue
-        target = replay.history[-back].inputs
+        target = replay.history[-back].inputs.widened()
         state = replay.tracker.snapshot()
         history, click = list(replay.history), click_on(target)
         start = time.perf_counter()

@@ -44,6 +44,22 @@ class StepInputs:
     nonground_xyz: np.ndarray | None = None
     T_world_from_sensor: np.ndarray | None = None
 
+    def compact(self) -> StepInputs:
+        """These inputs with the cloud held in float32 where that loses nothing (a cloud read
+        from a PointCloud2 or a KITTI scan is float32 widened): the history holds 20 clouds,
+        29 MB of kitti_raw's in float64."""
+        cloud = self.nonground_xyz
+        if cloud is None or cloud.dtype != np.float64:
+            return self
+        narrow = cloud.astype(np.float32)
+        return replace(self, nonground_xyz=narrow) if np.array_equal(narrow, cloud) else self
+
+    def widened(self) -> StepInputs:
+        """These inputs with a compacted cloud in float64 again, as the step first took it."""
+        cloud = self.nonground_xyz
+        return self if cloud is None or cloud.dtype != np.float32 else replace(
+            self, nonground_xyz=cloud.astype(np.float64))
+
 
 @dataclass(frozen=True)
 class _Remembered:
@@ -74,7 +90,7 @@ class ReplayTracker:
             if resets:
                 self.history.clear()
             if resets or self.tracker.stamp_ns is None or inputs.stamp_ns >= self.tracker.stamp_ns:
-                self.history.append(_Remembered(inputs, self.tracker.snapshot()))
+                self.history.append(_Remembered(inputs.compact(), self.tracker.snapshot()))
         return self._run(inputs)
 
     def is_late(self, stamp_ns: int, measured: list[LabelRecord]) -> bool:
@@ -99,15 +115,15 @@ class ReplayTracker:
             own = redone[0].inputs
             redone[0] = replace(redone[0], inputs=replace(own, measured=own.measured + list(measured)))
         else:  # its frame's own step never came (its proposals were lost): it gets one now
-            redone.insert(0, _Remembered(StepInputs(stamp_ns, list(measured), nonground_xyz, T_world_from_sensor),
-                                         redone[0].before))
+            redone.insert(0, _Remembered(StepInputs(stamp_ns, list(measured), nonground_xyz,
+                                                    T_world_from_sensor).compact(), redone[0].before))
         for _ in range(len(self.history) - first):
             self.history.pop()
         self.tracker.restore(redone[0].before)
         results = []
         for remembered in redone:
             self.history.append(_Remembered(remembered.inputs, self.tracker.snapshot()))
-            results.append(self._run(remembered.inputs))
+            results.append(self._run(remembered.inputs.widened()))
         return results
 
     def _run(self, inputs: StepInputs) -> TrackerStep:

@@ -75,6 +75,24 @@ def test_a_late_click_gives_the_labels_a_click_in_time_gives(street):
     assert [r.boxes for r in again] == [e.boxes for e in expected[3:]]
 
 
+def test_the_history_holds_a_float32_scan_in_float32_and_any_other_cloud_as_it_came(street):
+    """The synthetic scan is float32 widened to float64: the history holds it in half the
+    memory, and the redone steps (above) see it as it was; a cloud float32 would round is
+    held as it came."""
+    inputs, _ = street
+    replay = _tracker()
+    for i in inputs[:3]:
+        replay.step(i)
+    held = [r.inputs.nonground_xyz for r in replay.history]
+    assert all(h.dtype == np.float32 and h.nbytes * 2 == i.nonground_xyz.nbytes for h, i in zip(held, inputs))
+    assert all(np.array_equal(r.inputs.widened().nonground_xyz, i.nonground_xyz) and
+               r.inputs.widened().nonground_xyz.dtype == np.float64 for r, i in zip(replay.history, inputs))
+    fine = inputs[3].nonground_xyz + 1e-9  # no longer a float32 value
+    replay.step(StepInputs(inputs[3].stamp_ns, inputs[3].measured, fine))
+    assert replay.history[-1].inputs.nonground_xyz is fine
+    assert StepInputs(0, []).compact().nonground_xyz is None
+
+
 def test_a_late_click_on_a_frame_whose_step_never_came_gets_it_a_step():
     replay = _tracker()
     for k in (0, 1, 3):  # frame 2's proposals were lost
