@@ -292,8 +292,10 @@ def _label_semantic(points_xyz: np.ndarray, image_labels: ImageLabels, projectio
         for cluster in euclidean_clusters(shrink_along_ray(blob_xyz, ray, config.blob_radial_scale),
                                           eps_m=config.cluster_eps_m, min_points=config.min_instance_points):
             cluster = in_blob[cluster]
-            instances.extend(_split_by_kind(cluster, component_of[members_all[cluster]], classes[cluster],
-                                            image_labels.classes, config.min_instance_points))
+            for part, components in _split_by_kind(cluster, component_of[members_all[cluster]], classes[cluster],
+                                                   image_labels.classes, config.min_instance_points):
+                instances.extend(_split_vehicles(points_xyz, members_all, part, components,
+                                                 component_of[members_all[part]], classes[part], image_labels.classes))
     votes = [_vote(classes[cluster], scores[cluster], image_labels.classes) for cluster, _ in instances]
     large = [len(cluster) >= config.min_component_share * component_size[c].sum() for cluster, c in instances]
     claims = _claims([c for _, c in instances], [image_labels.classes[w] for w, _ in votes], large,
@@ -463,6 +465,42 @@ def _split_by_kind(cluster: np.ndarray, cluster_components: np.ndarray, cluster_
     return [(cluster[part], np.array(group)) for part, group in zip(parts, groups.values())]
 
 
+VEHICLE_OF_ITS_OWN_M = 2.5  # a vehicle instance's LiDAR object this long (BEV) is a vehicle by itself
+
+
+def _split_vehicles(points_xyz: np.ndarray, members_all: np.ndarray, cluster: np.ndarray, components: np.ndarray,
+                    cluster_components: np.ndarray, cluster_classes: np.ndarray,
+                    class_names: tuple[str, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(members, components) of one vehicle-kind semantic instance, one per LiDAR object in it
+    as long as a vehicle (``VEHICLE_OF_ITS_OWN_M``) when there are two or more: the cars parked
+    in a row along the road, seen down it, are one image blob whose gaps along the ray count
+    little, and were one 10 m "Truck". The smaller objects in it (a mirror, a wheel, a column
+    of a side seen at a grazing angle) go with the nearest long one; a truck's side seen at a
+    grazing angle, columns metres apart with at most one long stretch, stays one instance."""
+    majority = class_names[int(np.bincount(cluster_classes).argmax())]
+    if KIND.get(majority) != "vehicle" or len(components) < 2:
+        return [(cluster, components)]
+    xy = points_xyz[members_all[cluster], :2]
+    on = {int(c): cluster_components == c for c in components}
+    long = [c for c, mask in on.items() if mask.sum() >= 2 and _main_extent(xy[mask]) >= VEHICLE_OF_ITS_OWN_M]
+    if len(long) < 2:
+        return [(cluster, components)]
+    centres = np.array([xy[on[c]].mean(axis=0) for c in long])
+    groups: dict[int, list[int]] = {c: [c] for c in long}
+    for c, mask in on.items():
+        if c not in groups:
+            nearest = long[int(np.argmin(np.hypot(*(centres - xy[mask].mean(axis=0)).T)))]
+            groups[nearest].append(c)
+    return [(cluster[np.isin(cluster_components, group)], np.array(group)) for group in groups.values()]
+
+
+def _main_extent(points_xy: np.ndarray) -> float:
+    """The points' extent along their main axis (BEV, m)."""
+    xy = points_xy - points_xy.mean(axis=0)
+    main_axis = np.linalg.eigh(np.cov(xy.T))[1][:, -1]
+    return float(np.ptp(xy @ main_axis))
+
+
 def _adopted(points_xyz: np.ndarray, whole: np.ndarray, in_columns: np.ndarray, members: np.ndarray, cls: str,
              max_ratio: float) -> np.ndarray:
     """The points an instance of ``cls`` (``members``) takes of its LiDAR object (mask
@@ -480,9 +518,7 @@ def _within_class_length(points_xyz: np.ndarray, cls: str, max_ratio: float) -> 
     typical = TYPICAL_SIZE.get(cls)
     if typical is None or len(points_xyz) < 2:
         return True
-    xy = points_xyz[:, :2] - points_xyz[:, :2].mean(axis=0)
-    main_axis = np.linalg.eigh(np.cov(xy.T))[1][:, -1]
-    return float(np.ptp(xy @ main_axis)) <= max_ratio * typical[0]
+    return _main_extent(points_xyz[:, :2]) <= max_ratio * typical[0]
 
 
 def _components(points_xyz: np.ndarray, among: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:

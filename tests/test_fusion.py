@@ -643,6 +643,56 @@ def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     assert sorted(len(i.members) for i in labels.instances) == [len(cars) // 2, len(cars) // 2]
 
 
+def _parked_car(x_rear: float, y_side: float, length: float = 4.0, width: float = 1.7) -> tuple[np.ndarray, Box3D]:
+    """(points on the rear, near side and roof a sensor at the origin sees, box) of a car
+    parked along the road (+x), its rear at ``x_rear`` and its near side at ``y_side``."""
+    zs, step = np.arange(-1.45, -0.25, 0.08), 0.08
+    rear = [(x_rear, y_side + dy, z) for dy in np.arange(0.0, width, step) for z in zs]
+    side = [(x_rear + dx, y_side, z) for dx in np.arange(0.0, length, step) for z in zs]
+    roof = [(x_rear + dx, y_side + dy, -0.23) for dx in np.arange(0.5, length - 0.5, step)
+            for dy in np.arange(0.0, width, 0.2)]
+    box = Box3D((x_rear + length / 2, y_side + width / 2, -0.98), (length, width, 1.5), 0.0)
+    return np.array(rear + side + roof), box
+
+
+def test_cars_parked_in_a_row_painted_as_one_blob_are_one_box_each():
+    """Seen down the road, two cars parked 1.2 m apart are one painted blob, and with the gap
+    along the ray counting little (the grazing side above) they were one 9 m instance: a
+    Truck over both (the synthetic street, seed 26: BEV IoU 0.23 and 0.31 with the cars).
+    Each LiDAR object in it as long as a vehicle is one now, and its size names it a car."""
+    calib = Synthetic(SyntheticConfig(frames=1)).calib
+    width, height = calib.image_size
+    (first, first_box), (second, second_box) = _parked_car(8.0, 4.5), _parked_car(13.2, 4.5)
+    points = np.vstack([first, second])
+    projection = project(points, calib, width, height)
+    assert projection.visible.mean() > 0.9
+    painted = ImageLabels(class_map=_painted_hull(projection, np.arange(len(points)), (height, width)),
+                          score_map=np.full((height, width), 0.9, np.float32), classes=("Truck",))
+    labels = label_points(points, painted, projection)
+    assert sorted(len(i.members) for i in labels.instances) == sorted([len(first), len(second)])
+    ground = np.array([(x, y, -1.73) for x in np.arange(2, 22, 0.5) for y in np.arange(0, 9, 0.5)])
+    boxes = proposals(points, labels, ground)
+    for truth in (first_box, second_box):
+        best = max(boxes, key=lambda r: bev_iou(r.box, truth))
+        assert best.cls == "Car" and bev_iou(best.box, truth) > 0.7, (best.cls, bev_iou(best.box, truth))
+
+
+def test_the_parked_cars_the_shipped_model_paints_as_a_truck_are_boxed_as_cars():
+    """The synthetic street, seed 26, frame 0: the shipped segmenter paints two cars parked
+    in a row 10 and 14 m out as Truck. Measured: Car at BEV IoU 0.95 and 0.82 (before: one
+    Truck over both, 0.31 and 0.23)."""
+    frame = Synthetic(SyntheticConfig(frames=30, seed=26))[0]
+    prepared = prepare(xyz_array(frame.points, np.float64))
+    nonground = prepared.nonground_xyz
+    projection = project(nonground, frame.calib, frame.image.shape[1], frame.image.shape[0])
+    labels = label_points(nonground, open_model("synthetic")(frame.image), projection)
+    boxes = proposals(nonground, labels, prepared.ground)
+    for track_id in (11, 12):
+        truth = next(g for g in frame.gt if g.track_id == track_id)
+        best = max(boxes, key=lambda r: bev_iou(r.box, truth.box))
+        assert best.cls == "Car" and bev_iou(best.box, truth.box) > 0.75, (track_id, best.cls)
+
+
 def test_proposals_in_kittis_dontcare_regions_are_not_false():
     """KITTI marks regions of unlabelled objects DontCare (2D only); as in KITTI's own
     evaluation, a proposal there is neither right nor false. Frame 007347 has four."""
