@@ -281,6 +281,11 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
              config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
     """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
+    if float(heights_m.max()) > config.max_top_m and \
+            _diameter_at_least(cluster_xyz) <= np.hypot(config.max_length_m, config.max_width_m) + POLE_REACH_M:
+        # a post or a sign beside a car is no part of it: it would make the car a van's height or more
+        kept = without_poles(cluster_xyz)
+        cluster_xyz, heights_m, under_xyz = cluster_xyz[kept], heights_m[kept], under_xyz[kept]
     tall = config.trucks and _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m,
                                      config.max_top_m, config.truck_max_top_m)
     if not tall and not _stands(cluster_xyz, heights_m, under_xyz, view, config.max_bottom_m, config.min_top_m,
@@ -332,6 +337,7 @@ def _visible_lw(length_m: float, width_m: float) -> list[float]:
 
 
 FIT_MAX_POINTS = 3000
+POLE_REACH_M = 1.0  # how far beyond a vehicle's diagonal a post beside it may stand
 FIT_VOXEL_M = 0.1
 
 

@@ -75,6 +75,20 @@ def test_cars_beside_the_sensor_are_fitted_from_one_point_a_voxel_as_well_as_fro
         assert bev_iou(best.box, truth.box) > 0.93
 
 
+def test_a_parked_car_with_a_post_beside_it_is_proposed_as_a_car():
+    """The synthetic street, seed 72: a car parked 20 m behind the sensor is one cluster with
+    the post beside it (57 of its 457 points), whose top (2.39 m) made it taller than a van
+    and no vehicle: missed in all 30 frames (s72: 0.964 -> 0.734 operations per object over
+    the whole scan). Without the post it is a car (measured BEV IoU 0.89)."""
+    frame = Synthetic(SyntheticConfig(frames=30, seed=72))[0]
+    truth = next(g for g in frame.gt if g.track_id == 12)
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    proposed = lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere"))
+    best = max(proposed, key=lambda r: bev_iou(r.box, truth.box))
+    assert best.cls == "Car" and bev_iou(best.box, truth.box) > 0.8
+    assert best.box.size[2] < 1.8 and best.extra["num_points"] > 400  # the post's points counted, not boxed
+
+
 def _box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> np.ndarray:
     """Points on the two faces and the top of an upright box that face a sensor at the origin."""
     (cx, cy), (length, width, height) = centre_xy, size_lwh
