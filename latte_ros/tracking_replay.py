@@ -47,7 +47,7 @@ class StepInputs:
     def compact(self) -> StepInputs:
         """These inputs with the cloud held in float32 where that loses nothing (a cloud read
         from a PointCloud2 or a KITTI scan is float32 widened): the history holds 20 clouds,
-        29 MB of kitti_raw's in float64."""
+        33 MiB of kitti_raw's in float64, 16.5 in float32."""
         cloud = self.nonground_xyz
         if cloud is None or cloud.dtype != np.float64:
             return self
