@@ -21,9 +21,9 @@ def percentile(values: np.ndarray, q: float) -> float:
     if not 0.0 <= q <= 100.0:
         raise ValueError(f"percentile must be within 0-100, got {q}")
     position = (len(sample) - 1) * (q / 100.0)
-    below = min(int(math.floor(position)), len(sample) - 1)
+    below = int(math.floor(position))  # at most len - 1: q is at most 100
     above = min(below + 1, len(sample) - 1)
-    ordered = np.partition(sample, (below, above)) if above != below else np.partition(sample, below)
+    ordered = np.partition(sample, (below, above))
     low, high = float(ordered[below]), float(ordered[above])
     weight = position - below
     # numpy's interpolation, from the nearer end so that it is exact at either one

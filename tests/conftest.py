@@ -10,6 +10,7 @@ import random
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SHARED = Path(os.environ.get("LATTE_SHARED", Path(__file__).resolve().parents[2] / "shared"))
@@ -24,6 +25,17 @@ def shared_path(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"real data not available: {path} (../shared is absent on this machine)")
     return path
+
+
+def box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> np.ndarray:
+    """Points on the two faces and the top of an upright box that face a sensor at the origin."""
+    (cx, cy), (length, width, height) = centre_xy, size_lwh
+    near_x, near_y = cx - np.sign(cx) * length / 2, cy - np.sign(cy) * width / 2
+    xs, ys, zs = (np.arange(-s / 2, s / 2 + 1e-9, step_m) for s in (length, width, height))
+    face_x = np.array([(near_x, cy + y, bottom_z + height / 2 + z) for y in ys for z in zs])
+    face_y = np.array([(cx + x, near_y, bottom_z + height / 2 + z) for x in xs for z in zs])
+    top = np.array([(cx + x, cy + y, bottom_z + height) for x in xs for y in ys])
+    return np.vstack([face_x, face_y, top])
 
 
 def rewrite_bag(source, target, edit) -> None:

@@ -10,7 +10,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from conftest import MODELS, detector_fusion, shared_path
+from conftest import MODELS, box_surface, detector_fusion, shared_path
 from latte_ros.calibration import Calibration
 from latte_ros.datasets.kitti import KittiObject, KittiRaw
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
@@ -643,18 +643,6 @@ def test_semantic_blob_joins_a_grazing_side_and_splits_objects_apart_in_depth():
     assert sorted(len(i.members) for i in labels.instances) == [len(cars) // 2, len(cars) // 2]
 
 
-def _parked_car(x_rear: float, y_side: float, length: float = 4.0, width: float = 1.7) -> tuple[np.ndarray, Box3D]:
-    """(points on the rear, near side and roof a sensor at the origin sees, box) of a car
-    parked along the road (+x), its rear at ``x_rear`` and its near side at ``y_side``."""
-    zs, step = np.arange(-1.45, -0.25, 0.08), 0.08
-    rear = [(x_rear, y_side + dy, z) for dy in np.arange(0.0, width, step) for z in zs]
-    side = [(x_rear + dx, y_side, z) for dx in np.arange(0.0, length, step) for z in zs]
-    roof = [(x_rear + dx, y_side + dy, -0.23) for dx in np.arange(0.5, length - 0.5, step)
-            for dy in np.arange(0.0, width, 0.2)]
-    box = Box3D((x_rear + length / 2, y_side + width / 2, -0.98), (length, width, 1.5), 0.0)
-    return np.array(rear + side + roof), box
-
-
 def test_cars_parked_in_a_row_painted_as_one_blob_are_one_box_each():
     """Seen down the road, two cars parked 1.2 m apart are one painted blob, and with the gap
     along the ray counting little (the grazing side above) they were one 9 m instance: a
@@ -662,7 +650,9 @@ def test_cars_parked_in_a_row_painted_as_one_blob_are_one_box_each():
     Each LiDAR object in it as long as a vehicle is one now, and its size names it a car."""
     calib = Synthetic(SyntheticConfig(frames=1)).calib
     width, height = calib.image_size
-    (first, first_box), (second, second_box) = _parked_car(8.0, 4.5), _parked_car(13.2, 4.5)
+    size = (4.0, 1.7, 1.5)  # parked along the road (+x), their near sides 4.5 m to the left
+    first_box, second_box = (Box3D((x, 5.35, -0.98), size, 0.0) for x in (10.0, 15.2))
+    first, second = (box_surface(box.center[:2], size, -1.73) for box in (first_box, second_box))
     points = np.vstack([first, second])
     projection = project(points, calib, width, height)
     assert projection.visible.mean() > 0.9

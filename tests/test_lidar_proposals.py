@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from conftest import box_surface, shared_path
 from latte_ros.datasets.kitti import KittiRaw
 from latte_ros.datasets.synthetic import CLASS_IDS, Synthetic, SyntheticConfig
 from latte_ros.fusion import FusionConfig, frame_proposals, label_points, project
@@ -89,26 +89,15 @@ def test_a_parked_car_with_a_post_beside_it_is_proposed_as_a_car():
     assert best.box.size[2] < 1.8 and best.extra["num_points"] > 400  # the post's points counted, not boxed
 
 
-def _box_surface(centre_xy, size_lwh, bottom_z: float, step_m: float = 0.08) -> np.ndarray:
-    """Points on the two faces and the top of an upright box that face a sensor at the origin."""
-    (cx, cy), (length, width, height) = centre_xy, size_lwh
-    near_x, near_y = cx - np.sign(cx) * length / 2, cy - np.sign(cy) * width / 2
-    xs, ys, zs = (np.arange(-s / 2, s / 2 + 1e-9, step_m) for s in (length, width, height))
-    face_x = np.array([(near_x, cy + y, bottom_z + height / 2 + z) for y in ys for z in zs])
-    face_y = np.array([(cx + x, near_y, bottom_z + height / 2 + z) for x in xs for z in zs])
-    top = np.array([(cx + x, cy + y, bottom_z + height) for x in xs for y in ys])
-    return np.vstack([face_x, face_y, top])
-
-
 def test_a_car_and_a_person_are_proposed_and_a_wall_a_pole_a_hedge_and_a_tree_crown_are_not():
     gx, gy = np.meshgrid(np.arange(-30, 30, 0.25), np.arange(-30, 30, 0.25))
     ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
-    car = _box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7)
-    clutter = [_box_surface((-15.0, 8.0), (12.0, 0.3, 3.5), -1.7),   # a wall
-               _box_surface((8.0, -6.0), (0.2, 0.2, 4.5), -1.7),     # a pole
-               _box_surface((-8.0, -9.0), (4.0, 1.0, 0.9), -1.7),    # a hedge
-               _box_surface((5.0, 10.0), (0.5, 0.4, 1.75), -1.7),    # a person
-               _box_surface((-12.0, -3.0), (3.0, 2.0, 1.8), 0.5)]    # a tree crown, 2.2 m up
+    car = box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7)
+    clutter = [box_surface((-15.0, 8.0), (12.0, 0.3, 3.5), -1.7),   # a wall
+               box_surface((8.0, -6.0), (0.2, 0.2, 4.5), -1.7),     # a pole
+               box_surface((-8.0, -9.0), (4.0, 1.0, 0.9), -1.7),    # a hedge
+               box_surface((5.0, 10.0), (0.5, 0.4, 1.75), -1.7),    # a person
+               box_surface((-12.0, -3.0), (3.0, 2.0, 1.8), 0.5)]    # a tree crown, 2.2 m up
     points = np.vstack([ground, car, *clutter])
     result = segment_ground(points)
     nonground = points[~result.ground]
@@ -263,7 +252,7 @@ def test_a_van_as_wide_as_a_truck_but_no_taller_than_a_van_is_proposed_as_a_van(
     behind the sensor unboxed for all 30 frames: whole-scan operations 0.981 -> 0.749)."""
     gx, gy = np.meshgrid(np.arange(-30, 30, 0.25), np.arange(-30, 30, 0.25))
     ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
-    points = np.vstack([ground, _box_surface((-14.0, -6.0), (5.2, 2.45, 2.1), -1.7)])
+    points = np.vstack([ground, box_surface((-14.0, -6.0), (5.2, 2.45, 2.1), -1.7)])
     result = segment_ground(points)
     nonground = points[~result.ground]
     under = ground_under(nonground, result.heights_m[~result.ground])
@@ -295,9 +284,9 @@ def test_a_truck_taller_than_a_van_is_a_candidate_its_motion_confirms_and_a_wall
     beams end below its first storey); a wall as tall shows one long face and is not. On the
     9 synthetic scenes the whole scan's operations per object went 5.424 -> 4.997 (a truck
     driving behind the sensor in two scenes had never been boxed)."""
-    truck = _box_surface((-20.0, 6.0), (9.5, 2.5, 3.2), -1.7)
+    truck = box_surface((-20.0, 6.0), (9.5, 2.5, 3.2), -1.7)
     rear = _face(25.0, 1.25, -1.4, 1.5)  # 2.5 m wide, up to 3.2 m above the ground
-    wall = _box_surface((-15.0, -12.0), (12.0, 0.3, 3.5), -1.7)
+    wall = box_surface((-15.0, -12.0), (12.0, 0.3, 3.5), -1.7)
     proposed = _proposed(truck, rear, wall)
     assert sorted((r.cls, bool(r.extra.get("moving_only"))) for r in proposed) == [("Truck", True)] * 2
     side = min(proposed, key=lambda r: r.box.center[0])
@@ -313,9 +302,9 @@ def test_a_truck_passing_close_by_under_the_highest_beam_is_a_truck_candidate():
     """6 m off, a 3.2 m truck's top lies above the highest beam: the LiDAR sees its lowest
     2 m alone, a van's height but no van's length. Where the scan's beams reach higher (a
     pole's top up there), a 9.5 m long, 2 m tall thing is no vehicle."""
-    low = _box_surface((2.0, 7.25), (9.5, 2.5, 2.0), -1.7)  # what the beams show of it
+    low = box_surface((2.0, 7.25), (9.5, 2.5, 2.0), -1.7)  # what the beams show of it
     assert [(r.cls, r.extra.get("moving_only")) for r in _proposed(low)] == [("Truck", True)]
-    pole = _box_surface((5.0, -8.0), (0.2, 0.2, 8.0), -1.7)
+    pole = box_surface((5.0, -8.0), (0.2, 0.2, 8.0), -1.7)
     assert [r.cls for r in _proposed(low, pole)] == []
 
 
@@ -393,7 +382,7 @@ def test_a_person_whose_legs_something_nearer_hides_is_a_candidate_and_a_floatin
 
     gx, gy = np.meshgrid(np.arange(-30, 30, 0.2), np.arange(-30, 30, 0.2))
     ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)])
-    sign = _box_surface((12.0, 4.0), (0.5, 0.4, 1.1), -0.9)  # 0.8-1.9 m above the ground
+    sign = box_surface((12.0, 4.0), (0.5, 0.4, 1.1), -0.9)  # 0.8-1.9 m above the ground
     wall = _face(9.0, 1.5, -1.7, -0.6) + np.array([0.0, 3.0, 0.0])  # 1.1 m tall, in front of it
     behind = ground[:, 0] > 9.0  # what the wall hides: rays crossing x = 9 m below its top
     at_wall = ground[behind] * (9.0 / ground[behind, :1])
