@@ -2,9 +2,9 @@
 
 Online, a track starts at the first frame the image model proposed its object; in the
 frames before, the object was often there already (a pedestrian the model missed at 30 m,
-a car still half hidden), but nothing was proposed. Once a run is labelled, each track of
-at least ``min_track_frames`` frames is predicted backwards from its first two boxes, at
-constant velocity in the cloud's frame, and re-fitted on that earlier frame's points (as
+a car still half hidden), but nothing was proposed. Once a run is labelled, each track
+measured in at least ``min_track_frames`` frames is predicted backwards from its first two
+boxes, at constant velocity in the cloud's frame, and re-fitted on that earlier frame's points (as
 the tracker re-fits a coasting track: ``tracking_refit``). It goes on, frame by frame, while
 the re-fit finds the object's points and lands on no other box, up to ``max_frames``.
 
@@ -40,7 +40,12 @@ class BackfillConfig:
     # person the LiDAR proposes is reported only 0.8 s after it starts to move). Without the
     # LiDAR's person candidates, 5 -> 15: 3.243 -> 3.273 and 14.133 -> 13.854.
     max_frames: int = 15
-    min_track_frames: int = 5    # tracks with fewer boxes are not carried back
+    # tracks measured in fewer frames are not carried back. The frames a track was measured
+    # in before it was reported count (``extra.hits`` of its first box): a walker the LiDAR
+    # proposed is reported only once it has moved for 0.8 s, maybe 3 frames before a run
+    # ends, and is no more likely false for that (9 synthetic scenes, whole scan 4.542 ->
+    # 4.355 operations per object; nothing worse)
+    min_track_frames: int = 5
     max_overlap_iou: float = 0.1  # a re-fit overlapping another box (BEV) is that object's
     near_m: float = 2.0          # a re-fit within this of another box of the frame is not made
     # a vehicle's carried box keeps its track's size (9 synthetic scenes, whole scan 4.997 ->
@@ -65,14 +70,16 @@ def needed_frames(records_by_frame: dict[int, list[LabelRecord]], config: Backfi
 
 
 def _starts(records_by_frame, config: BackfillConfig) -> dict[int, int]:
-    """Track id -> its first frame, for tracks long enough to carry back."""
+    """Track id -> its first frame, for tracks measured long enough to carry back."""
     frames_of: dict[int, list[int]] = defaultdict(list)
-    for frame, records in records_by_frame.items():
-        for record in records:
+    measured_before: dict[int, int] = {}
+    for frame in sorted(records_by_frame):
+        for record in records_by_frame[frame]:
             if record.track_id >= 0 and record.box is not None and record.source != BACKFILL_SOURCE:
                 frames_of[record.track_id].append(frame)
-    return {track: min(frames) for track, frames in frames_of.items()
-            if len(frames) >= config.min_track_frames and min(frames) + 1 in frames}
+                measured_before.setdefault(record.track_id, max(int(record.extra.get("hits", 1)) - 1, 0))
+    return {track: frames[0] for track, frames in frames_of.items()
+            if len(frames) + measured_before[track] >= config.min_track_frames and frames[0] + 1 in frames}
 
 
 def backfill(records_by_frame: dict[int, list[LabelRecord]], points_of: Callable[[int], np.ndarray | None],

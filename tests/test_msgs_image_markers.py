@@ -59,7 +59,7 @@ def test_camera_info_round_trip_and_uncalibrated_error():
 def _records():
     return [LabelRecord(frame=3, cls="Car", box=Box3D((10.0, -2.0, -0.8), (4.1, 1.7, 1.5), 0.7), track_id=12,
                         score=0.875, source="tracker",
-                        extra={"num_points": 412, "visible_lw": [3.2, 1.55], "measured_by": "refit"}),
+                        extra={"num_points": 412, "visible_lw": [3.2, 1.55], "measured_by": "refit", "hits": 9}),
             LabelRecord(frame=3, cls="Pedestrian", box=Box3D((5.0, 3.0, -0.9), (0.8, 0.6, 1.8), -2.5),
                         track_id=4, score=0.5, source="click"),
             LabelRecord(frame=3, cls="Cyclist", box=Box3D((-6.0, -5.0, -0.9), (1.8, 0.7, 1.7), 0.1), track_id=9,
@@ -86,6 +86,6 @@ def test_marker_array_round_trip(factory):
         assert decoded.score == pytest.approx(original.score) and decoded.source == original.source
         assert np.allclose(decoded.box.as_array(), original.box.as_array())
         assert decoded.box.frame_id == "velodyne" and decoded.stamp_ns == 3 * 10 ** 8 and decoded.frame == 3
-        # the points a box was fitted to, their extent, what last measured its track, when known,
-        # whether the LiDAR alone proposed it, and whether only motion confirms it
+        # the points a box was fitted to, their extent, what last measured its track and how
+        # often it was measured, when known, whether the LiDAR alone proposed it, and whether only motion confirms it
         assert decoded.extra == original.extra

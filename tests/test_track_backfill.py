@@ -3,6 +3,8 @@ with exact ground truth."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -112,6 +114,27 @@ def test_short_tracks_and_frames_without_points_are_not_carried_back(scene):
     # the points of frame FIRST-2 cannot be read: the track is carried back one frame only
     partly = backfill(labels, lambda frame: None if frame == FIRST - 2 else points[frame])
     assert {k for k, v in partly.items() if any(r.source == BACKFILL_SOURCE for r in v)} == {FIRST - 1}
+
+
+def test_a_track_measured_before_it_was_reported_counts_those_frames(scene):
+    """A walker the LiDAR proposed is reported once it has moved for 0.8 s: near a run's end
+    that leaves it 3 boxes, though the tracker measured it in 8 frames (``extra.hits``)."""
+    frames, points = scene
+    ids = _moving_objects(frames, points)
+    first = len(frames) - 3
+    short = _tracker_labels(frames, ids, first=first)
+    reported_late = {k: [replace(r, extra={"hits": 6 + k - first}) for r in records] for k, records in short.items()}
+    assert needed_frames(reported_late) == set(range(0, first))
+    filled = backfill(reported_late, points.get, BackfillConfig(max_frames=3))
+    for k in range(first - 3, first):
+        added = [r for r in filled[k] if r.source == BACKFILL_SOURCE]
+        assert len(added) == len(ids), k
+        for record in added:
+            truth = next(g for g in frames[k].gt if g.track_id == record.track_id - 100)
+            assert bev_iou(record.box, truth.box) > 0.5, (k, record)
+    # measured in 4 frames in all (one before its 3 boxes): still too short
+    once_before = {k: [replace(r, extra={"hits": 2 + k - first}) for r in records] for k, records in short.items()}
+    assert backfill(once_before, points.get) == once_before
 
 
 def test_a_box_is_not_carried_onto_another_objects_box(scene):

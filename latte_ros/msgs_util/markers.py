@@ -64,6 +64,7 @@ def box_marker(record: LabelRecord, stamp_ns: int, frame_id: str, factory: Messa
              + (f";points={int(record.extra['num_points'])}" if "num_points" in record.extra else "")
              + (";visible={:.3f},{:.3f}".format(*record.extra["visible_lw"]) if "visible_lw" in record.extra else "")
              + (f";measured_by={record.extra['measured_by']}" if "measured_by" in record.extra else "")
+             + (f";hits={int(record.extra['hits'])}" if "hits" in record.extra else "")
              + (";lidar_only=1" if record.extra.get("lidar_only") else "")
              + (";moving_only=1" if record.extra.get("moving_only") else ""))
 
@@ -108,6 +109,8 @@ def marker_to_record(marker: Any, frame: int = -1) -> LabelRecord:
         extra["visible_lw"] = [float(v) for v in meta["visible"].split(",")[:2]]
     if "measured_by" in meta:
         extra["measured_by"] = meta["measured_by"]
+    if "hits" in meta:  # a track's measurements so far, those before it was reported too (backfill)
+        extra["hits"] = int(meta["hits"])
     if meta.get("lidar_only") == "1":  # proposed by the LiDAR alone, no image looked (lidar_proposals)
         extra["lidar_only"] = True
     if meta.get("moving_only") == "1":  # a person-sized cluster: a track of it is reported once it moves
