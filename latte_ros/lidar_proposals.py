@@ -59,6 +59,7 @@ from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
 from latte_ros.quantiles import median, percentile
+from latte_ros.sampling import range_roughness_m
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
@@ -110,6 +111,11 @@ class LidarProposalConfig:
     truck_max_face_m: float = 2.9
     max_seen_share: float = 0.5     # outside_view: at most this share of its points in the camera's view
     score: float = 0.5
+    # the median second difference of range along a beam on the cluster
+    # (``sampling.range_roughness_m``): a vehicle's body 0.02-0.03 m, up to 0.08 m on a car
+    # seen through its rear window (kitti_raw); vegetation 0.12-0.29 m in the synthetic
+    # scene, trees 58 m out on kitti_raw 0.27-0.62 m
+    max_roughness_m: float = 0.1
     # person-sized clusters, for the tracker to report once they move (see the module's text)
     people: bool = True
     person_max_range_m: float = 40.0
@@ -298,6 +304,9 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     if tall and _diameter_at_least(cluster_xyz) > np.hypot(config.truck_max_length_m, config.truck_max_width_m) + 1.0:
         return None  # a building's front (most tall clusters), before any fit
+    roughness = range_roughness_m(cluster_xyz, view.sensor)
+    if roughness is not None and roughness > config.max_roughness_m:
+        return None  # a bush, a hedge or a tree: no vehicle's body returns from depths apart
     if len(cluster_xyz) > FIT_MAX_POINTS:
         # a vehicle beside the sensor returns up to 30k points (kitti_raw's tanker: 30-80 ms a
         # fit): one a voxel shapes the same box

@@ -17,6 +17,7 @@ from latte_ros.quantiles import median, percentile
 RING_BAND_DEG = 0.1     # points this close in elevation are one beam's
 MAX_STEP_DEG = 1.0      # larger gaps between a beam's points are gaps in the object, not steps
 REGULAR_QUARTILE_RATIO = 1.25
+NEIGHBOUR_STEPS = 1.5   # rays farther apart than this many azimuth steps are not neighbours
 
 
 def bearings(points_xy: np.ndarray, sensor_xy=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -100,3 +101,31 @@ def top_edge_z(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | No
     if z_top - float(points[below, 2].max()) < 0.5 * rise:
         return None  # the beam below hit as high: a roof, seen from above
     return z_top + 0.5 * rise
+
+
+def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_triples: int = 10) -> float | None:
+    """How rough a surface looks to the beams (m): the median absolute second difference of
+    range over three neighbouring rays of one beam. Along a smooth face it is the range noise
+    alone (1.65 sigma: a car's body 0.02-0.03 m on KITTI's HDL-64E and in the synthetic
+    scene); leaves and branches return from depths apart. Rays are neighbours when no more
+    than NEIGHBOUR_STEPS of the object's own azimuth step apart (a ray that passed through a
+    window, or missed, parts them). None with fewer than ``min_triples`` such runs of three."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    if len(points) < 3:
+        return None
+    offset = points - np.asarray(sensor_xyz, dtype=float)
+    horizontal, azimuth = bearings(points, np.asarray(sensor_xyz, dtype=float)[:2])
+    band = np.round(np.degrees(np.arctan2(offset[:, 2], horizontal)) / RING_BAND_DEG).astype(np.int64)
+    order = np.lexsort((azimuth, band))
+    band, azimuth, distance = band[order], azimuth[order], np.linalg.norm(offset[order], axis=1)
+    gap = np.diff(azimuth)
+    same = np.diff(band) == 0
+    steps = gap[same & (gap > 1e-6) & (gap < np.deg2rad(MAX_STEP_DEG))]
+    if len(steps) < min_triples:
+        return None
+    near = same & (gap <= NEIGHBOUR_STEPS * median(steps))
+    run = near[:-1] & near[1:]
+    if run.sum() < min_triples:
+        return None
+    second = distance[:-2] - 2.0 * distance[1:-1] + distance[2:]
+    return median(np.abs(second[run]))

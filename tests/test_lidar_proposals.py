@@ -54,9 +54,9 @@ def test_vehicles_outside_the_cameras_view_are_proposed_and_clutter_mostly_is_no
             true += best >= 0.5
             false += best < 0.1
     assert beside_the_camera == 0  # what the camera sees is the image model's
-    # measured 13 and 2 (seed 7), 13 and 5 (seed 13: bushes as tall as a car, which the tracker
-    # confirms less often than the cars: see benchmarks/bench_lidar_proposals.py)
-    assert true >= 10 and false <= 0.5 * true, (true, false)
+    # measured 19 and 0 (seed 7), 17 and 0 (seed 13); 2 and 5 false before bushes as tall as a
+    # car were told from cars by their rough surface (``max_roughness_m``)
+    assert true >= 15 and false <= 1, (true, false)
 
 
 def test_cars_beside_the_sensor_are_fitted_from_one_point_a_voxel_as_well_as_from_all():

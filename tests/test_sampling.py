@@ -8,7 +8,8 @@ from latte_ros.boxfit import fit_box
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from latte_ros.sampling import azimuth_step_rad, silhouette_edges, top_edge_z
+from latte_ros.oneclick import prepare
+from latte_ros.sampling import azimuth_step_rad, range_roughness_m, silhouette_edges, top_edge_z
 
 STEP = np.deg2rad(0.2)
 
@@ -145,3 +146,48 @@ def test_a_van_under_sparse_beams_is_guessed_a_van():
     assert sum(height > 1.95 for height in seen) <= 2  # by its points alone, a van 2 times in 10
     assert guesses.count("Van") >= 7  # measured 7
     assert set(guesses) <= {"Van", "Car"}
+
+
+def _scanned_face(range_m: float, noise_m: float, seed: int = 0) -> np.ndarray:
+    """A flat face 4 m wide across the line of sight, 15 deg off square, ``range_m`` out,
+    scanned by 8 beams 0.4 deg apart with rays every 0.2 deg; range noise ``noise_m`` (sigma)."""
+    rng = np.random.default_rng(seed)
+    normal = np.array([np.cos(np.deg2rad(15.0)), np.sin(np.deg2rad(15.0))])
+    points = []
+    for elevation in np.deg2rad(-1.0 - 0.4 * np.arange(8)):
+        for azimuth in np.arange(-np.arctan2(2.0, range_m), np.arctan2(2.0, range_m), STEP):
+            ray = np.array([np.cos(azimuth) * np.cos(elevation), np.sin(azimuth) * np.cos(elevation), np.sin(elevation)])
+            distance = range_m / (ray[:2] @ normal) + rng.normal(0.0, noise_m)
+            points.append(distance * ray)
+    return np.array(points)
+
+
+@pytest.mark.parametrize("noise_m", [0.015, 0.095])
+def test_roughness_is_the_range_noise_along_each_beam(noise_m):
+    """Along a flat face the second difference of range between neighbouring rays is the
+    noise alone: sqrt(6) sigma wide, 1.65 sigma its median absolute value."""
+    for range_m in (8.0, 30.0):
+        assert range_roughness_m(_scanned_face(range_m, noise_m)) == pytest.approx(1.65 * noise_m, rel=0.15)
+    assert range_roughness_m(_scanned_face(10.0, 0.0)) < 1e-3  # the face's own curve in range: nothing
+    assert range_roughness_m(_scanned_face(10.0, 0.1)[:2]) is None
+    column = np.column_stack([np.full(5, 20.0), np.zeros(5), np.linspace(-1.5, 0.0, 5)])
+    assert range_roughness_m(column) is None  # no beam has three points
+
+
+def test_cars_are_smooth_and_bushes_rough_in_the_synthetic_scene_and_real_cars_are_smooth():
+    frame = Synthetic(SyntheticConfig(frames=1, seed=7))[0]
+    points, instance = xyz_array(frame.points, np.float64), frame.extra["point_instance"]
+    vegetation = [t.instance for t in Synthetic(SyntheticConfig(frames=1, seed=7)).static if t.cls == "vegetation"]
+    rough = {kind: [range_roughness_m(points[instance == i]) for i in ids if (instance == i).sum() >= 30]
+             for kind, ids in (("vegetation", vegetation), ("vehicle", [g.track_id for g in frame.gt
+                                                                        if g.cls in ("Car", "Van", "Truck")]))}
+    rough = {kind: [r for r in values if r is not None] for kind, values in rough.items()}
+    assert len(rough["vegetation"]) >= 5 and len(rough["vehicle"]) >= 5
+    assert min(rough["vegetation"]) > 0.1 > 0.05 > max(rough["vehicle"]), rough
+    kitti = KittiObject(shared_path("kitti_object"))
+    cars = [(f, g) for f in kitti for g in f.gt if g.cls == "Car"]
+    # their non-ground points, as the proposals see them (0.032 and 0.020, kitti_object 000002)
+    measured = [range_roughness_m(p[g.box.contains(p)]) for f, g in cars
+                for p in [prepare(xyz_array(f.points, np.float64)).nonground_xyz]]
+    measured = [r for r in measured if r is not None]
+    assert len(measured) >= 2 and max(measured) < 0.05, measured
