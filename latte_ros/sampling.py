@@ -109,7 +109,8 @@ def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_tr
     alone (1.65 sigma: a car's body 0.02-0.03 m on KITTI's HDL-64E and in the synthetic
     scene); leaves and branches return from depths apart. Rays are neighbours when no more
     than NEIGHBOUR_STEPS of the object's own azimuth step apart (a ray that passed through a
-    window, or missed, parts them). None with fewer than ``min_triples`` such runs of three."""
+    window, or missed, parts them). None with fewer than ``min_triples`` such runs of three,
+    or where the rays are not evenly spaced, as a spinning LiDAR's are."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     if len(points) < 3:
         return None
@@ -123,7 +124,10 @@ def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_tr
     steps = gap[same & (gap > 1e-6) & (gap < np.deg2rad(MAX_STEP_DEG))]
     if len(steps) < min_triples:
         return None
-    near = same & (gap <= NEIGHBOUR_STEPS * median(steps))
+    low, step, high = (percentile(steps, q) for q in (25, 50, 75))
+    if high > REGULAR_QUARTILE_RATIO * low:
+        return None  # no even ray spacing (points sampled off a mesh, merged clouds): no beams to follow
+    near = same & (gap <= NEIGHBOUR_STEPS * step)
     run = near[:-1] & near[1:]
     if run.sum() < min_triples:
         return None

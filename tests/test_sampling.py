@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from conftest import box_surface, shared_path
 from latte_ros.boxfit import fit_box
 from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
@@ -172,6 +172,8 @@ def test_roughness_is_the_range_noise_along_each_beam(noise_m):
     assert range_roughness_m(_scanned_face(10.0, 0.1)[:2]) is None
     column = np.column_stack([np.full(5, 20.0), np.zeros(5), np.linspace(-1.5, 0.0, 5)])
     assert range_roughness_m(column) is None  # no beam has three points
+    # a box's faces sampled on an even grid, as off a mesh: no spinning LiDAR's beams to follow
+    assert range_roughness_m(box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7)) is None
 
 
 def test_cars_are_smooth_and_bushes_rough_in_the_synthetic_scene_and_real_cars_are_smooth():
