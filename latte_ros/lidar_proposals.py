@@ -59,7 +59,7 @@ from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
 from latte_ros.quantiles import median, percentile
-from latte_ros.sampling import range_roughness_m
+from latte_ros.sampling import range_roughness_m, rough_points
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
@@ -154,6 +154,7 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
                                                     min_points=config.min_points, voxel_m=config.cluster_voxel_m)]
     if config.join_stacked:
         clusters = _stacked_joined(clusters, points, heights, view.sensor_xy)
+    clusters = [part for members in clusters for part in _smooth_parts(members, points, view, config)]
     for members in clusters:
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
@@ -172,6 +173,35 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
         out.append(LabelRecord(frame=-1, cls=cls, box=box, track_id=first_id + len(out), score=score,
                                source="proposal", stamp_ns=stamp_ns, extra={**extra, "visible_lw": visible_lw}))
     return out
+
+
+ROUGH_SPLIT_SHARE = 0.3  # of a cluster's points, rough (a bush in it): its smooth points are clustered apart
+
+
+def _smooth_parts(members: np.ndarray, points_xyz: np.ndarray, view: ScanView,
+                  config: LidarProposalConfig) -> list[np.ndarray]:
+    """A cluster with a bush in it (ROUGH_SPLIT_SHARE of its points or more where the surface
+    is rough: ``sampling.rough_points``), as the clusters its smooth points make: a person
+    walking past a hedge, a car parked against a bush. Others as they are."""
+    cluster = points_xyz[members]
+    if len(members) > FIT_MAX_POINTS or _diameter_at_least(cluster) > \
+            np.hypot(config.max_length_m, config.max_width_m) + POLE_REACH_M:
+        return [members]  # a building's front, a row of trees: no one object
+    rough = rough_points(cluster, config.max_roughness_m, view.sensor)
+    smooth = members[~rough]
+    if rough.mean() < ROUGH_SPLIT_SHARE or len(smooth) < config.min_points:
+        return [members]
+    parts = [smooth[c] for c in euclidean_clusters(points_xyz[smooth], eps_m=config.cluster_eps_m,
+                                                   min_points=config.min_points, voxel_m=config.cluster_voxel_m)]
+    # the bush's own smooth-looking points make parts too: a part is the bush's where most of
+    # the cluster's points over its footprint are rough
+    return [part for part in parts if rough[_over(cluster, points_xyz[part])].mean() < ROUGH_SPLIT_SHARE]
+
+
+def _over(points_xyz: np.ndarray, part_xyz: np.ndarray, margin_m: float = 0.1) -> np.ndarray:
+    """Which of ``points_xyz`` lie within the part's footprint (its axis-aligned extent, plus ``margin_m``)."""
+    low, high = part_xyz[:, :2].min(axis=0) - margin_m, part_xyz[:, :2].max(axis=0) + margin_m
+    return np.all((points_xyz[:, :2] >= low) & (points_xyz[:, :2] <= high), axis=1)
 
 
 STACK_LOW_TOP_M = 1.0       # the lower part's top above the ground, at most

@@ -111,6 +111,40 @@ def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_tr
     than NEIGHBOUR_STEPS of the object's own azimuth step apart (a ray that passed through a
     window, or missed, parts them). None with fewer than ``min_triples`` such runs of three,
     or where the rays are not evenly spaced, as a spinning LiDAR's are."""
+    runs = _beam_runs(points_xyz, sensor_xyz, min_triples)
+    return None if runs is None else median(runs[2])
+
+
+def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.0, 0.0),
+                 voxel_m: float = 0.3, min_triples: int = 3) -> np.ndarray:
+    """Which points lie where the surface is rough (``range_roughness_m`` over
+    ``threshold_m`` among the runs of three centred in their ``voxel_m`` voxel): a bush's
+    part of a cluster that also holds a person or a car. All False where the rays show no
+    beams to follow; a voxel with fewer than ``min_triples`` runs is taken as smooth."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    rough = np.zeros(len(points), dtype=bool)
+    runs = _beam_runs(points, sensor_xyz, min_triples)
+    if runs is None:
+        return rough
+    order, run, second = runs
+    centre = order[1:-1][run]  # each run's middle point
+    cell = np.floor(points / voxel_m).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    voxel = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    by_voxel = np.lexsort((second, voxel[centre]))
+    keys, first, counts = np.unique(voxel[centre][by_voxel], return_index=True, return_counts=True)
+    middle = second[by_voxel][first + counts // 2]
+    rough_voxels = keys[(counts >= min_triples) & (middle > threshold_m)]
+    rough[np.isin(voxel, rough_voxels)] = True
+    return rough
+
+
+def _beam_runs(points_xyz: np.ndarray, sensor_xyz, min_triples: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(the points' order along the beams, which runs of three in that order are neighbouring
+    rays of one beam, their absolute second differences of range (m)), or None (see
+    ``range_roughness_m``)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     if len(points) < 3:
         return None
@@ -131,5 +165,5 @@ def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_tr
     run = near[:-1] & near[1:]
     if run.sum() < min_triples:
         return None
-    second = distance[:-2] - 2.0 * distance[1:-1] + distance[2:]
-    return median(np.abs(second[run]))
+    second = np.abs(distance[:-2] - 2.0 * distance[1:-1] + distance[2:])
+    return order, run, second[run]

@@ -457,3 +457,29 @@ def test_a_vans_stepped_back_is_joined_and_a_person_behind_a_car_is_not():
                        for z in np.arange(-0.7, 0.1, 0.08)])  # 1.0-1.8 m above the ground, 1.1 m behind
     (box,) = _proposed(car, person, config=LidarProposalConfig())
     assert box.cls == "Car" and box.box.size[0] == pytest.approx(3.9, abs=0.2)
+
+
+def test_a_person_walking_past_a_bush_is_parted_from_it_and_proposed_as_a_person():
+    """Synthetic turn scene, frame 19: a pedestrian 12 m behind the sensor walks past a bush
+    and is one cluster with it (221 of its 479 points), which used to be proposed as a 3.9 m
+    Car. The bush's points are rough to the beams, the person's not: parted, the person is a
+    candidate its motion confirms, and the bush nothing."""
+    dataset = Synthetic(SyntheticConfig(frames=30, seed=7, ego_speed_mps=8.0, ego_yaw_rate_dps=6.0))
+    frame = dataset[19]
+    person = next(g for g in frame.gt if g.track_id == 17)
+    assert person.cls == "Pedestrian"
+    nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
+    proposals = lidar_proposals(nonground, under, view, LidarProposalConfig(where="everywhere"))
+    over = [r for r in proposals if bev_iou(r.box, person.box) > 0.0]
+    assert [r.cls for r in over] == ["Pedestrian"], [(r.cls, r.box) for r in over]
+    assert over[0].extra["moving_only"] and bev_iou(over[0].box, person.box) > 0.5
+    # nothing is proposed on the bush beside it
+    vegetation = {t.instance for t in dataset.static if t.cls == "vegetation"}
+    instance = frame.extra["point_instance"][np.all(np.isfinite(xyz_array(frame.points, np.float64)), axis=1)]
+    bush = np.isin(instance, list(vegetation))
+    points = prepare(xyz_array(frame.points, np.float64)).points_xyz
+    for record in proposals:
+        if np.hypot(*np.subtract(record.box.center[:2], person.box.center[:2])) > 3.0:
+            continue
+        inside = record.box.contains(points)
+        assert bush[inside].mean() < 0.5 if inside.any() else True, record

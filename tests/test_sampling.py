@@ -9,7 +9,7 @@ from latte_ros.datasets.kitti import KittiObject
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.msgs_util.pointcloud2 import xyz_array
 from latte_ros.oneclick import prepare
-from latte_ros.sampling import azimuth_step_rad, range_roughness_m, silhouette_edges, top_edge_z
+from latte_ros.sampling import azimuth_step_rad, range_roughness_m, rough_points, silhouette_edges, top_edge_z
 
 STEP = np.deg2rad(0.2)
 
@@ -193,3 +193,14 @@ def test_cars_are_smooth_and_bushes_rough_in_the_synthetic_scene_and_real_cars_a
                 for p in [prepare(xyz_array(f.points, np.float64)).nonground_xyz]]
     measured = [r for r in measured if r is not None]
     assert len(measured) >= 2 and max(measured) < 0.05, measured
+
+
+def test_rough_points_are_the_bushs_half_of_a_face_and_none_of_the_smooth_half():
+    smooth, rough = _scanned_face(12.0, 0.015, seed=1), _scanned_face(12.0, 0.1, seed=2)
+    face = np.vstack([smooth[smooth[:, 1] < 0.0], rough[rough[:, 1] >= 0.0]])
+    marked = rough_points(face, 0.1)
+    left = face[:, 1] < 0.0
+    # the voxels along the seam hold both
+    assert marked[left & (face[:, 1] < -0.3)].mean() == 0.0
+    assert marked[~left & (face[:, 1] > 0.3)].mean() > 0.8
+    assert not rough_points(box_surface((12.0, 4.0), (4.2, 1.8, 1.5), -1.7), 0.1).any()  # no beams
