@@ -59,7 +59,7 @@ from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
 from latte_ros.quantiles import median, percentile
-from latte_ros.sampling import range_roughness_m, rough_points
+from latte_ros.sampling import RING_BAND_DEG, BeamRuns, beam_runs, range_roughness_m, rough_points
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
@@ -154,13 +154,13 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
                                                     min_points=config.min_points, voxel_m=config.cluster_voxel_m)]
     if config.join_stacked:
         clusters = _stacked_joined(clusters, points, heights, view.sensor_xy)
-    clusters = [part for members in clusters for part in _smooth_parts(members, points, view, config)]
-    for members in clusters:
+    parts = [part for members in clusters for part in _smooth_parts(members, points, heights, view, config)]
+    for members, runs in parts:
         if config.where == "outside_view" and seen is not None and seen[members].mean() > config.max_seen_share:
             continue  # the image model's to name
         cluster, cluster_heights, under = points[members], heights[members], ground_under_points[members]
         extra = {"num_points": int(len(members)), "lidar_only": True}
-        found = _vehicle(cluster, cluster_heights, under, view, config, oneclick)
+        found = _vehicle(cluster, cluster_heights, under, view, config, oneclick, runs)
         score = config.score
         if found is None and config.people and _within(cluster, view, config.person_max_range_m):
             found, score = _person(cluster, cluster_heights, under, view, config, oneclick), config.person_score
@@ -178,24 +178,32 @@ def lidar_proposals(points_xyz: np.ndarray, ground_under_points: np.ndarray | No
 ROUGH_SPLIT_SHARE = 0.3  # of a cluster's points, rough (a bush in it): its smooth points are clustered apart
 
 
-def _smooth_parts(members: np.ndarray, points_xyz: np.ndarray, view: ScanView,
-                  config: LidarProposalConfig) -> list[np.ndarray]:
+def _smooth_parts(members: np.ndarray, points_xyz: np.ndarray, heights_m: np.ndarray, view: ScanView,
+                  config: LidarProposalConfig) -> list[tuple[np.ndarray, BeamRuns | None]]:
     """A cluster with a bush in it (ROUGH_SPLIT_SHARE of its points or more where the surface
     is rough: ``sampling.rough_points``), as the clusters its smooth points make: a person
-    walking past a hedge, a car parked against a bush. Others as they are."""
+    walking past a hedge, a car parked against a bush. Others as they are. Each with its
+    ``beam_runs`` where they were made (None: not yet)."""
+    if len(members) > FIT_MAX_POINTS or float(heights_m[members].max()) < min(config.min_top_m,
+                                                                             config.person_min_top_m):
+        return [(members, None)]  # a building's front; or lower than anything proposed
     cluster = points_xyz[members]
-    if len(members) > FIT_MAX_POINTS or _diameter_at_least(cluster) > \
-            np.hypot(config.max_length_m, config.max_width_m) + POLE_REACH_M:
-        return [members]  # a building's front, a row of trees: no one object
-    rough = rough_points(cluster, config.max_roughness_m, view.sensor)
+    reach = np.hypot(config.max_length_m, config.max_width_m) + POLE_REACH_M
+    if np.hypot(*np.ptp(cluster[:, :2], axis=0)) > reach and _diameter_at_least(cluster) > reach:
+        return [(members, None)]  # a row of trees: no one object
+    runs = beam_runs(cluster, view.sensor)
+    # a voxel is rough where half its runs are: with few rough runs, few rough voxels
+    if runs is None or np.mean(runs.second > config.max_roughness_m) < 0.5 * ROUGH_SPLIT_SHARE:
+        return [(members, runs)]
+    rough = rough_points(cluster, config.max_roughness_m, view.sensor, runs=runs)
     smooth = members[~rough]
     if rough.mean() < ROUGH_SPLIT_SHARE or len(smooth) < config.min_points:
-        return [members]
+        return [(members, runs)]
     parts = [smooth[c] for c in euclidean_clusters(points_xyz[smooth], eps_m=config.cluster_eps_m,
                                                    min_points=config.min_points, voxel_m=config.cluster_voxel_m)]
     # the bush's own smooth-looking points make parts too: a part is the bush's where most of
     # the cluster's points over its footprint are rough
-    return [part for part in parts if rough[_over(cluster, points_xyz[part])].mean() < ROUGH_SPLIT_SHARE]
+    return [(part, None) for part in parts if rough[_over(cluster, points_xyz[part])].mean() < ROUGH_SPLIT_SHARE]
 
 
 def _over(points_xyz: np.ndarray, part_xyz: np.ndarray, margin_m: float = 0.1) -> np.ndarray:
@@ -315,8 +323,11 @@ def _person(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarra
 
 
 def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarray, view: ScanView,
-             config: LidarProposalConfig, oneclick: OneClickConfig) -> tuple[Box3D, str, list[float]] | None:
-    """(box, class, visible length and width) of a cluster that looks like a vehicle, else None."""
+             config: LidarProposalConfig, oneclick: OneClickConfig,
+             runs: BeamRuns | None = None) -> tuple[Box3D, str, list[float]] | None:
+    """(box, class, visible length and width) of a cluster that looks like a vehicle, else
+    None (``runs``: the cluster's ``beam_runs``, when made)."""
+    whole_xyz = cluster_xyz
     if float(heights_m.max()) > config.max_top_m and \
             _diameter_at_least(cluster_xyz) <= np.hypot(config.max_length_m, config.max_width_m) + POLE_REACH_M:
         # a post or a sign beside a car is no part of it: it would make the car a van's height or more
@@ -334,7 +345,8 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
         return None
     if tall and _diameter_at_least(cluster_xyz) > np.hypot(config.truck_max_length_m, config.truck_max_width_m) + 1.0:
         return None  # a building's front (most tall clusters), before any fit
-    roughness = range_roughness_m(cluster_xyz, view.sensor)
+    roughness = range_roughness_m(whole_xyz, view.sensor, runs=runs) if runs is not None else \
+        range_roughness_m(_some_beams(whole_xyz, view, FIT_MAX_POINTS), view.sensor)
     if roughness is not None and roughness > config.max_roughness_m:
         return None  # a bush, a hedge or a tree: no vehicle's body returns from depths apart
     if len(cluster_xyz) > FIT_MAX_POINTS:
@@ -368,6 +380,18 @@ def _vehicle(cluster_xyz: np.ndarray, heights_m: np.ndarray, under_xyz: np.ndarr
     if cls not in PROPOSED_CLASSES:
         return None
     return box, cls, _visible_lw(length, width)
+
+
+def _some_beams(cluster_xyz: np.ndarray, view: ScanView, max_points: int) -> np.ndarray:
+    """The cluster's points on every k-th beam (about ``max_points`` of them; a beam's points
+    stay together, as a roughness wants them): a 30k-point tanker beside the sensor in ~3 ms
+    less."""
+    if len(cluster_xyz) <= max_points:
+        return cluster_xyz
+    offset = cluster_xyz[:, :3] - view.sensor
+    elevation = np.arctan2(offset[:, 2], np.hypot(offset[:, 0], offset[:, 1]))
+    band = np.round(np.degrees(elevation) / RING_BAND_DEG).astype(np.int64)
+    return cluster_xyz[band % int(np.ceil(len(cluster_xyz) / max_points)) == 0]
 
 
 def _visible_lw(length_m: float, width_m: float) -> list[float]:

@@ -9,6 +9,8 @@ at its range (KITTI's HDL-64E: 0.18 deg, 0.16 m at 50 m; the 49.6 m car of kitti
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from latte_ros.geometry import wrap_angle
@@ -103,56 +105,29 @@ def top_edge_z(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | No
     return z_top + 0.5 * rise
 
 
-def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_triples: int = 10) -> float | None:
-    """How rough a surface looks to the beams (m): the median absolute second difference of
-    range over three neighbouring rays of one beam. Along a smooth face it is the range noise
-    alone (1.65 sigma: a car's body 0.02-0.03 m on KITTI's HDL-64E and in the synthetic
-    scene); leaves and branches return from depths apart. Rays are neighbours when no more
-    than NEIGHBOUR_STEPS of the object's own azimuth step apart (a ray that passed through a
-    window, or missed, parts them). None with fewer than ``min_triples`` such runs of three,
-    or where the rays are not evenly spaced, as a spinning LiDAR's are."""
-    runs = _beam_runs(points_xyz, sensor_xyz, min_triples)
-    return None if runs is None else median(runs[2])
+@dataclass(frozen=True)
+class BeamRuns:
+    """Runs of three neighbouring rays of one beam over an object's points."""
+
+    order: np.ndarray   # the points in order along the beams
+    run: np.ndarray     # which runs of three in that order are neighbouring rays of one beam
+    second: np.ndarray  # the absolute second differences of range over those runs (m)
 
 
-def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.0, 0.0),
-                 voxel_m: float = 0.3, min_triples: int = 3) -> np.ndarray:
-    """Which points lie where the surface is rough (``range_roughness_m`` over
-    ``threshold_m`` among the runs of three centred in their ``voxel_m`` voxel): a bush's
-    part of a cluster that also holds a person or a car. All False where the rays show no
-    beams to follow; a voxel with fewer than ``min_triples`` runs is taken as smooth."""
-    points = np.asarray(points_xyz, dtype=float)[:, :3]
-    rough = np.zeros(len(points), dtype=bool)
-    runs = _beam_runs(points, sensor_xyz, min_triples)
-    if runs is None:
-        return rough
-    order, run, second = runs
-    centre = order[1:-1][run]  # each run's middle point
-    cell = np.floor(points / voxel_m).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
-    voxel = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
-    by_voxel = np.lexsort((second, voxel[centre]))
-    keys, first, counts = np.unique(voxel[centre][by_voxel], return_index=True, return_counts=True)
-    middle = second[by_voxel][first + counts // 2]
-    rough_voxels = keys[(counts >= min_triples) & (middle > threshold_m)]
-    rough[np.isin(voxel, rough_voxels)] = True
-    return rough
-
-
-def _beam_runs(points_xyz: np.ndarray, sensor_xyz, min_triples: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(the points' order along the beams, which runs of three in that order are neighbouring
-    rays of one beam, their absolute second differences of range (m)), or None (see
-    ``range_roughness_m``)."""
+def beam_runs(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_triples: int = 3) -> BeamRuns | None:
+    """The runs of three rays ``range_roughness_m`` judges, or None (fewer than
+    ``min_triples``, or rays not evenly spaced)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     if len(points) < 3:
         return None
     offset = points - np.asarray(sensor_xyz, dtype=float)
-    horizontal, azimuth = bearings(points, np.asarray(sensor_xyz, dtype=float)[:2])
-    band = np.round(np.degrees(np.arctan2(offset[:, 2], horizontal)) / RING_BAND_DEG).astype(np.int64)
+    horizontal = np.hypot(offset[:, 0], offset[:, 1])
+    azimuth = np.arctan2(offset[:, 1], offset[:, 0])
+    azimuth = (azimuth - azimuth[0] + np.pi) % (2.0 * np.pi)  # one object spans under half a turn: no wrap inside
+    band = np.rint(np.arctan2(offset[:, 2], horizontal) * (180.0 / np.pi / RING_BAND_DEG)).astype(np.int64)
     order = np.lexsort((azimuth, band))
-    band, azimuth, distance = band[order], azimuth[order], np.linalg.norm(offset[order], axis=1)
+    band, azimuth = band[order], azimuth[order]
+    distance = np.sqrt(horizontal[order] ** 2 + offset[order, 2] ** 2)
     gap = np.diff(azimuth)
     same = np.diff(band) == 0
     steps = gap[same & (gap > 1e-6) & (gap < np.deg2rad(MAX_STEP_DEG))]
@@ -166,4 +141,43 @@ def _beam_runs(points_xyz: np.ndarray, sensor_xyz, min_triples: int
     if run.sum() < min_triples:
         return None
     second = np.abs(distance[:-2] - 2.0 * distance[1:-1] + distance[2:])
-    return order, run, second[run]
+    return BeamRuns(order, run, second[run])
+
+
+def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_triples: int = 10,
+                      runs: BeamRuns | None = None) -> float | None:
+    """How rough a surface looks to the beams (m): the median absolute second difference of
+    range over three neighbouring rays of one beam. Along a smooth face it is the range noise
+    alone (1.65 sigma: a car's body 0.02-0.03 m on KITTI's HDL-64E and in the synthetic
+    scene); leaves and branches return from depths apart. Rays are neighbours when no more
+    than NEIGHBOUR_STEPS of the object's own azimuth step apart (a ray that passed through a
+    window, or missed, parts them). None with fewer than ``min_triples`` such runs of three,
+    or where the rays are not evenly spaced, as a spinning LiDAR's are. ``runs``: the
+    points' ``beam_runs``, when already made."""
+    runs = runs if runs is not None else beam_runs(points_xyz, sensor_xyz)
+    return None if runs is None or len(runs.second) < min_triples else median(runs.second)
+
+
+def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.0, 0.0),
+                 voxel_m: float = 0.3, min_triples: int = 3, runs: BeamRuns | None = None) -> np.ndarray:
+    """Which points lie where the surface is rough (``range_roughness_m`` over
+    ``threshold_m`` among the runs of three centred in their ``voxel_m`` voxel): a bush's
+    part of a cluster that also holds a person or a car. All False where the rays show no
+    beams to follow; a voxel with fewer than ``min_triples`` runs is taken as smooth."""
+    points = np.asarray(points_xyz, dtype=float)[:, :3]
+    runs = runs if runs is not None else beam_runs(points, sensor_xyz, min_triples)
+    if runs is None:
+        return np.zeros(len(points), dtype=bool)
+    centre = runs.order[1:-1][runs.run]  # each run's middle point
+    cell = np.floor(points / voxel_m).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    voxel = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    by_voxel = np.lexsort((runs.second, voxel[centre]))
+    keys = voxel[centre][by_voxel]
+    first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    counts = np.diff(np.r_[first, len(keys)])
+    middle = runs.second[by_voxel][first + counts // 2]
+    flagged = np.zeros(int(span.prod()), dtype=bool)
+    flagged[keys[first][(counts >= min_triples) & (middle > threshold_m)]] = True
+    return flagged[voxel]
