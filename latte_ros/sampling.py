@@ -1,5 +1,6 @@
 """How a spinning LiDAR sampled an object: the azimuth step between its points, the
-silhouette edges it implies, and the outline facing the sensor.
+silhouette edges it implies, the outline facing the sensor, its likely top, and how rough
+its surface looks along the beams (a car's body smooth, a bush's leaves not).
 
 A face's points stop short of its ends: the true edge lies somewhere between the last ray
 that hit and the next, which missed, so on average half a step beyond each end point.

@@ -6,22 +6,38 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 HANGING = """
 import time, rclpy
 from latte_ros.nodes import common
 rclpy.ok = lambda: True
 rclpy.shutdown = lambda: time.sleep(60)   # what a stuck DDS teardown looks like from here
-common._shutdown_or_exit(timeout_s=1.0)
+common._destroy_or_exit(None, timeout_s=1.0)
+print("not reached")
+"""
+
+HANGING_DESTROY = """
+import time, rclpy
+from latte_ros.nodes import common
+rclpy.ok = lambda: False
+
+class Stuck:  # rclpy's destroy_node waiting on a node handle the middleware never lets go
+    def destroy_node(self):
+        time.sleep(60)
+
+common._destroy_or_exit(Stuck(), timeout_s=1.0)
 print("not reached")
 """
 
 
-def test_a_hanging_middleware_shutdown_ends_in_a_plain_exit():
+@pytest.mark.parametrize("script", [HANGING, HANGING_DESTROY], ids=["shutdown", "destroy_node"])
+def test_a_hanging_middleware_teardown_ends_in_a_plain_exit(script):
     start = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", HANGING], capture_output=True, text=True, timeout=30)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
     assert time.monotonic() - start < 15
     assert done.returncode == 0 and "not reached" not in done.stdout
-    assert "shutdown took over 1 s: exiting without it" in done.stderr
+    assert "teardown took over 1 s: exiting without it" in done.stderr
 
 
 def test_a_quick_shutdown_is_left_alone():
@@ -50,7 +66,11 @@ class Busy(Node):
             pass
         (marks / "finished").write_text("")
 
+    def close(self):  # what it owns, closed before the middleware's teardown
+        (marks / "owned").write_text("")
+
     def destroy_node(self):
+        assert (marks / "owned").exists()
         (marks / "closed").write_text("")
         super().destroy_node()
 
@@ -78,4 +98,4 @@ def test_a_stop_signal_lets_the_callback_running_finish_and_the_node_close(tmp_p
         _, stderr = process.communicate(timeout=20)
         assert process.returncode == 0, stderr
         assert (marks / "finished").exists(), f"{stop!r} cut the callback off: {stderr[-2000:]}"
-        assert (marks / "closed").exists()
+        assert (marks / "owned").exists() and (marks / "closed").exists()

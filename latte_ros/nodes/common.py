@@ -93,7 +93,7 @@ def stop_spinning(executor: SingleThreadedExecutor, thread: threading.Thread, no
 
 
 TEARDOWN_REPORT_S = 6.0      # a node's teardown taking longer prints where it is stuck
-DDS_SHUTDOWN_TIMEOUT_S = 3.0  # rclpy.shutdown() taking longer is given up
+DDS_SHUTDOWN_TIMEOUT_S = 3.0  # the middleware's part of a teardown taking longer is given up
 
 
 _STOP = threading.Event()
@@ -143,25 +143,30 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             if executor is not None:
                 executor.shutdown()
         finally:  # the node closes what it owns (the recorder's files) even if that failed
-            if node is not None:
-                node.destroy_node()
-        _shutdown_or_exit()
+            if node is not None and callable(getattr(node, "close", None)):
+                node.close()  # however long it takes: the files must be whole
+        _destroy_or_exit(node)
         faulthandler.cancel_dump_traceback_later()
 
 
-def _shutdown_or_exit(timeout_s: float = DDS_SHUTDOWN_TIMEOUT_S) -> None:
-    """rclpy.shutdown(), or, when the middleware's teardown hangs (seen under heavy load:
-    the process then outlived SIGTERM too), a plain exit: the node has closed all it owns."""
-    if not rclpy.ok():
-        return
+def _destroy_or_exit(node, timeout_s: float = DDS_SHUTDOWN_TIMEOUT_S) -> None:
+    """``node.destroy_node()`` and ``rclpy.shutdown()``, or, when the middleware's teardown
+    hangs in either (seen under load: box_tracker in rclpy's ``destroy_when_not_in_use``,
+    outliving SIGINT and SIGTERM), a plain exit: the node has closed all it owns before
+    (``close()``, where it has one)."""
     watchdog = threading.Timer(timeout_s, _exit_stuck, args=(timeout_s,))
     watchdog.daemon = True
     watchdog.start()
-    rclpy.shutdown()
-    watchdog.cancel()
+    try:
+        if node is not None:
+            node.destroy_node()
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+        watchdog.cancel()
 
 
 def _exit_stuck(timeout_s: float) -> None:
-    print(f"the middleware's shutdown took over {timeout_s:g} s: exiting without it", file=sys.stderr, flush=True)
+    print(f"the middleware's teardown took over {timeout_s:g} s: exiting without it", file=sys.stderr, flush=True)
     sys.stdout.flush()
     os._exit(0)

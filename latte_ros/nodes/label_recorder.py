@@ -64,6 +64,7 @@ class BagOut:
 class LabelRecorderNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("label_recorder", **kwargs)
+        self._closed = False
         declare = self.declare_parameter
         out_dir = declare("out_dir", DEFAULT_OUT_DIR).value
         self.label_topic = declare("label_topic", TOPICS["tracker_boxes"]).value
@@ -172,6 +173,11 @@ class LabelRecorderNode(Node):
         self.pub_ack.publish(Header(stamp=_stamp(stamp), frame_id=str(frame)))
 
     def close(self) -> None:
+        """Write what is left and close the bag (once: ``run_node`` calls it before the
+        middleware's teardown, ``destroy_node`` for whoever else destroys the node)."""
+        if self._closed:
+            return
+        self._closed = True
         try:
             self.store.write_tracking()
         finally:  # whatever fails, the bag gets its index and metadata
