@@ -43,14 +43,16 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
     clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
     corrections = node.create_publisher(MarkerArray, TOPICS["corrections"], control_qos())
     clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
-    node.create_subscription(MarkerArray, TOPICS["tracker_predictions"], predictions_seen.append, control_qos())
+    outputs = [node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos()),
+               node.create_subscription(MarkerArray, TOPICS["tracker_predictions"], predictions_seen.append,
+                                        control_qos())]
     spinner = Spinner(ros_context, node)
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", ["--ros-args", "-p", "max_coast_s:=0.35", "-p", "gate_m.Car:=3.0", "-p", "noise.Car.jerk_std:=16.0"], domain_id, log)
     try:
-        assert wait_until(lambda: clicks.get_subscription_count() >= 1 and clouds.get_subscription_count() >= 1,
-                          30), log.read_text()
+        # both ways: the tracker hears the inputs, and the test its outputs
+        assert wait_until(lambda: clicks.get_subscription_count() >= 1 and clouds.get_subscription_count() >= 1
+                          and all(s.get_publisher_count() >= 1 for s in outputs), 30), log.read_text()
         ids = None
         for k in range(5):  # two cars driving at 10 m/s, one frame every 0.1 s
             stamp = (k + 1) * NS // 10
@@ -118,12 +120,14 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
 
 
 def _stepping_tester(name: str, ros_context):
-    """(a test node, its publisher of step-topic proposals, the tracker boxes it has seen, its spinner)."""
+    """(a test node, its publisher of step-topic proposals, the tracker boxes it has seen, its
+    spinner, whether it hears the tracker: the tracker hearing the proposals is not enough,
+    its first boxes were once published before the test's subscription matched)."""
     node = Node(name, context=ros_context)
     boxes_seen: list[MarkerArray] = []
     proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
-    node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
-    return node, proposals, boxes_seen, Spinner(ros_context, node)
+    boxes = node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
+    return node, proposals, boxes_seen, Spinner(ros_context, node), lambda: boxes.get_publisher_count() >= 1
 
 
 def _stepping_args(*parameters: str) -> list[str]:
@@ -140,7 +144,7 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
     proposals of that frame and the ones before, and they were ignored. A click on a frame
     whose proposals never come is stepped before the next frame, or after ``pose_wait_s``. A
     click on a proposed object measures its track; the proposal of it in that step is dropped."""
-    node, proposals, boxes_seen, spinner = _stepping_tester("held_click_tester", ros_context)
+    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("held_click_tester", ros_context)
     clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false", "pose_wait_s:=1.0"), domain_id,
@@ -152,8 +156,8 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         assert wait_until(lambda: _latest(boxes_seen, stamps[k]) is not None, 10), log.read_text()
 
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and clicks.get_subscription_count() >= 1,
-                          30), log.read_text()
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and clicks.get_subscription_count() >= 1
+                          and hears_tracker(), 30), log.read_text()
         propose(1)
         clicks.publish(boxes_to_marker_array([_car(-5, 6)], stamps[3], "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, stamps[3]) is not None, 1.0), "the click stepped its frame"
@@ -191,11 +195,11 @@ def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_
     the non-ground cloud's publisher. The frame waits for its cloud (its re-fits need it) for
     the first ``pose_wait_s``; once that has passed, a frame with no cloud publisher in sight
     is stepped at once (once seen, a publisher's cloud is waited for as before)."""
-    node, proposals, boxes_seen, spinner = _stepping_tester("refit_wait_tester", ros_context)
+    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("refit_wait_tester", ros_context)
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("pose_wait_s:=3.0"), domain_id, log)
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1, 30), log.read_text()
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and hears_tracker(), 30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 1.0), "stepped without its cloud"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
@@ -225,7 +229,7 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     from latte_ros.ground import GroundConfig, segment_ground
     from latte_ros.msgs_util.pointcloud2 import xyz_array
 
-    node, proposals, boxes_seen, spinner = _stepping_tester("odometry_tester", ros_context)
+    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("odometry_tester", ros_context)
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("scan_odometry:=true", "pose_wait_s:=1.0"),
                            domain_id, log)
@@ -233,7 +237,7 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     xyz = xyz_array(frame.points, np.float64)
     nonground = xyz[~segment_ground(xyz, GroundConfig()).ground].astype(np.float32)
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1, 30), log.read_text()
+        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and hears_tracker(), 30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 0.5), "stepped without its pose"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
