@@ -52,16 +52,18 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
     boxes_seen = []
     nonground_seen = []
     pub = node.create_publisher(PointCloud2, TOPICS["points"], data_qos())
-    node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: boxes_seen.extend(marker_array_to_boxes(m)),
-                             control_qos())
-    node.create_subscription(PointCloud2, TOPICS["nonground"], nonground_seen.append, data_qos())
+    outputs = [node.create_subscription(MarkerArray, TOPICS["click_boxes"],
+                                        lambda m: boxes_seen.extend(marker_array_to_boxes(m)), control_qos()),
+               node.create_subscription(PointCloud2, TOPICS["nonground"], nonground_seen.append, data_qos())]
     client = node.create_client(ClickToBox, "/latte/click_to_box")
     spinner = Spinner(ros_context, node)
     processes = [node_process("latte-ros-ground-segmentation", [], domain_id, tmp_path / "ground.log"),
                  node_process("latte-ros-click-to-box", [], domain_id, tmp_path / "click.log")]
     try:
         assert client.wait_for_service(timeout_sec=30), (tmp_path / "click.log").read_text()
-        assert wait_until(lambda: pub.get_subscription_count() >= 1, 20)
+        # both ways: the nodes hear the test, and the test their outputs
+        assert wait_until(lambda: pub.get_subscription_count() >= 1
+                          and all(s.get_publisher_count() >= 1 for s in outputs), 20)
         pub.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))
         assert wait_until(lambda: nonground_seen, 20), (tmp_path / "ground.log").read_text()
         target = max((r for r in frame.gt if r.cls == "Car"), key=lambda r: r.extra["num_points"])

@@ -26,8 +26,9 @@ from ros_helpers import Spinner, node_process, wait_until
 class _Probe:
     def __init__(self, node: Node) -> None:
         self.labeled, self.proposals, self.overlay, self.crops = [], [], [], []
-        node.create_subscription(PointCloud2, TOPICS["labeled"], self.labeled.append, data_qos())
-        node.create_subscription(MarkerArray, TOPICS["proposals"], self.proposals.append, control_qos())
+        self.outputs = [node.create_subscription(PointCloud2, TOPICS["labeled"], self.labeled.append, data_qos()),
+                        node.create_subscription(MarkerArray, TOPICS["proposals"], self.proposals.append,
+                                                 control_qos())]
         node.create_subscription(Image, TOPICS["overlay"], self.overlay.append, data_qos())
         node.create_subscription(Image, TOPICS["crop"], self.crops.append, control_qos())
         self.image = node.create_publisher(Image, TOPICS["image"], data_qos())
@@ -36,6 +37,11 @@ class _Probe:
         self.extrinsic = node.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
         self.cloud = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
         self.clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
+
+    def hears_fusion(self) -> bool:
+        """Whether the probe hears image_fusion's outputs (the node hearing its inputs is not
+        enough: what it publishes before the probe's subscriptions match is lost)."""
+        return all(s.get_publisher_count() >= 1 for s in self.outputs)
 
     def send_frame(self, frame, nonground_points, codec: str = "") -> None:
         height, width = frame.image.shape[:2]
@@ -67,7 +73,7 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
     try:
         images = probe.compressed if codec else probe.image
         assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1
-                          and images.get_subscription_count() >= 1, 30), log.read_text()
+                          and images.get_subscription_count() >= 1 and probe.hears_fusion(), 30), log.read_text()
         if codec:
             corrupt = compressed_image_msg(frame.image, frame.stamp_ns, "camera", codec=codec)
             corrupt.data = corrupt.data[: len(corrupt.data) // 3]
@@ -112,7 +118,8 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
     log = tmp_path / "fusion_off.log"
     process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", f"model_path:={bad}"], domain_id, log)
     try:
-        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1, 30), log.read_text()
+        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1 and probe.hears_fusion(), 30), \
+            log.read_text()
         probe.cloud.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))  # no camera at all
         assert wait_until(lambda: probe.proposals and probe.labeled, 20), log.read_text()
         # a cloud without its height above the ground tells nothing of what stands on it
