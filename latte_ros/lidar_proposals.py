@@ -59,7 +59,7 @@ from latte_ros.occlusion import ScanView
 from latte_ros.oneclick import OneClickConfig, footprint
 from latte_ros.poles import without_poles
 from latte_ros.quantiles import median, percentile
-from latte_ros.sampling import RING_BAND_DEG, BeamRuns, beam_runs, range_roughness_m, rough_points
+from latte_ros.sampling import BeamRuns, beam_bands, beam_runs, range_roughness_m, rough_points
 
 WHERE = ("outside_view", "everywhere", "off")
 PROPOSED_CLASSES = ("Car", "Van")
@@ -388,9 +388,7 @@ def _some_beams(cluster_xyz: np.ndarray, view: ScanView, max_points: int) -> np.
     then takes 0.4 ms."""
     if len(cluster_xyz) <= max_points:
         return cluster_xyz
-    offset = cluster_xyz[:, :3] - view.sensor
-    elevation = np.arctan2(offset[:, 2], np.hypot(offset[:, 0], offset[:, 1]))
-    band = np.round(np.degrees(elevation) / RING_BAND_DEG).astype(np.int64)
+    band = beam_bands(cluster_xyz[:, :3] - view.sensor)
     return cluster_xyz[band % int(np.ceil(len(cluster_xyz) / max_points)) == 0]
 
 

@@ -31,6 +31,16 @@ def bearings(points_xy: np.ndarray, sensor_xy=(0.0, 0.0)) -> tuple[np.ndarray, n
     return np.hypot(rel[:, 0], rel[:, 1]), wrap_angle(bearing - median(bearing))
 
 
+def beam_bands(offset_xyz: np.ndarray, horizontal_m: np.ndarray | None = None) -> np.ndarray:
+    """Which beam each point is on: its elevation seen from the sensor in RING_BAND_DEG steps.
+    ``offset_xyz``: the points less the sensor's position; ``horizontal_m``: their horizontal
+    ranges, when already made."""
+    if horizontal_m is None:
+        horizontal_m = np.hypot(offset_xyz[:, 0], offset_xyz[:, 1])
+    elevation_deg = np.degrees(np.arctan2(offset_xyz[:, 2], horizontal_m))
+    return np.rint(elevation_deg / RING_BAND_DEG).astype(np.int64)
+
+
 def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> float | None:
     """The median azimuth gap (rad) between neighbouring points of one beam, seen from
     ``sensor_xyz``; None where no beam has two points, or the gaps are not even."""
@@ -39,7 +49,7 @@ def azimuth_step_rad(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0)) -> floa
         return None
     sensor = np.asarray(sensor_xyz, dtype=float)
     horizontal, azimuth = bearings(points, sensor)
-    band = np.round(np.degrees(np.arctan2(points[:, 2] - sensor[2], horizontal)) / RING_BAND_DEG).astype(np.int64)
+    band = beam_bands(points - sensor, horizontal)
     order = np.lexsort((azimuth, band))
     same_beam = np.diff(band[order]) == 0
     gaps = np.diff(azimuth[order])[same_beam]
@@ -125,7 +135,7 @@ def beam_runs(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_triples: i
     horizontal = np.hypot(offset[:, 0], offset[:, 1])
     azimuth = np.arctan2(offset[:, 1], offset[:, 0])
     azimuth = (azimuth - azimuth[0] + np.pi) % (2.0 * np.pi)  # one object spans under half a turn: no wrap inside
-    band = np.rint(np.arctan2(offset[:, 2], horizontal) * (180.0 / np.pi / RING_BAND_DEG)).astype(np.int64)
+    band = beam_bands(offset, horizontal)
     order = np.lexsort((azimuth, band))
     band, azimuth = band[order], azimuth[order]
     distance = np.sqrt(horizontal[order] ** 2 + offset[order, 2] ** 2)

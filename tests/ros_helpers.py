@@ -46,6 +46,15 @@ class Spinner:
         self.thread.join(timeout=5)
 
 
+def connected(publishers=(), subscriptions=()) -> bool:
+    """Whether discovery has matched both ways: each of the test's publishers has a
+    subscriber (the node hears the test) and each of its subscriptions a publisher (the test
+    hears the node; what a node publishes before that match is lost, as a tracker's first
+    boxes once were)."""
+    return (all(p.get_subscription_count() >= 1 for p in publishers)
+            and all(s.get_publisher_count() >= 1 for s in subscriptions))
+
+
 def wait_until(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -20,7 +20,7 @@ from latte_ros.msgs_util.pointcloud2 import decode_cloud, with_fields
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos
 from latte_ros.oneclick import prepare
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from ros_helpers import Spinner, node_process, wait_until
+from ros_helpers import Spinner, connected, node_process, wait_until
 
 
 class _Probe:
@@ -37,11 +37,6 @@ class _Probe:
         self.extrinsic = node.create_publisher(TransformStamped, TOPICS["extrinsic"], latched_qos())
         self.cloud = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
         self.clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
-
-    def hears_fusion(self) -> bool:
-        """Whether the probe hears image_fusion's outputs (the node hearing its inputs is not
-        enough: what it publishes before the probe's subscriptions match is lost)."""
-        return all(s.get_publisher_count() >= 1 for s in self.outputs)
 
     def send_frame(self, frame, nonground_points, codec: str = "") -> None:
         height, width = frame.image.shape[:2]
@@ -72,8 +67,7 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
                                                       "-p", f"model_ahead:={'true' if ahead else 'false'}"], domain_id, log)
     try:
         images = probe.compressed if codec else probe.image
-        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1
-                          and images.get_subscription_count() >= 1 and probe.hears_fusion(), 30), log.read_text()
+        assert wait_until(lambda: connected([probe.cloud, images], probe.outputs), 30), log.read_text()
         if codec:
             corrupt = compressed_image_msg(frame.image, frame.stamp_ns, "camera", codec=codec)
             corrupt.data = corrupt.data[: len(corrupt.data) // 3]
@@ -118,7 +112,7 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
     log = tmp_path / "fusion_off.log"
     process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", f"model_path:={bad}"], domain_id, log)
     try:
-        assert wait_until(lambda: probe.cloud.get_subscription_count() >= 1 and probe.hears_fusion(), 30), \
+        assert wait_until(lambda: connected([probe.cloud], probe.outputs), 30), \
             log.read_text()
         probe.cloud.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))  # no camera at all
         assert wait_until(lambda: probe.proposals and probe.labeled, 20), log.read_text()

@@ -345,7 +345,7 @@ def _click_on_live_graph(out, ros_context, domain_id, clicked_when, click_stamp_
     from latte_ros.msgs_util.factory import RCLPY, header, stamp_to_ns
     from latte_ros.msgs_util.markers import marker_array_to_boxes
     from latte_ros.nodes.common import TOPICS, control_qos
-    from ros_helpers import Spinner, wait_until
+    from ros_helpers import Spinner, connected, wait_until
 
     log = io.StringIO()
     graph = load_graph(LAUNCH_DIR / "live.yaml", {"player": {"synthetic_frames": 30, "rate": 0.5},
@@ -355,13 +355,13 @@ def _click_on_live_graph(out, ros_context, domain_id, clicked_when, click_stamp_
     tracked, answered = [], []
     node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], lambda m: tracked.extend(
         stamp_to_ns(marker.header.stamp) for marker in m.markers[:1]), control_qos())
-    node.create_subscription(MarkerArray, TOPICS["click_boxes"], lambda m: answered.extend(marker_array_to_boxes(m)),
-                             control_qos())
+    answers = node.create_subscription(MarkerArray, TOPICS["click_boxes"],
+                                       lambda m: answered.extend(marker_array_to_boxes(m)), control_qos())
     spinner = Spinner(ros_context, node)
     run = GraphRun(graph, out=log, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     try:
         run.start()
-        assert wait_until(lambda: clicked_when(tracked) and clicks.get_subscription_count() >= 1, 60), log.getvalue()
+        assert wait_until(lambda: clicked_when(tracked) and connected([clicks], [answers]), 60), log.getvalue()
         clicks.publish(PointStamped(header=header(RCLPY, click_stamp_ns(), "velodyne"),
                                     point=Point(x=float(on_car[0]), y=float(on_car[1]), z=float(on_car[2]))))
         assert wait_until(lambda: answered, 10), log.getvalue()

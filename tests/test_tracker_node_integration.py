@@ -18,7 +18,7 @@ from latte_ros.msgs_util.convert import cloud_msg
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos
-from ros_helpers import Spinner, node_process, wait_until
+from ros_helpers import Spinner, connected, node_process, wait_until
 
 NS = 1_000_000_000
 
@@ -50,9 +50,7 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", ["--ros-args", "-p", "max_coast_s:=0.35", "-p", "gate_m.Car:=3.0", "-p", "noise.Car.jerk_std:=16.0"], domain_id, log)
     try:
-        # both ways: the tracker hears the inputs, and the test its outputs
-        assert wait_until(lambda: clicks.get_subscription_count() >= 1 and clouds.get_subscription_count() >= 1
-                          and all(s.get_publisher_count() >= 1 for s in outputs), 30), log.read_text()
+        assert wait_until(lambda: connected([clicks, clouds], outputs), 30), log.read_text()
         ids = None
         for k in range(5):  # two cars driving at 10 m/s, one frame every 0.1 s
             stamp = (k + 1) * NS // 10
@@ -121,13 +119,12 @@ def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
 
 def _stepping_tester(name: str, ros_context):
     """(a test node, its publisher of step-topic proposals, the tracker boxes it has seen, its
-    spinner, whether it hears the tracker: the tracker hearing the proposals is not enough,
-    its first boxes were once published before the test's subscription matched)."""
+    spinner, its subscription of the tracker's boxes)."""
     node = Node(name, context=ros_context)
     boxes_seen: list[MarkerArray] = []
     proposals = node.create_publisher(MarkerArray, TOPICS["proposals"], control_qos())
     boxes = node.create_subscription(MarkerArray, TOPICS["tracker_boxes"], boxes_seen.append, control_qos())
-    return node, proposals, boxes_seen, Spinner(ros_context, node), lambda: boxes.get_publisher_count() >= 1
+    return node, proposals, boxes_seen, Spinner(ros_context, node), boxes
 
 
 def _stepping_args(*parameters: str) -> list[str]:
@@ -144,7 +141,7 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
     proposals of that frame and the ones before, and they were ignored. A click on a frame
     whose proposals never come is stepped before the next frame, or after ``pose_wait_s``. A
     click on a proposed object measures its track; the proposal of it in that step is dropped."""
-    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("held_click_tester", ros_context)
+    node, proposals, boxes_seen, spinner, tracker_boxes = _stepping_tester("held_click_tester", ros_context)
     clicks = node.create_publisher(MarkerArray, TOPICS["click_boxes"], control_qos())
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false", "pose_wait_s:=1.0"), domain_id,
@@ -156,8 +153,7 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         assert wait_until(lambda: _latest(boxes_seen, stamps[k]) is not None, 10), log.read_text()
 
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and clicks.get_subscription_count() >= 1
-                          and hears_tracker(), 30), log.read_text()
+        assert wait_until(lambda: connected([proposals, clicks], [tracker_boxes]), 30), log.read_text()
         propose(1)
         clicks.publish(boxes_to_marker_array([_car(-5, 6)], stamps[3], "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, stamps[3]) is not None, 1.0), "the click stepped its frame"
@@ -195,15 +191,15 @@ def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_
     the non-ground cloud's publisher. The frame waits for its cloud (its re-fits need it) for
     the first ``pose_wait_s``; once that has passed, a frame with no cloud publisher in sight
     is stepped at once (once seen, a publisher's cloud is waited for as before)."""
-    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("refit_wait_tester", ros_context)
+    node, proposals, boxes_seen, spinner, tracker_boxes = _stepping_tester("refit_wait_tester", ros_context)
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("pose_wait_s:=3.0"), domain_id, log)
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and hears_tracker(), 30), log.read_text()
+        assert wait_until(lambda: connected([proposals], [tracker_boxes]), 30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 1.0), "stepped without its cloud"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
-        assert wait_until(lambda: clouds.get_subscription_count() >= 1, 30)
+        assert wait_until(lambda: connected([clouds]), 30)
         clouds.publish(cloud_msg(make_xyz_points(np.array([[10.0, 0.0, -1.0]], dtype=np.float32)), NS, "velodyne"))
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
 
@@ -229,7 +225,7 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     from latte_ros.ground import GroundConfig, segment_ground
     from latte_ros.msgs_util.pointcloud2 import xyz_array
 
-    node, proposals, boxes_seen, spinner, hears_tracker = _stepping_tester("odometry_tester", ros_context)
+    node, proposals, boxes_seen, spinner, tracker_boxes = _stepping_tester("odometry_tester", ros_context)
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("scan_odometry:=true", "pose_wait_s:=1.0"),
                            domain_id, log)
@@ -237,11 +233,11 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     xyz = xyz_array(frame.points, np.float64)
     nonground = xyz[~segment_ground(xyz, GroundConfig()).ground].astype(np.float32)
     try:
-        assert wait_until(lambda: proposals.get_subscription_count() >= 1 and hears_tracker(), 30), log.read_text()
+        assert wait_until(lambda: connected([proposals], [tracker_boxes]), 30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 0.5), "stepped without its pose"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
-        assert wait_until(lambda: clouds.get_subscription_count() >= 1, 30)
+        assert wait_until(lambda: connected([clouds]), 30)
         clouds.publish(cloud_msg(make_xyz_points(nonground), NS, "velodyne"))
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
         assert "not registered" not in log.read_text()
