@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from latte_ros.geometry import wrap_angle
 from latte_ros.quantiles import median, percentile
@@ -172,9 +173,13 @@ def range_roughness_m(points_xyz: np.ndarray, sensor_xyz=(0.0, 0.0, 0.0), min_tr
 def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.0, 0.0),
                  voxel_m: float = 0.3, min_triples: int = 3, runs: BeamRuns | None = None) -> np.ndarray:
     """Which points lie where the surface is rough (``range_roughness_m`` over
-    ``threshold_m`` among the runs of three centred in their ``voxel_m`` voxel): a bush's
-    part of a cluster that also holds a person or a car. All False where the rays show no
-    beams to follow; a voxel with fewer than ``min_triples`` runs is taken as smooth."""
+    ``threshold_m`` among the runs of three centred in their ``voxel_m`` voxel), or among
+    such points (most of those within ``voxel_m`` of them): a bush's part of a cluster that
+    also holds a person or a car. All False where the rays show no beams to follow; a voxel
+    with fewer than ``min_triples`` runs is taken as smooth.
+
+    A bush's beams cross some of its voxels smoothly by chance; those points joined a walker
+    beside it (a synthetic low bush: 77 of its 294 points, 268 once its neighbours vote)."""
     points = np.asarray(points_xyz, dtype=float)[:, :3]
     runs = runs if runs is not None else beam_runs(points, sensor_xyz, min_triples)
     if runs is None:
@@ -191,4 +196,9 @@ def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.
     middle = runs.second[by_voxel][first + counts // 2]
     flagged = np.zeros(int(span.prod()), dtype=bool)
     flagged[keys[first][(counts >= min_triples) & (middle > threshold_m)]] = True
-    return flagged[voxel]
+    rough = flagged[voxel]
+    if not rough.any():
+        return rough
+    near = cKDTree(points).query_ball_point(points, voxel_m, return_length=True)
+    near_rough = cKDTree(points[rough]).query_ball_point(points, voxel_m, return_length=True)
+    return rough | (2 * near_rough > near)

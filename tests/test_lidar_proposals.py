@@ -459,13 +459,16 @@ def test_a_vans_stepped_back_is_joined_and_a_person_behind_a_car_is_not():
     assert box.cls == "Car" and box.box.size[0] == pytest.approx(3.9, abs=0.2)
 
 
-def test_a_person_walking_past_a_bush_is_parted_from_it_and_proposed_as_a_person():
-    """Synthetic turn scene, frame 19: a pedestrian 12 m behind the sensor walks past a bush
-    and is one cluster with it (221 of its 479 points), which used to be proposed as a 3.9 m
-    Car. The bush's points are rough to the beams, the person's not: parted, the person is a
-    candidate its motion confirms, and the bush nothing."""
+@pytest.mark.parametrize("index", [17, 19, 20])
+def test_a_person_walking_past_a_bush_is_parted_from_it_and_proposed_as_a_person(index):
+    """Synthetic turn scene, frames 17-20: a pedestrian 11-13 m behind the sensor walks past a
+    low bush and is one cluster with it (frame 19: 221 of its 479 points), which used to be
+    proposed as a 3.9 m Car. The bush's points are rough to the beams, the person's not:
+    parted, the person is a candidate its motion confirms, and the bush nothing. In frames 17
+    and 20 some of the bush's points lay where its beams happen to run smooth, and joined the
+    person (a Cyclist's box 0.7 m off, or nothing): they are rough as the points around them."""
     dataset = Synthetic(SyntheticConfig(frames=30, seed=7, ego_speed_mps=8.0, ego_yaw_rate_dps=6.0))
-    frame = dataset[19]
+    frame = dataset[index]
     person = next(g for g in frame.gt if g.track_id == 17)
     assert person.cls == "Pedestrian"
     nonground, under, view = _prepared(xyz_array(frame.points, np.float64))
