@@ -55,6 +55,21 @@ def connected(publishers=(), subscriptions=()) -> bool:
             and all(s.get_publisher_count() >= 1 for s in subscriptions))
 
 
+# after the test's side has matched, the node's side may not have yet: its reader drops what a
+# writer it has not matched sends (volatile QoS), and its writer sends nothing to a reader it
+# has not matched. The test cannot see the node's side; a clean clone without ../shared lost a
+# tracker's first answer to a click so, both ways matched on the test's side.
+SETTLE_S = 1.0
+
+
+def wait_connected(publishers=(), subscriptions=(), timeout_s: float = 30.0) -> bool:
+    """Wait until ``connected`` (False after ``timeout_s``), then SETTLE_S for the node's side."""
+    if not wait_until(lambda: connected(publishers, subscriptions), timeout_s):
+        return False
+    time.sleep(SETTLE_S)
+    return True
+
+
 def wait_until(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -21,7 +21,7 @@ from latte_ros.msgs_util.factory import stamp_fields
 from latte_ros.msgs_util.markers import marker_array_to_boxes, marker_to_record
 from latte_ros.msgs_util.pointcloud2 import decode_cloud
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos
-from ros_helpers import Spinner, connected, node_process, wait_until
+from ros_helpers import Spinner, node_process, wait_connected, wait_until
 
 
 def _stamped(point, stamp_ns, frame_id="velodyne") -> PointStamped:
@@ -61,7 +61,7 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
                  node_process("latte-ros-click-to-box", [], domain_id, tmp_path / "click.log")]
     try:
         assert client.wait_for_service(timeout_sec=30), (tmp_path / "click.log").read_text()
-        assert wait_until(lambda: connected([pub], outputs), 20)
+        assert wait_connected([pub], outputs, timeout_s=20)
         pub.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))
         assert wait_until(lambda: nonground_seen, 20), (tmp_path / "ground.log").read_text()
         target = max((r for r in frame.gt if r.cls == "Car"), key=lambda r: r.extra["num_points"])
@@ -104,7 +104,7 @@ def test_click_service_over_dds(tmp_path, small_synthetic, ros_context, domain_i
         assert not dog.success and "'Dog'" in dog.message and "Cyclist" in dog.message
         _set_label(node, "Truck")
         clicked = node.create_publisher(PointStamped, TOPICS["clicked_point"], control_qos())
-        assert wait_until(lambda: connected([clicked]), 20)
+        assert wait_connected([clicked], timeout_s=20)
         clicked.publish(_stamped(inside[0], frame.stamp_ns))
         assert wait_until(lambda: any(r.cls == "Truck" for r in boxes_seen), 10), [r.cls for r in boxes_seen]
         # RViz stamps a click with the wall clock's time of the click: it is answered against the

@@ -20,7 +20,7 @@ from latte_ros.msgs_util.pointcloud2 import decode_cloud, with_fields
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos, latched_qos
 from latte_ros.oneclick import prepare
 from latte_ros.msgs_util.pointcloud2 import xyz_array
-from ros_helpers import Spinner, connected, node_process, wait_until
+from ros_helpers import Spinner, node_process, wait_connected, wait_until
 
 
 class _Probe:
@@ -67,7 +67,7 @@ def test_image_fusion_node_over_dds(tmp_path, small_synthetic, ros_context, doma
                                                       "-p", f"model_ahead:={'true' if ahead else 'false'}"], domain_id, log)
     try:
         images = probe.compressed if codec else probe.image
-        assert wait_until(lambda: connected([probe.cloud, images], probe.outputs), 30), log.read_text()
+        assert wait_connected([probe.cloud, images], probe.outputs, timeout_s=30), log.read_text()
         if codec:
             corrupt = compressed_image_msg(frame.image, frame.stamp_ns, "camera", codec=codec)
             corrupt.data = corrupt.data[: len(corrupt.data) // 3]
@@ -112,7 +112,7 @@ def test_image_fusion_without_usable_model_keeps_going(tmp_path, small_synthetic
     log = tmp_path / "fusion_off.log"
     process = node_process("latte-ros-image-fusion", ["--ros-args", "-p", f"model_path:={bad}"], domain_id, log)
     try:
-        assert wait_until(lambda: connected([probe.cloud], probe.outputs), 30), \
+        assert wait_connected([probe.cloud], probe.outputs, timeout_s=30), \
             log.read_text()
         probe.cloud.publish(cloud_msg(frame.points, frame.stamp_ns, "velodyne"))  # no camera at all
         assert wait_until(lambda: probe.proposals and probe.labeled, 20), log.read_text()

@@ -18,7 +18,7 @@ from latte_ros.msgs_util.convert import cloud_msg
 from latte_ros.msgs_util.markers import boxes_to_marker_array, marker_array_to_boxes
 from latte_ros.msgs_util.pointcloud2 import make_xyz_points
 from latte_ros.nodes.common import TOPICS, control_qos, data_qos
-from ros_helpers import Spinner, connected, node_process, wait_until
+from ros_helpers import Spinner, node_process, wait_connected, wait_until
 
 NS = 1_000_000_000
 
@@ -50,7 +50,7 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", ["--ros-args", "-p", "max_coast_s:=0.35", "-p", "gate_m.Car:=3.0", "-p", "noise.Car.jerk_std:=16.0"], domain_id, log)
     try:
-        assert wait_until(lambda: connected([clicks, clouds], outputs), 30), log.read_text()
+        assert wait_connected([clicks, clouds], outputs, timeout_s=30), log.read_text()
         ids = None
         for k in range(5):  # two cars driving at 10 m/s, one frame every 0.1 s
             stamp = (k + 1) * NS // 10
@@ -153,7 +153,7 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         assert wait_until(lambda: _latest(boxes_seen, stamps[k]) is not None, 10), log.read_text()
 
     try:
-        assert wait_until(lambda: connected([proposals, clicks], [tracker_boxes]), 30), log.read_text()
+        assert wait_connected([proposals, clicks], [tracker_boxes], timeout_s=30), log.read_text()
         propose(1)
         clicks.publish(boxes_to_marker_array([_car(-5, 6)], stamps[3], "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, stamps[3]) is not None, 1.0), "the click stepped its frame"
@@ -195,11 +195,11 @@ def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_
     log = tmp_path / "tracker.log"
     process = node_process("latte-ros-box-tracker", _stepping_args("pose_wait_s:=3.0"), domain_id, log)
     try:
-        assert wait_until(lambda: connected([proposals], [tracker_boxes]), 30), log.read_text()
+        assert wait_connected([proposals], [tracker_boxes], timeout_s=30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 1.0), "stepped without its cloud"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
-        assert wait_until(lambda: connected([clouds]), 30)
+        assert wait_connected([clouds], timeout_s=30)
         clouds.publish(cloud_msg(make_xyz_points(np.array([[10.0, 0.0, -1.0]], dtype=np.float32)), NS, "velodyne"))
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
 
@@ -233,11 +233,11 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
     xyz = xyz_array(frame.points, np.float64)
     nonground = xyz[~segment_ground(xyz, GroundConfig()).ground].astype(np.float32)
     try:
-        assert wait_until(lambda: connected([proposals], [tracker_boxes]), 30), log.read_text()
+        assert wait_connected([proposals], [tracker_boxes], timeout_s=30), log.read_text()
         proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
         assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 0.5), "stepped without its pose"
         clouds = node.create_publisher(PointCloud2, TOPICS["nonground"], data_qos())
-        assert wait_until(lambda: connected([clouds]), 30)
+        assert wait_connected([clouds], timeout_s=30)
         clouds.publish(cloud_msg(make_xyz_points(nonground), NS, "velodyne"))
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
         assert "not registered" not in log.read_text()
