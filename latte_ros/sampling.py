@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from latte_ros.cluster import voxel_representatives
 from latte_ros.geometry import wrap_angle
 from latte_ros.quantiles import median, percentile
 
@@ -185,16 +186,13 @@ def rough_points(points_xyz: np.ndarray, threshold_m: float, sensor_xyz=(0.0, 0.
     if runs is None:
         return np.zeros(len(points), dtype=bool)
     centre = runs.order[1:-1][runs.run]  # each run's middle point
-    cell = np.floor(points / voxel_m).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
-    voxel = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    _, voxel = voxel_representatives(points, voxel_m)
     by_voxel = np.lexsort((runs.second, voxel[centre]))
     keys = voxel[centre][by_voxel]
     first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
     counts = np.diff(np.r_[first, len(keys)])
     middle = runs.second[by_voxel][first + counts // 2]
-    flagged = np.zeros(int(span.prod()), dtype=bool)
+    flagged = np.zeros(int(voxel.max()) + 1, dtype=bool)
     flagged[keys[first][(counts >= min_triples) & (middle > threshold_m)]] = True
     rough = flagged[voxel]
     if not rough.any():
