@@ -99,3 +99,33 @@ def test_a_stop_signal_lets_the_callback_running_finish_and_the_node_close(tmp_p
         assert process.returncode == 0, stderr
         assert (marks / "finished").exists(), f"{stop!r} cut the callback off: {stderr[-2000:]}"
         assert (marks / "owned").exists() and (marks / "closed").exists()
+
+
+PUBLISHING = BUSY.replace("""        (marks / "finished").write_text("")
+""", """        (marks / "finished").write_text("")
+        self.pub.publish(String(data="done"))  # as the recorder's ack, after its write
+""").replace("""        self.create_timer(0.05, self.work)
+""", """        self.create_timer(0.05, self.work)
+        self.pub = self.create_publisher(String, "busy_done", 1)
+""").replace("from rclpy.node import Node", "from rclpy.node import Node\nfrom std_msgs.msg import String")
+
+
+def test_a_callback_publishing_after_sigint_shut_the_context_down_is_a_clean_stop(tmp_path, domain_id):
+    """rclpy's SIGINT handler shuts the context down at once: a callback that publishes after
+    it (the recorder's ack of a frame the player sent again, the tracker's boxes) met an
+    invalid context, and every prelabel run ended in three nodes' tracebacks."""
+    import os
+    import signal
+
+    process = subprocess.Popen([sys.executable, "-c", PUBLISHING, str(tmp_path)],
+                               env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 20
+    while not (tmp_path / "started").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=20)
+    assert process.returncode == 0 and "Traceback" not in stderr, stderr[-2000:]
+    assert (tmp_path / "finished").exists() and (tmp_path / "closed").exists()
+    assert "busy_writer: stopped in a callback" in stderr

@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -131,6 +132,14 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             executor.spin_once(timeout_sec=0.2)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except RCLError as error:
+        if rclpy.ok():
+            raise
+        # rclpy's SIGINT handler shut the context down under a callback (a publish after the
+        # work it acknowledges, a wait set being made): a stop, not a failure
+        name = node.get_name() if node is not None else getattr(make_node, "__name__", "node")
+        print(f"{name}: stopped in a callback ({error})", file=sys.stderr, flush=True)
         return 0
     finally:
         # a second Ctrl-C or SIGTERM during teardown must not cut short a node's close (the
