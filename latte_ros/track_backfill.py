@@ -37,12 +37,12 @@ class BackfillConfig:
     # the object's points end or another box stands; the cap bounds the drift of a false
     # track. 9 synthetic scenes, ops per object in view and over the whole scan: 5 frames
     # 3.209 and 8.799, 10: 3.154 and 7.899, 15: 3.124 and 7.737, 30: 3.124 and 7.689 (a
-    # person the LiDAR proposes is reported only 0.8 s after it starts to move). Without the
+    # person the LiDAR proposed was then reported only 0.8 s after it started to move; now 0.5 s). Without the
     # LiDAR's person candidates, 5 -> 15: 3.243 -> 3.273 and 14.133 -> 13.854.
     max_frames: int = 15
     # tracks measured in fewer frames are not carried back. The frames a track was measured
     # in before it was reported count (``extra.hits`` of its first box): a walker the LiDAR
-    # proposed is reported only once it has moved for 0.8 s, maybe 3 frames before a run
+    # proposed is reported only once it has moved for 0.5 s, maybe 3 frames before a run
     # ends, and is no more likely false for that (9 synthetic scenes, whole scan 4.542 ->
     # 4.355 operations per object; nothing worse)
     min_track_frames: int = 5

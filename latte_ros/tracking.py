@@ -142,8 +142,11 @@ class TrackerConfig:
     # once the Theil-Sen speed of its path, over at least moving_only_min_span_s, reaches this
     # (m/s, in a world frame: without one it never is); no other proposal measures it
     # (``_may_measure``), a person's correction naming it does.
+    # (0.5 s rather than 0.8: a walker is reported three frames sooner, and one seen under a
+    # second at all; 9 synthetic scenes, the tracker's boxes over the whole scan 7.03 -> 6.29
+    # operations per object, the labels written 3.79 -> 3.65; 10 more seeds 7.41 -> 6.75)
     moving_only_min_speed_mps: float = 0.5
-    moving_only_min_span_s: float = 0.8
+    moving_only_min_span_s: float = 0.5
     # ...and no faster than its class goes (a jogger's pace; a fast urban cyclist's): a
     # person-sized fragment of a passing car is no pedestrian
     moving_only_max_speed_mps: dict[str, float] = field(
@@ -152,6 +155,9 @@ class TrackerConfig:
     # building's corner, boxed anew each frame as nearer things hide more or less of it,
     # seems to move up to 2.5 m/s, and mostly across its length
     moving_only_vehicle_min_speed_mps: float = 3.0
+    # over at least this (s): over 0.5 s a walker passing a pole made the two a "truck" that
+    # moved along its length (synthetic s7: a false truck in 22 frames)
+    moving_only_vehicle_min_span_s: float = 0.8
     moving_only_vehicle_max_off_heading_deg: float = 30.0
     static_sensor: bool = False     # the sensor frame is a world frame: a roadside or parked sensor
     # Each stamp is a scene of its own (a KITTI object split: snapshots of unrelated drives):
@@ -481,11 +487,13 @@ class BoxTracker:
     def _seen_moving(self, track: Track) -> bool:
         """Whether a track's path moves as one of its class does: a vehicle drives along its
         length (``moving_only_vehicle_*``)."""
-        velocity = path_velocity(track.path, self.config.moving_only_min_span_s)
+        rigid = track.cls in RIGID_CLASSES
+        velocity = path_velocity(track.path, self.config.moving_only_vehicle_min_span_s if rigid
+                                 else self.config.moving_only_min_span_s)
         if velocity is None:
             return False
         speed = float(np.hypot(*velocity))
-        if track.cls in RIGID_CLASSES:
+        if rigid:
             off_heading = yaw_difference_mod_pi(float(np.arctan2(velocity[1], velocity[0])), track.yaw)
             return (speed >= self.config.moving_only_vehicle_min_speed_mps
                     and np.rad2deg(off_heading) <= self.config.moving_only_vehicle_max_off_heading_deg)

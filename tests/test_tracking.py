@@ -123,7 +123,7 @@ def test_a_person_sized_cluster_is_reported_once_it_moves_in_a_world_frame(poses
         assert all(not ids for ids in reported.values())
         return
     first = min(k for k, ids in reported.items() if walker in ids)
-    assert 8 <= first <= 10  # its path spans moving_only_min_span_s (0.8 s) at frame 8
+    assert 5 <= first <= 7  # its path spans moving_only_min_span_s (0.5 s) at frame 5
     assert all(walker in reported[k] for k in range(first, 15))
     box = next(b for b in step.boxes if b.track_id == walker)
     assert box.extra["lidar_only"] and box.cls == "Pedestrian"
@@ -153,7 +153,7 @@ def test_a_truck_sized_cluster_is_reported_once_it_drives_along_its_length():
         driving, corner, slow = step.assigned
         reported[k] = {b.track_id for b in step.boxes}
     first = min(k for k, ids in reported.items() if driving in ids)
-    assert 8 <= first <= 10  # its path spans 0.8 s at frame 8
+    assert 8 <= first <= 10  # its path spans moving_only_vehicle_min_span_s (0.8 s) at frame 8
     assert all(driving in reported[k] for k in range(first, 15))
     assert not any(corner in ids or slow in ids for ids in reported.values())
     box = next(b for b in step.boxes if b.track_id == driving)
