@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -78,25 +80,29 @@ sys.exit(run_node(Busy, []))
 """
 
 
+def _stopped_in_its_callback(script: str, marks, stop: int, domain_id: int) -> tuple[int, str]:
+    """Run ``script`` (a node writing ``marks``), send ``stop`` once its callback has begun:
+    (exit code, stderr)."""
+    process = subprocess.Popen([sys.executable, "-c", script, str(marks)],
+                               env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 20
+    while not (marks / "started").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    process.send_signal(stop)
+    _, stderr = process.communicate(timeout=20)
+    return process.returncode, stderr
+
+
 def test_a_stop_signal_lets_the_callback_running_finish_and_the_node_close(tmp_path, domain_id):
     """A SIGINT or SIGTERM was raised inside whatever callback was running (rclpy chains to
     Python's KeyboardInterrupt): the recorder, cut off in a bag write, could not close its bag."""
-    import os
-    import signal
-
     for number, stop in enumerate((signal.SIGINT, signal.SIGTERM)):
         marks = tmp_path / str(number)
         marks.mkdir()
-        process = subprocess.Popen([sys.executable, "-c", BUSY, str(marks)],
-                                   env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 20
-        while not (marks / "started").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(0.3)
-        process.send_signal(stop)
-        _, stderr = process.communicate(timeout=20)
-        assert process.returncode == 0, stderr
+        returncode, stderr = _stopped_in_its_callback(BUSY, marks, stop, domain_id)
+        assert returncode == 0, stderr
         assert (marks / "finished").exists(), f"{stop!r} cut the callback off: {stderr[-2000:]}"
         assert (marks / "owned").exists() and (marks / "closed").exists()
 
@@ -113,19 +119,8 @@ PUBLISHING = BUSY.replace("""        (marks / "finished").write_text("")
 def test_a_callback_publishing_after_sigint_shut_the_context_down_is_a_clean_stop(tmp_path, domain_id):
     """rclpy's SIGINT handler shuts the context down at once: a callback that publishes after
     it (the recorder's ack of a frame the player sent again, the tracker's boxes) met an
-    invalid context, and every prelabel run ended in three nodes' tracebacks."""
-    import os
-    import signal
-
-    process = subprocess.Popen([sys.executable, "-c", PUBLISHING, str(tmp_path)],
-                               env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 20
-    while not (tmp_path / "started").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)
-    process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=20)
-    assert process.returncode == 0 and "Traceback" not in stderr, stderr[-2000:]
+    invalid context, and prelabel runs on kitti_raw ended in three nodes' tracebacks."""
+    returncode, stderr = _stopped_in_its_callback(PUBLISHING, tmp_path, signal.SIGINT, domain_id)
+    assert returncode == 0 and "Traceback" not in stderr, stderr[-2000:]
     assert (tmp_path / "finished").exists() and (tmp_path / "closed").exists()
     assert "busy_writer: stopped in a callback" in stderr
