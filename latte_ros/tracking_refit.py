@@ -33,6 +33,13 @@ class RefitConfig:
     person_margin_m: float = 0.5
     min_points: int = 5
     reshape_classes: tuple[str, ...] = ()  # e.g. ("Pedestrian", "Cyclist") for the paper's split
+    # A re-fit whose region grew on past its box (``extra.isolated`` False: a wall, a hedge)
+    # measures only a track confirmed this many times: an image model's false detection, met
+    # twice, was kept for 6 frames by re-fits on the building behind it. Such a track coasts
+    # (its box "predicted", not written) until a proposal measures it again. Synthetic, the
+    # tracker's boxes over the whole scan: 9 scenes 6.285 -> 6.245 operations per object,
+    # 10 more seeds 9.638 -> 9.509; the labels written 3.650 -> 3.669 and 6.746 -> 6.606.
+    young_min_confirmations: int = 3
     # the object is most of its box's crop: grow its region from all neighbour pairs at once;
     # a stray point nearest the prediction is no measurement (the track coasts) rather than a
     # jump to the nearest object (synthetic d21: 0.162 ops/object with the jump, 0.156 without)
@@ -119,5 +126,13 @@ def step_with_refits(tracker: BoxTracker, stamp_ns: int, measured: list[LabelRec
     """One pre-labelling step: the frame's boxes plus the re-fits of the tracks they leave
     uncovered (no cloud: the boxes alone)."""
     predictions = tracker.predict(stamp_ns, T_world_from_sensor)
-    refits = refit_uncovered(predictions, nonground_xyz, measured, near_m, config)
+    refits = trusted_refits(refit_uncovered(predictions, nonground_xyz, measured, near_m, config), tracker.tracks,
+                            config.young_min_confirmations)
     return tracker.step(stamp_ns, measured + refits, T_world_from_sensor)
+
+
+def trusted_refits(refits: list[LabelRecord], tracks: list, min_confirmations: int) -> list[LabelRecord]:
+    """The re-fits that may measure their track: those of the object alone in its box's reach
+    (``extra.isolated``), and any of a track ``min_confirmations`` proposals confirmed."""
+    confirmations = {track.track_id: track.confirmations for track in tracks}
+    return [r for r in refits if r.extra.get("isolated") or confirmations.get(r.track_id, 0) >= min_confirmations]

@@ -480,6 +480,28 @@ def test_refit_of_a_person_beside_a_wall_keeps_to_the_person():
     assert fitted.extra["isolated"] is False  # a piece of the wall's region: it carries no track alone
 
 
+@pytest.mark.parametrize("proposals", [2, 3])
+def test_a_refit_grown_into_a_wall_measures_only_a_track_confirmed_three_times(proposals):
+    """An image model's false detection, met twice, was kept alive for 6 frames by re-fits on
+    the building behind it: a re-fit not isolated from what it touches measures only a track
+    ``young_min_confirmations`` proposals confirmed; the young one coasts (predicted)."""
+    from latte_ros.tracking_refit import RefitConfig, step_with_refits
+
+    person = np.array([(20.0 + 0.1 * np.cos(a), 0.1 * np.sin(a), z) for a in np.linspace(0, 2 * np.pi, 12)
+                       for z in np.arange(-1.6, 0.0, 0.1)])
+    wall = np.array([(x, 0.45, z) for x in np.arange(15.0, 25.0, 0.1) for z in np.arange(-1.6, 0.5, 0.1)])
+    tracker = BoxTracker(TrackerConfig(min_hits=1))
+    for k in range(proposals):
+        tracker.step(k * NS // 10, [car(20.0, 0.0, cls="Pedestrian", size=(0.8, 0.6, 1.7), source="proposal")])
+    assert RefitConfig().young_min_confirmations == 3
+    step = step_with_refits(tracker, proposals * NS // 10, [], np.vstack([person, wall]))
+    (box,) = step.boxes
+    if proposals < 3:
+        assert box.source == "predicted" and tracker.tracks[0].hits == proposals
+    else:
+        assert box.source == "tracker" and box.extra["measured_by"] == "refit"
+
+
 def test_refit_of_a_far_car_whose_nearest_point_stands_alone_takes_the_car():
     """A car driving away, 51 m out on the synthetic street (seed 3, frame 14): the point
     nearest its predicted centre stands alone, a beam gap from the rest, and grew no object;
