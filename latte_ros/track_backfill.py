@@ -37,8 +37,8 @@ class BackfillConfig:
     # the object's points end or another box stands; the cap bounds the drift of a false
     # track. 9 synthetic scenes, ops per object in view and over the whole scan: 5 frames
     # 3.209 and 8.799, 10: 3.154 and 7.899, 15: 3.124 and 7.737, 30: 3.124 and 7.689 (a
-    # person the LiDAR proposed was then reported only 0.8 s after it started to move; now 0.5 s). Without the
-    # LiDAR's person candidates, 5 -> 15: 3.243 -> 3.273 and 14.133 -> 13.854.
+    # person the LiDAR proposed was then reported only 0.8 s after it started to move; now
+    # 0.5 s). Without the LiDAR's person candidates, 5 -> 15: 3.243 -> 3.273 and 14.133 -> 13.854.
     max_frames: int = 15
     # tracks measured in fewer frames are not carried back. The frames a track was measured
     # in before it was reported count (``extra.hits`` of its first box): a walker the LiDAR

@@ -21,7 +21,7 @@ from latte_ros.cluster import ClickError, ClusterConfig, cluster_from_click
 from latte_ros.ground import GroundResult
 from latte_ros.labels import LabelRecord
 from latte_ros.oneclick import OneClickConfig, fit_cluster
-from latte_ros.tracking import BoxTracker, TrackerStep
+from latte_ros.tracking import BoxTracker, Track, TrackerStep
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ def step_with_refits(tracker: BoxTracker, stamp_ns: int, measured: list[LabelRec
     return tracker.step(stamp_ns, measured + refits, T_world_from_sensor)
 
 
-def trusted_refits(refits: list[LabelRecord], tracks: list, min_confirmations: int) -> list[LabelRecord]:
+def trusted_refits(refits: list[LabelRecord], tracks: list[Track], min_confirmations: int) -> list[LabelRecord]:
     """The re-fits that may measure their track: those of the object alone in its box's reach
     (``extra.isolated``), and any of a track ``min_confirmations`` proposals confirmed."""
     confirmations = {track.track_id: track.confirmations for track in tracks}
