@@ -118,11 +118,12 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     signal.signal(signal.SIGTERM, _request_stop)
     node = None
     executor = None
+    name = getattr(make_node, "__name__", "node")  # until the node has its own
     try:
         try:
             node = make_node()
         except ValueError as error:  # a parameter out of its range or choices: say which, no traceback
-            print(f"{getattr(make_node, '__name__', 'node')}: cannot start: {error}", file=sys.stderr, flush=True)
+            print(f"{name}: cannot start: {error}", file=sys.stderr, flush=True)
             return 2
         # a node whose callback groups may run side by side says how many threads it wants
         threads = int(getattr(node, "executor_threads", 1))
@@ -138,8 +139,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             raise
         # rclpy's SIGINT handler shut the context down under a callback (a publish after the
         # work it acknowledges, a wait set being made): a stop, not a failure
-        name = node.get_name() if node is not None else getattr(make_node, "__name__", "node")
-        print(f"{name}: stopped in a callback ({error})", file=sys.stderr, flush=True)
+        print(f"{node.get_name() if node is not None else name}: stopped in a callback ({error})", file=sys.stderr, flush=True)
         return 0
     finally:
         # a second Ctrl-C or SIGTERM during teardown must not cut short a node's close (the
