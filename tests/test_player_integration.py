@@ -6,7 +6,9 @@ import time
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, UInt32
 from visualization_msgs.msg import MarkerArray
@@ -155,3 +157,42 @@ def test_player_reports_bad_source(tmp_path, domain_id):
                            domain_id, tmp_path / "player.log")
     assert process.wait(timeout=60) == 2
     assert "data source not found" in (tmp_path / "player.log").read_text()
+
+
+class PoseListener(Collector):
+    """A lockstep consumer that also takes the player's poses, as box_tracker does; with
+    ``durability`` TRANSIENT_LOCAL its subscription is in the graph but matches no volatile
+    publisher (a stage that discovery has not yet connected looks the same to the player)."""
+
+    def __init__(self, context, durability: DurabilityPolicy) -> None:
+        super().__init__(context)
+        self.poses: dict[int, Odometry] = {}
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=durability, depth=50)
+        self.create_subscription(Odometry, TOPICS["odom"], lambda m: self._keep(self.poses, m), qos)
+
+
+@pytest.mark.parametrize("durability", [DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL])
+def test_player_starts_once_its_publishers_reach_the_stages_it_waits_for(tmp_path, small_synthetic, ros_context,
+                                                                        domain_id, durability):
+    """Frame 0's pose goes to the tracker once: the player waits until its odometry publisher
+    has matched the named stage, not only until that stage's subscription is in the graph."""
+    bag = write_bag(small_synthetic, tmp_path / "seq.mcap", "mcap")
+    listener = PoseListener(ros_context, durability)
+    spinner = Spinner(ros_context, listener)
+    process = node_process("latte-ros-player", ["--ros-args", "-p", f"source:={bag}", "-p", "mode:=lockstep",
+                                                "-p", "wait_timeout_s:=8.0",
+                                                "-p", "ready_topics:=['/latte/odom:collector']"],
+                           domain_id, tmp_path / "player.log")
+    try:
+        code = process.wait(timeout=90)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        spinner.close()
+    log = (tmp_path / "player.log").read_text()
+    if durability == DurabilityPolicy.VOLATILE:
+        assert code == 0, log
+        assert sorted(listener.poses) == [frame.stamp_ns for frame in small_synthetic]
+    else:
+        assert code == 3 and not listener.clouds, log
+        assert f"still waiting for 1 subscriber(s) of {TOPICS['odom']} matched to this player" in log, log

@@ -182,20 +182,27 @@ def test_prelabel_records_an_unreadable_frame_and_labels_the_rest(tmp_path, synt
     assert again.code == UNREADABLE_EXIT and again.frames_this_run == 0  # nothing redone, still reported
 
 
-def _same_boxes(ours, theirs) -> bool:
+def _boxes_differ(ours, theirs) -> str | None:
+    """How two frames' boxes differ (track ids, classes or centres), or None if they do not."""
     ours, theirs = sorted(ours, key=lambda r: r.track_id), sorted(theirs, key=lambda r: r.track_id)
-    return [(r.track_id, r.cls) for r in ours] == [(r.track_id, r.cls) for r in theirs] and all(
-        np.allclose(a.box.center, b.box.center, atol=1e-4) for a, b in zip(ours, theirs))
+    if [(r.track_id, r.cls) for r in ours] != [(r.track_id, r.cls) for r in theirs]:
+        return f"tracks {[(r.track_id, r.cls) for r in ours]} != {[(r.track_id, r.cls) for r in theirs]}"
+    moved = [(a.track_id, a.box.center.round(3).tolist(), b.box.center.round(3).tolist())
+             for a, b in zip(ours, theirs) if not np.allclose(a.box.center, b.box.center, atol=1e-4)]
+    return f"centres (track, pipeline's, graph's) {moved}" if moved else None
 
 
-def _matches_graph(pipeline: PrelabelPipeline, frames, out: Path) -> bool:
-    """Whether ``pipeline`` gives, frame by frame, the boxes the graph's tracker wrote to
-    ``out`` (before the consensus, which drops one-frame tracks, and the backfill)."""
+def _graph_differs(pipeline: PrelabelPipeline, frames, out: Path) -> str | None:
+    """The first frame where ``pipeline``'s boxes differ from those the graph's tracker wrote
+    to ``out`` (before the consensus, which drops one-frame tracks, and the backfill), or None."""
     graph = [[online(r) for r in read_jsonl(out / "labels" / "jsonl" / f"{k:06d}.jsonl") if r.source != "backfill"]
              for k in range(len(frames))]
     kept = {r.track_id for records in graph for r in records}
-    return all(_same_boxes([r for r in pipeline.run_frame(f) if r.track_id in kept], theirs)
-               for f, theirs in zip(frames, graph))
+    for k, (frame, theirs) in enumerate(zip(frames, graph)):
+        difference = _boxes_differ([r for r in pipeline.run_frame(frame) if r.track_id in kept], theirs)
+        if difference:
+            return f"frame {k}: {difference}"
+    return None
 
 
 def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, domain_id):
@@ -212,9 +219,9 @@ def test_prelabel_tracks_a_driving_ego_in_the_world_frame_of_its_bag(tmp_path, d
     assert "scan odometry" not in log.getvalue()
     frames = list(Bag(bag_path))
     assert all("T_world_from_lidar" in f.extra for f in frames)
-    assert _matches_graph(PrelabelPipeline(open_model("synthetic")), frames, out), log.getvalue()
-    assert not _matches_graph(PrelabelPipeline(open_model("synthetic")),
-                              [replace_frame(f, extra={}) for f in frames], out)
+    difference = _graph_differs(PrelabelPipeline(open_model("synthetic")), frames, out)
+    assert difference is None, f"{difference}\n{log.getvalue()}"
+    assert _graph_differs(PrelabelPipeline(open_model("synthetic")), [replace_frame(f, extra={}) for f in frames], out)
 
 
 def test_prelabel_finds_the_poses_of_a_bag_without_odometry_from_its_scans(tmp_path, domain_id):
@@ -232,8 +239,9 @@ def test_prelabel_finds_the_poses_of_a_bag_without_odometry_from_its_scans(tmp_p
     frames = list(Bag(bag_path))
     assert not any("T_world_from_lidar" in f.extra for f in frames)
     scanned = PrelabelPipeline(open_model("synthetic"), PipelineConfig(scan_odometry=True))
-    assert _matches_graph(scanned, frames, out), log.getvalue()
-    assert not _matches_graph(PrelabelPipeline(open_model("synthetic")), frames, out)
+    difference = _graph_differs(scanned, frames, out)
+    assert difference is None, f"{difference}\n{log.getvalue()}"
+    assert _graph_differs(PrelabelPipeline(open_model("synthetic")), frames, out)
 
 
 def test_prelabel_real_kitti_raw_through_the_graph(tmp_path, domain_id):

@@ -254,3 +254,34 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
         process.terminate()
         process.wait(timeout=20)
         spinner.close()
+
+
+def test_box_tracker_waits_for_a_frames_pose_then_says_it_tracks_without_one(tmp_path, ros_context, domain_id):
+    """With odometry published, a frame waits for its pose up to ``pose_wait_s``; a pose that
+    never comes (lost before discovery connected its publisher) leaves the frame in the sensor
+    frame, and the log says so; a frame whose pose is here is stepped at once."""
+    from nav_msgs.msg import Odometry
+
+    from latte_ros.msgs_util.convert import odometry_msg
+
+    node, proposals, boxes_seen, spinner, tracker_boxes = _stepping_tester("pose_wait_tester", ros_context)
+    odometry = node.create_publisher(Odometry, TOPICS["odom"], control_qos())
+    log = tmp_path / "tracker.log"
+    process = node_process("latte-ros-box-tracker", _stepping_args("refit:=false", "pose_wait_s:=1.5",
+                                                                   f"odom_topic:={TOPICS['odom']}"), domain_id, log)
+    try:
+        assert wait_connected([proposals, odometry], [tracker_boxes], timeout_s=30), log.read_text()
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], NS, "velodyne"))
+        assert not wait_until(lambda: _latest(boxes_seen, NS) is not None, 0.7), "stepped without waiting"
+        assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
+        assert wait_until(lambda: f"no pose has come on {TOPICS['odom']}" in log.read_text(), 5), log.read_text()
+
+        later = NS + NS // 10
+        odometry.publish(odometry_msg(np.eye(4), later, "odom", "velodyne"))
+        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
+        assert wait_until(lambda: _latest(boxes_seen, later) is not None, 1.0), log.read_text()
+        assert process.poll() is None, "the node died"
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+        spinner.close()

@@ -248,6 +248,9 @@ class BoxTrackerNode(Node):
         if self.odometry is not None and (not self.poses or stamp > max(self.poses)):  # its cloud never came
             self._register(stamp, np.zeros((0, 3)))
         if not self.poses:
+            if self.odom_topic and self.count_publishers(self.odom_topic) > 0:
+                self.get_logger().warn(f"no pose has come on {self.odom_topic} for the frame at {stamp}: "
+                                       "it is tracked in the sensor frame")
             return None
         stamps = sorted(self.poses)
         pose = pose_at(np.array(stamps), [self.poses[s] for s in stamps], stamp, self.pose_tolerance_ns)

@@ -146,30 +146,44 @@ class PlayerNode(Node):
         self.pub_points.publish(cloud_msg(frame.points, stamp, frame.lidar_frame))
         self.published += int(count)
 
-    def wait_for_peers(self, ackers: int) -> bool:
+    def wait_for_peers(self, ackers: int) -> str | None:
+        """Wait up to ``wait_timeout_s`` for the graph; None once it is up, else what is missing."""
         deadline = time.monotonic() + self.params["wait_timeout_s"]
-        while time.monotonic() < deadline and rclpy.ok(context=self.context):
-            if (self.count_publishers(TOPICS["ack"]) >= ackers
-                    and self.pub_points.get_subscription_count() >= 1 and self._graph_ready()):
-                return True
+        while True:
+            missing = self._graph_missing(ackers)
+            if missing is None or time.monotonic() >= deadline or not rclpy.ok(context=self.context):
+                return missing
             time.sleep(0.05)
-        return False
 
-    def _graph_ready(self) -> bool:
-        """Every ``ready_topics`` entry holds: "topic:node" (that node subscribes to the topic)
-        or "topic:count" (that many subscribers). Then the whole graph is up and frame 0
-        reaches every stage (volatile topics do not replay); naming the nodes keeps a viewer
-        that subscribes early from counting as a stage."""
-        for entry in self.params["ready_topics"]:
-            if not entry:
-                continue
+    def _graph_missing(self, ackers: int) -> str | None:
+        """What the graph lacks before frame 0 may go, or None. Every ``ready_topics`` entry must
+        hold: "topic:node" (that node subscribes to the topic) or "topic:count" (that many
+        subscribers), and on a topic this player publishes, its publisher must have matched as
+        many (a subscriber of incompatible QoS is in the graph but gets nothing). Then frame 0
+        reaches every stage: volatile topics do not replay, and a pose that reached no tracker
+        is lost for good, as the frame's ack still comes. Naming the nodes keeps a viewer that
+        subscribes early from counting as a stage."""
+        if self.count_publishers(TOPICS["ack"]) < ackers:
+            return f"{ackers} acker(s) on {TOPICS['ack']}"
+        if self.pub_points.get_subscription_count() < 1:
+            return f"a subscriber on {TOPICS['points']}"
+        wanted: dict[str, int] = {}
+        for entry in filter(None, self.params["ready_topics"]):
             topic, _, who = entry.rpartition(":")
             if who.isdigit():
                 if self.count_subscribers(topic) < int(who):
-                    return False
+                    return f"{who} subscriber(s) on {topic}"
+                wanted[topic] = max(wanted.get(topic, 0), int(who))
             elif who not in {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}:
-                return False
-        return True
+                return f"{who} to subscribe to {topic}"
+            else:
+                wanted[topic] = wanted.get(topic, 0) + 1
+        ours = {publisher.topic_name: publisher for publisher in self.publishers}
+        for topic, count in wanted.items():
+            if topic in ours and ours[topic].get_subscription_count() < count:
+                return (f"{count} subscriber(s) of {topic} matched to this player "
+                        f"({ours[topic].get_subscription_count()} so far: is a QoS incompatible?)")
+        return None
 
     def wait_for_ack(self, frame: Frame) -> bool:
         """Wait for ``frame``'s ack; after ``lockstep_timeout_s`` send the frame again (a
@@ -204,10 +218,10 @@ class PlayerNode(Node):
             self.odom_frame = getattr(dataset, "world_frame", "") or self.odom_frame
         self.get_logger().info(f"playing {dataset.name} ({len(dataset)} frames, mode {self.params['mode']})")
         if lockstep or self.params["wait_for_subscribers"]:
-            if not self.wait_for_peers(self.params["lockstep_peers"] if lockstep else 0):
-                self.get_logger().error(f"no subscriber on {TOPICS['points']}" +
-                                        (f" and acker on {TOPICS['ack']}" if lockstep else "") +
-                                        f" within {self.params['wait_timeout_s']} s")
+            missing = self.wait_for_peers(self.params["lockstep_peers"] if lockstep else 0)
+            if missing is not None:
+                self.get_logger().error(f"the graph is not up within {self.params['wait_timeout_s']} s: "
+                                        f"still waiting for {missing}")
                 return 3
             time.sleep(1.0)  # matched is not yet connected on every topic: let discovery settle
         while True:
