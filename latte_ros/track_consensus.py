@@ -3,8 +3,9 @@
 Online, a track's class and size are what the frames so far showed: a car first seen end-on
 is given the class's typical length, a cyclist half hidden behind a car shrinks to a
 walker's box. Once a whole sequence is labelled, each track takes its majority class and,
-per dimension, the median size of its measured boxes weighted by the points each was fitted
-to (a close, full view outweighs a far glimpse). Every box of a vehicle track is then
+per dimension, the median size of its measured boxes of that class weighted by the points
+each was fitted to (a close, full view outweighs a far glimpse; a box of another class was
+completed to that class's size). Every box of a vehicle track is then
 resized about its corner nearest the sensor, the part of the object the LiDAR saw, and every
 box of a person track about its centre (a person's box holds the swing of arms and legs
 around the points: a walker boxed a cyclist for a few frames, resized about the corner, was
@@ -92,7 +93,9 @@ def track_shapes(records: list[LabelRecord], config: ConsensusConfig = Consensus
         measured = [r for r in members if r.source == "tracker"] or members
         votes = Counter(r.cls for r in measured)
         cls = votes.most_common(1)[0][0]
-        size = _median_size(measured, config) if config.size else None
+        # a box of another class was completed to that class's size where its object was not
+        # seen (a tall car's frames as a van: 2.2 m high), so only the majority's boxes size it
+        size = _median_size([r for r in measured if r.cls == cls], config) if config.size else None
         if cls == "Pedestrian" and _rides(measured, config):
             length, width, _ = TYPICAL_SIZE["Cyclist"]  # about its centre: the rider sits mid-bicycle
             shapes[track_id] = TrackShape("Cyclist", (length, width, size[2]) if size else None, about_centre=True)

@@ -50,6 +50,27 @@ def test_weighted_median_ignores_a_few_frames_of_glimpses():
     assert track_shapes([r for v in unweighted.values() for r in v])[3].size_lwh == pytest.approx(TRUE_SIZE)
 
 
+def test_a_tall_car_some_frames_called_a_van_is_sized_by_its_car_frames_alone():
+    """A tall car (1.8 m) seen close with its roof above the highest beam is called a van in
+    those frames, and its box completed to a van's 5.1 x 1.9 x 2.2; those close frames hold
+    most of the points. The track is a car by its frames' vote, and its size is the median of
+    its car boxes: with the van boxes' points in, it was 2.2 m high (synthetic dseed1: every
+    frame of that car cost a height operation)."""
+    car_size, van_size = (4.1, 1.75, 1.8), (5.1, 1.9, 2.2)
+    frames = {}
+    for frame in range(9):
+        van = frame >= 6  # the last 3 frames, close: 3 x 900 points against 6 x 100
+        size = van_size if van else car_size
+        frames[frame] = [LabelRecord(frame, "Van" if van else "Car",
+                                     Box3D((30.0 - 2.0 * frame, 4.0, -1.0 + size[2] / 2), size, 0.0), track_id=5,
+                                     source="tracker", extra={"num_points": 900 if van else 100})]
+    shape = track_shapes([r for records in frames.values() for r in records])[5]
+    assert shape.cls == "Car" and shape.size_lwh == pytest.approx(car_size)
+    consolidated = apply_consensus(frames)
+    assert all(record.cls == "Car" and record.box.size == pytest.approx(car_size)
+               for (record,) in consolidated.values())
+
+
 def test_the_corner_nearest_the_sensor_and_the_bottom_stay():
     box = Box3D((10.0, -5.0, -0.8), (3.9, 1.6, 1.4), np.deg2rad(30))
     resized = resized_about_near_corner(box, (4.8, 1.9, 1.7))
