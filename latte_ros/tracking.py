@@ -120,6 +120,14 @@ class TrackerConfig:
     max_turn_deg: float = 45.0
     max_yaw_rate_dps: float = 90.0
     turned_measurement_std_m: float = 1.0
+    # ... unless this many measurements in a row (not re-fits) turned so and agree among
+    # themselves: then the track's own heading came from the wrong side of its first views (a
+    # car coming head-on from 27 m, its front and bonnet 1.8 x 1.3 m: boxed across the road,
+    # and kept so for 8 frames while every proposal after lay along it) and it takes theirs,
+    # size and all; each of at least reheading_min_points points (a van 55-63 m off, 14-36
+    # points, turned by three such boxes and lost for 2 frames). 0: never
+    reheading_measurements: int = 3
+    reheading_min_points: int = 50
     # A walking person faces where they walk, which the few points of their front hardly
     # show: a box fit turned a person seen side-on by 90 degrees. From its second measurement
     # on, a track of these classes moving faster than this (m/s, in a world frame) takes its
@@ -208,6 +216,10 @@ class Track:
     # its latest re-fit found the object apart from anything else (``extra.isolated``): no
     # piece of a wall or a hedge it slides along
     refit_isolated: bool = False
+    # the measurements in a row that turned away from its heading (``TrackerConfig.reheading_measurements``),
+    # and the heading of the latest (rad)
+    turned_run: int = 0
+    turned_yaw: float = 0.0
 
     @property
     def cls(self) -> str:
@@ -416,6 +428,13 @@ class BoxTracker:
         turn_limit = np.deg2rad(self.config.max_turn_deg + self.config.max_yaw_rate_dps * since_s)
         turned = partial or (record.source != "correction" and track.cls in RIGID_CLASSES and track.hits >= 2
                              and yaw_difference_mod_pi(box.yaw, track.yaw) > turn_limit)
+        if turned and not partial and self._reheads(track, record, box.yaw, turn_limit):
+            turned, box = False, record.box
+            track.size_weight = np.zeros(3)  # its size was laid along the wrong heading too
+            track.size_seen = np.zeros(3, dtype=bool)
+            track.yaw = box.yaw
+        elif not turned:
+            track.turned_run = 0
         if turned:
             # a vehicle does not turn this far in a frame: the box was completed along the wrong
             # side of a partial view, and its centre is off by as much; it moves the track little
@@ -445,6 +464,23 @@ class BoxTracker:
             track.last_confirmed_ns = stamp_ns
             track.lidar_only = track.lidar_only and bool(record.extra.get("lidar_only"))
             track.awaiting_motion = track.awaiting_motion and bool(record.extra.get("moving_only"))
+
+    def _reheads(self, track: Track, record: LabelRecord, yaw: float, turn_limit: float) -> bool:
+        """Whether a turned measurement (heading ``yaw``) is the ``reheading_measurements``-th
+        in a row of ``reheading_min_points`` or more, each within ``turn_limit`` of the one
+        before: then the track takes it."""
+        if record.source == "refit" or self.config.reheading_measurements <= 0:
+            return False
+        if int(record.extra.get("num_points", self.config.reheading_min_points)) < self.config.reheading_min_points:
+            track.turned_run = 0
+            return False
+        agrees = track.turned_run > 0 and yaw_difference_mod_pi(yaw, track.turned_yaw) <= turn_limit
+        track.turned_run = track.turned_run + 1 if agrees else 1
+        track.turned_yaw = yaw
+        if track.turned_run < self.config.reheading_measurements:
+            return False
+        track.turned_run = 0
+        return True
 
     def _placed(self, track: Track, record: LabelRecord, completed_lwh: np.ndarray) -> Box3D:
         """A rigid measurement's box with the track's length or width where it only guessed

@@ -14,7 +14,7 @@ from latte_ros.boxfit import fit_box_to_prior
 from latte_ros.datasets.kitti import KittiTracking
 from latte_ros.datasets.synthetic import Synthetic, SyntheticConfig
 from latte_ros.evaluation_tracking import evaluate_full_loop, evaluate_tracking
-from latte_ros.geometry import Box3D
+from latte_ros.geometry import Box3D, yaw_difference_mod_pi
 from latte_ros.labels import LabelRecord
 from latte_ros.tracking import (DEFAULT_NOISE, BoxTracker, TrackerConfig, path_velocity, process_noise,
                                 transition_matrix)
@@ -601,6 +601,31 @@ def test_a_vehicle_box_turned_90_degrees_in_a_frame_does_not_turn_the_track():
     assert abs(abs(corrected.box.yaw) - np.pi / 2) < 0.05 and corrected.box.center[1] == pytest.approx(1.0)
     after_a_gap = drive(car(14.0 + 1.5, 1.0, yaw=np.pi / 2), gap_frames=20)  # 2 s later: it may have turned
     assert abs(abs(after_a_gap.box.yaw) - np.pi / 2) < 0.05
+
+
+def test_a_track_boxed_across_its_car_takes_the_heading_three_proposals_in_a_row_agree_on():
+    """A car coming head-on 27 m off: its first two proposals (front and bonnet, 1.8 x 1.3 m)
+    lay the box across the road. Every proposal after lies along it (yaw 0). One such box is
+    a wrong-side completion and moves the track little; the third in a row that agree is the
+    car: the track takes their heading and size (synthetic dseed6: boxed across for 8 frames,
+    and 15 more carried back so). With the rule off, or boxes of fewer points than
+    ``reheading_min_points`` (a far glimpse's heading says little), it stays across."""
+    def approach(config: TrackerConfig, points: int = 150) -> list[LabelRecord]:
+        tracker = BoxTracker(config)
+        boxes = []
+        for k in range(6):
+            x = -27.0 + 0.3 * k
+            measured = (car(x, 0.3, yaw=np.pi / 2, source="proposal", size=(3.9, 1.8, 1.4)) if k < 2 else
+                        car(x - 1.0, 0.3, yaw=0.0, source="proposal", size=(3.7, 1.8, 1.45)))
+            boxes.append(tracker.step(k * NS // 10, [replace(measured, extra={"num_points": points})]).boxes[0])
+        return boxes
+
+    boxes = approach(TrackerConfig())
+    assert abs(abs(boxes[1].box.yaw) - np.pi / 2) < 0.05 and abs(abs(boxes[3].box.yaw) - np.pi / 2) < 0.05
+    assert yaw_difference_mod_pi(boxes[4].box.yaw, 0.0) < 0.05 and boxes[4].box.size[0] == pytest.approx(3.7)
+    assert abs(boxes[5].box.center[0] - (-27.0 + 1.5 - 1.0)) < 0.2 and yaw_difference_mod_pi(boxes[5].box.yaw, 0.0) < 0.05
+    for kept_across in (approach(TrackerConfig(reheading_measurements=0)), approach(TrackerConfig(), points=30)):
+        assert all(abs(abs(b.box.yaw) - np.pi / 2) < 0.05 for b in kept_across)
 
 
 def test_a_walking_pedestrian_faces_where_it_walks_in_a_world_frame():
