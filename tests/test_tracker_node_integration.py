@@ -36,6 +36,12 @@ def _latest(received: list, stamp: int) -> list[LabelRecord] | None:
     return None
 
 
+def _stop(process, spinner: Spinner) -> None:
+    process.terminate()
+    process.wait(timeout=20)
+    spinner.close()
+
+
 def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
     node = Node("tracker_tester", context=ros_context)
     boxes_seen: list[MarkerArray] = []
@@ -95,9 +101,7 @@ def test_box_tracker_node_over_dds(tmp_path, ros_context, domain_id):
         text = log.read_text()
         assert "skipping" in text and "non-finite" in text.lower()
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        spinner.close()
+        _stop(process, spinner)
 
 
 def test_box_tracker_takes_the_lidars_place_in_the_clouds_frame(ros_context):
@@ -133,6 +137,12 @@ def _stepping_args(*parameters: str) -> list[str]:
     for parameter in parameters:
         args += ["-p", parameter]
     return args
+
+
+def _assert_stepped_at_once(proposals, boxes_seen: list, stamp: int, timeout_s: float, log) -> None:
+    """A car proposed for the frame at ``stamp`` is stepped within ``timeout_s``."""
+    proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], stamp, "velodyne"))
+    assert wait_until(lambda: _latest(boxes_seen, stamp) is not None, timeout_s), log.read_text()
 
 
 def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp_path, ros_context, domain_id):
@@ -180,9 +190,7 @@ def test_box_tracker_stepped_by_proposals_takes_a_click_into_its_frames_step(tmp
         assert 12 in [round(b.box.center[1]) for b in _latest(boxes_seen, last)]
         assert process.poll() is None, "the node died"
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        spinner.close()
+        _stop(process, spinner)
 
 
 def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_publisher(tmp_path, ros_context,
@@ -206,14 +214,10 @@ def test_box_tracker_waits_for_the_first_frames_cloud_before_it_sees_the_clouds_
         node.destroy_publisher(clouds)
         assert wait_until(lambda: node.count_publishers(TOPICS["nonground"]) == 0, 10)
         time.sleep(3.0)  # the start-up window is over
-        later = NS + NS // 10
-        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
-        assert wait_until(lambda: _latest(boxes_seen, later) is not None, 2.0), log.read_text()
+        _assert_stepped_at_once(proposals, boxes_seen, NS + NS // 10, 2.0, log)
         assert process.poll() is None, "the node died"
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        spinner.close()
+        _stop(process, spinner)
 
 
 def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ros_context, domain_id):
@@ -251,9 +255,7 @@ def test_box_tracker_with_scan_odometry_waits_for_each_frames_cloud(tmp_path, ro
         assert wait_until(lambda: "not registered" in log.read_text() and "min_points" in log.read_text(), 5)
         assert process.poll() is None, "the node died"
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        spinner.close()
+        _stop(process, spinner)
 
 
 def test_box_tracker_waits_for_a_frames_pose_then_says_it_tracks_without_one(tmp_path, ros_context, domain_id):
@@ -276,12 +278,8 @@ def test_box_tracker_waits_for_a_frames_pose_then_says_it_tracks_without_one(tmp
         assert wait_until(lambda: _latest(boxes_seen, NS) is not None, 10), log.read_text()
         assert wait_until(lambda: f"no pose has come on {TOPICS['odom']}" in log.read_text(), 5), log.read_text()
 
-        later = NS + NS // 10
-        odometry.publish(odometry_msg(np.eye(4), later, "odom", "velodyne"))
-        proposals.publish(boxes_to_marker_array([_car(10, 0, source="proposal")], later, "velodyne"))
-        assert wait_until(lambda: _latest(boxes_seen, later) is not None, 1.0), log.read_text()
+        odometry.publish(odometry_msg(np.eye(4), NS + NS // 10, "odom", "velodyne"))
+        _assert_stepped_at_once(proposals, boxes_seen, NS + NS // 10, 1.0, log)
         assert process.poll() is None, "the node died"
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        spinner.close()
+        _stop(process, spinner)
