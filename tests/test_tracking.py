@@ -623,7 +623,8 @@ def test_a_track_boxed_across_its_car_takes_the_heading_three_proposals_in_a_row
     boxes = approach(TrackerConfig())
     assert abs(abs(boxes[1].box.yaw) - np.pi / 2) < 0.05 and abs(abs(boxes[3].box.yaw) - np.pi / 2) < 0.05
     assert yaw_difference_mod_pi(boxes[4].box.yaw, 0.0) < 0.05 and boxes[4].box.size[0] == pytest.approx(3.7)
-    assert abs(boxes[5].box.center[0] - (-27.0 + 1.5 - 1.0)) < 0.2 and yaw_difference_mod_pi(boxes[5].box.yaw, 0.0) < 0.05
+    assert abs(boxes[5].box.center[0] - (-27.0 + 1.5 - 1.0)) < 0.2
+    assert yaw_difference_mod_pi(boxes[5].box.yaw, 0.0) < 0.05
     for kept_across in (approach(TrackerConfig(reheading_measurements=0)), approach(TrackerConfig(), points=30)):
         assert all(abs(abs(b.box.yaw) - np.pi / 2) < 0.05 for b in kept_across)
 

@@ -139,7 +139,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             raise
         # rclpy's SIGINT handler shut the context down under a callback (a publish after the
         # work it acknowledges, a wait set being made): a stop, not a failure
-        print(f"{node.get_name() if node is not None else name}: stopped in a callback ({error})", file=sys.stderr, flush=True)
+        name = node.get_name() if node is not None else name
+        print(f"{name}: stopped in a callback ({error})", file=sys.stderr, flush=True)
         return 0
     finally:
         # a second Ctrl-C or SIGTERM during teardown must not cut short a node's close (the
